@@ -1,0 +1,28 @@
+//! libdsnet: a real-time CPU runtime for DSNet dynamic skin deformation.
+//!
+//! The module tree follows the pipeline of one frame:
+//!
+//! - [`format`]: reading and writing the safetensors files (`*.body.safetensors`, `*.dsnet.safetensors`).
+//! - [`body`]: the SMPL-family body model: shape and pose blend shapes, the transform chain, skinning.
+//! - [`features`]: the per-frame input features of a dynamics model and the history they need.
+//! - [`network`]: the recurrent network's layers (dense, LSTM, GRU, batch norm).
+//! - [`decoder`]: the CoMA mesh decoder (up-sampling, Chebyshev graph convolutions).
+//! - [`dynamics`]: a loaded dynamics model: features, network, decoder and (de)normalization.
+//! - [`model`]: a body plus optional dynamics, shared between characters.
+//! - [`character`]: the per-character streaming state.
+//! - [`kernels`]: the numeric kernels every stage calls (scalar reference and SIMD levels).
+//! - [`capi`]: the C ABI (`include/dsnet.h`).
+
+pub mod error;
+pub mod format;
+pub mod kernels;
+pub mod body;
+pub mod features;
+pub mod network;
+pub mod decoder;
+pub mod dynamics;
+pub mod model;
+pub mod character;
+pub mod capi;
+
+pub use error::{Error, Result};
