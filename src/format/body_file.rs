@@ -1,0 +1,1 @@
+//! Reading and writing `*.body.safetensors` files (docs/FORMAT.md section 1).
