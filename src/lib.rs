@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! libdsnet: a real-time CPU runtime for DSNet dynamic skin deformation.
 //!
 //! The module tree follows the pipeline of one frame:
@@ -13,16 +14,16 @@
 //! - [`kernels`]: the numeric kernels every stage calls (scalar reference and SIMD levels).
 //! - [`capi`]: the C ABI (`include/dsnet.h`).
 
-pub mod error;
-pub mod format;
-pub mod kernels;
 pub mod body;
-pub mod features;
-pub mod network;
+pub mod capi;
+pub mod character;
 pub mod decoder;
 pub mod dynamics;
+pub mod error;
+pub mod features;
+pub mod format;
+pub mod kernels;
 pub mod model;
-pub mod character;
-pub mod capi;
+pub mod network;
 
 pub use error::{Error, Result};

@@ -142,4 +142,26 @@ impl Kernels {
     pub fn matmul_acc(&self, x: &[f32], n: usize, k: usize, w: &[f32], m: usize, y: &mut [f32]) {
         scalar::matmul_acc(x, n, k, w, m, y)
     }
+
+    /// One LSTM cell update (gate order i, f, g, o): gate pre-activations `gx + gh + bias`
+    /// (`gx = W_ih x`, `gh = W_hh h`, each `4H`), cell `c` and hidden `h` (`H`) updated in place.
+    #[inline]
+    pub fn lstm_cell(&self, gx: &[f32], gh: &[f32], bias: &[f32], c: &mut [f32], h: &mut [f32]) {
+        scalar::lstm_cell(gx, gh, bias, c, h)
+    }
+
+    /// One GRU cell update with PyTorch semantics (gate order r, z, n): `gx = W_ih x`,
+    /// `gh = W_hh h` (each `3H`), biases kept apart because `n` uses `r * (W_hn h + b_hn)`;
+    /// hidden `h` (`H`) updated in place.
+    #[inline]
+    pub fn gru_cell(
+        &self,
+        gx: &[f32],
+        gh: &[f32],
+        bias_ih: &[f32],
+        bias_hh: &[f32],
+        h: &mut [f32],
+    ) {
+        scalar::gru_cell(gx, gh, bias_ih, bias_hh, h)
+    }
 }

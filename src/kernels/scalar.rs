@@ -75,3 +75,117 @@ pub fn matmul_acc(x: &[f32], n: usize, k: usize, w: &[f32], m: usize, y: &mut [f
         }
     }
 }
+
+/// Logistic sigmoid `1 / (1 + exp(-x))` (saturates cleanly: no NaN for large `|x|`).
+#[inline]
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// One LSTM cell update from the gate pre-activations (gate order i, f, g, o, each `H` long):
+/// `gates = gx + gh + bias`, `c' = s(f) c + s(i) tanh(g)`, `h' = s(o) tanh(c')`.
+/// `gx = W_ih x`, `gh = W_hh h` (both `4H`), `c` and `h` (`H`) are updated in place.
+pub fn lstm_cell(gx: &[f32], gh: &[f32], bias: &[f32], c: &mut [f32], h: &mut [f32]) {
+    let n = h.len();
+    assert!(c.len() == n && gx.len() == 4 * n && gh.len() == 4 * n && bias.len() == 4 * n);
+    let pre = |k: usize| gx[k] + gh[k] + bias[k];
+    for j in 0..n {
+        let i = sigmoid(pre(j));
+        let f = sigmoid(pre(n + j));
+        let g = pre(2 * n + j).tanh();
+        let o = sigmoid(pre(3 * n + j));
+        let cj = f * c[j] + i * g;
+        c[j] = cj;
+        h[j] = o * cj.tanh();
+    }
+}
+
+/// One GRU cell update with PyTorch semantics (gate order r, z, n, each `H` long):
+/// `r = s(gx_r + b_ir + gh_r + b_hr)`, `z = s(gx_z + b_iz + gh_z + b_hz)`,
+/// `n = tanh(gx_n + b_in + r (gh_n + b_hn))`, `h' = (1 - z) n + z h`.
+/// `gx = W_ih x`, `gh = W_hh h` (both `3H`); `h` (`H`) is updated in place.
+pub fn gru_cell(gx: &[f32], gh: &[f32], bias_ih: &[f32], bias_hh: &[f32], h: &mut [f32]) {
+    let n = h.len();
+    assert!(
+        gx.len() == 3 * n && gh.len() == 3 * n && bias_ih.len() == 3 * n && bias_hh.len() == 3 * n
+    );
+    for j in 0..n {
+        let r = sigmoid(gx[j] + bias_ih[j] + gh[j] + bias_hh[j]);
+        let z = sigmoid(gx[n + j] + bias_ih[n + j] + gh[n + j] + bias_hh[n + j]);
+        let cand =
+            (gx[2 * n + j] + bias_ih[2 * n + j] + r * (gh[2 * n + j] + bias_hh[2 * n + j])).tanh();
+        h[j] = (1.0 - z) * cand + z * h[j];
+    }
+}
+
+#[cfg(test)]
+mod recurrent_cell_tests {
+    use super::*;
+
+    /// f64 LSTM cell written from the equations, independent of the f32 kernel.
+    fn lstm_f64(gates: &[f64], c: &mut [f64], h: &mut [f64]) {
+        let n = h.len();
+        let s = |x: f64| 1.0 / (1.0 + (-x).exp());
+        for j in 0..n {
+            let (i, f, g, o) =
+                (s(gates[j]), s(gates[n + j]), gates[2 * n + j].tanh(), s(gates[3 * n + j]));
+            c[j] = f * c[j] + i * g;
+            h[j] = o * c[j].tanh();
+        }
+    }
+
+    fn pseudo(seed: u32, n: usize, scale: f32) -> Vec<f32> {
+        let mut s = seed.wrapping_mul(2654435761).wrapping_add(12345);
+        (0..n)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 17;
+                s ^= s << 5;
+                (s as f32 / u32::MAX as f32 * 2.0 - 1.0) * scale
+            })
+            .collect()
+    }
+
+    #[test]
+    fn lstm_cell_matches_the_equations() {
+        let n = 7;
+        let (gx, gh, b) = (pseudo(1, 4 * n, 3.0), pseudo(2, 4 * n, 3.0), pseudo(3, 4 * n, 1.0));
+        let (mut c, mut h) = (pseudo(4, n, 1.0), pseudo(5, n, 1.0));
+        let gates: Vec<f64> =
+            (0..4 * n).map(|k| gx[k] as f64 + gh[k] as f64 + b[k] as f64).collect();
+        let mut c64: Vec<f64> = c.iter().map(|&v| v as f64).collect();
+        let mut h64: Vec<f64> = h.iter().map(|&v| v as f64).collect();
+        lstm_cell(&gx, &gh, &b, &mut c, &mut h);
+        lstm_f64(&gates, &mut c64, &mut h64);
+        for j in 0..n {
+            assert!((c[j] as f64 - c64[j]).abs() < 1e-6 && (h[j] as f64 - h64[j]).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn gru_cell_matches_the_equations() {
+        let n = 5;
+        let (gx, gh) = (pseudo(6, 3 * n, 3.0), pseudo(7, 3 * n, 3.0));
+        let (bi, bh) = (pseudo(8, 3 * n, 1.0), pseudo(9, 3 * n, 1.0));
+        let mut h = pseudo(10, n, 1.0);
+        let h0: Vec<f64> = h.iter().map(|&v| v as f64).collect();
+        gru_cell(&gx, &gh, &bi, &bh, &mut h);
+        let s = |x: f64| 1.0 / (1.0 + (-x).exp());
+        let wide = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+        let (gx, gh, bi, bh) = (wide(&gx), wide(&gh), wide(&bi), wide(&bh));
+        for j in 0..n {
+            let r = s(gx[j] + bi[j] + gh[j] + bh[j]);
+            let z = s(gx[n + j] + bi[n + j] + gh[n + j] + bh[n + j]);
+            let cand = (gx[2 * n + j] + bi[2 * n + j] + r * (gh[2 * n + j] + bh[2 * n + j])).tanh();
+            let expected = (1.0 - z) * cand + z * h0[j];
+            assert!((h[j] as f64 - expected).abs() < 1e-6, "{j}: {} vs {expected}", h[j]);
+        }
+    }
+
+    #[test]
+    fn sigmoid_saturates_without_nan() {
+        assert_eq!(sigmoid(-1000.0), 0.0);
+        assert_eq!(sigmoid(1000.0), 1.0);
+        assert!((sigmoid(0.0) - 0.5).abs() < 1e-7);
+    }
+}
