@@ -1,0 +1,81 @@
+"""Helpers shared by the converter and exporter tests (paths, subprocess runs, file reading)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Dict, Sequence
+
+import numpy as np
+
+PYTHON_DIR = Path(__file__).resolve().parents[1]  # bindings/python
+REPO = PYTHON_DIR.parents[1]
+FIXTURES = REPO / "tests" / "fixtures"
+
+sys.path.insert(0, str(PYTHON_DIR))
+
+from dsnet._format import SafetensorsFile  # noqa: E402
+
+_BLOCKER = '''raise ImportError("{name} must not be imported by dsnet's converters and exporters")\n'''
+
+
+def blocked_modules_dir(root: Path, names: Sequence[str] = ("chumpy", "scipy", "torch")) -> Path:
+    """A directory of packages that raise on import; put first on PYTHONPATH so that a
+    subprocess fails loudly if the code under test imports any of them."""
+    d = root / "blocked_modules"
+    for name in names:
+        pkg = d / name
+        pkg.mkdir(parents=True, exist_ok=True)
+        (pkg / "__init__.py").write_text(_BLOCKER.format(name=name))
+    return d
+
+
+def run_module(module: str, args: Sequence[str], blocked: Path = None) -> subprocess.CompletedProcess:
+    """Run ``python -m module args`` with PYTHONPATH=bindings/python (after ``blocked``)."""
+    paths = ([str(blocked)] if blocked else []) + [str(PYTHON_DIR)]
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(paths)
+    env.pop("PYTHONSTARTUP", None)
+    return subprocess.run(
+        [sys.executable, "-m", module, *map(str, args)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def assert_one_line_failure(result: subprocess.CompletedProcess, *needles: str) -> str:
+    """The run failed with exactly one stderr line (no traceback) containing every needle."""
+    assert result.returncode != 0, f"expected failure, got 0; stderr={result.stderr!r}"
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1, f"expected one stderr line, got {len(lines)}: {result.stderr!r}"
+    assert "Traceback" not in result.stderr
+    for needle in needles:
+        assert needle in lines[0], f"{needle!r} not in {lines[0]!r}"
+    return lines[0]
+
+
+def read(path) -> SafetensorsFile:
+    """A safetensors file (BF16 understood)."""
+    return SafetensorsFile.open(path)
+
+
+def load_cases(path) -> Dict[str, np.ndarray]:
+    """All arrays of a golden ``*.cases.safetensors`` file as float64/int arrays."""
+    f = read(path)
+    return {name: np.array(f.array(name)) for name in f.names()}
+
+
+def csr_dense(f: SafetensorsFile, prefix: str, index: str, values: str, shape) -> np.ndarray:
+    """The dense float64 matrix of a CSR stored under ``prefix`` in ``f``."""
+    indptr = f.array(f"{prefix}.indptr").astype(np.int64)
+    idx = f.array(f"{prefix}.{index}").astype(np.int64)
+    val = f.array(f"{prefix}.{values}").astype(np.float64)
+    assert indptr[0] == 0 and np.all(np.diff(indptr) >= 0) and indptr[-1] == idx.size == val.size
+    out = np.zeros(shape)
+    rows = np.repeat(np.arange(shape[0]), np.diff(indptr))
+    np.add.at(out, (rows, idx), val)
+    return out
