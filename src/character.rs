@@ -1,1 +1,262 @@
-//! (being written)
+//! The per-character streaming state: shape cache, per-frame buffers, outputs of the last step.
+//!
+//! A [`Character`] owns every buffer a frame needs (allocated once in [`Character::new`]), so
+//! [`Character::step`] does not allocate. Every call validates all of its inputs before it changes
+//! anything: a failed call leaves the character exactly as it was.
+
+use crate::body::rotation::{self, Mat3};
+use crate::body::{normals, skinning};
+use crate::error::{check_finite, check_input, Error, Result};
+use crate::model::Model;
+use std::sync::Arc;
+
+/// One posed body, stepped frame by frame. `Send`; use from one thread at a time.
+#[derive(Debug, Clone)]
+pub struct Character {
+    model: Arc<Model>,
+    /// Shape coefficients, B + E, zero padded.
+    betas: Vec<f32>,
+    /// Shaped template `T + shape_dirs . betas`, `[V, 3]` (cached per betas).
+    v_shaped: Vec<f32>,
+    /// Rest joints `J_regressor v_shaped`, `[J, 3]` (cached per betas).
+    rest_joints: Vec<f32>,
+    rotations: Vec<Mat3>,
+    pose_feature: Vec<f32>,
+    /// Rest-pose offsets of the last step: pose correctives (plus dynamic offsets later), `[V, 3]`.
+    rest_offsets: Vec<f32>,
+    /// `v_shaped + rest_offsets`, `[V, 3]`.
+    v_posed: Vec<f32>,
+    globals: Vec<skinning::Affine>,
+    skin_affine: Vec<skinning::Affine>,
+    /// Skinning transforms as f32 3x4 without the translation, for LBS, `[J * 12]`.
+    skin_f32: Vec<f32>,
+    /// Skinning transforms, row-major 4x4 with the translation, `[J * 16]`.
+    skinning_transforms: Vec<f32>,
+    joints: Vec<f32>,
+    vertices: Vec<f32>,
+    normals: Vec<f32>,
+    normals_valid: bool,
+    pose: Vec<f32>,
+    transl: [f32; 3],
+    frames: u64,
+}
+
+impl Character {
+    /// A character of `model` with shape coefficients `betas` (up to `model.num_betas()`, missing
+    /// ones zero), posed in the rest pose (zero pose, zero translation) until the first step.
+    pub fn new(model: Arc<Model>, betas: &[f32]) -> Result<Character> {
+        let b = model.body();
+        let (v, j) = (b.num_vertices(), b.num_joints());
+        check_betas(b.num_shape_coeffs(), betas)?;
+        let mut c = Character {
+            betas: vec![0.0; b.num_shape_coeffs()],
+            v_shaped: vec![0.0; 3 * v],
+            rest_joints: vec![0.0; 3 * j],
+            rotations: vec![rotation::IDENTITY; j],
+            pose_feature: vec![0.0; b.pose_feature_len()],
+            rest_offsets: vec![0.0; 3 * v],
+            v_posed: vec![0.0; 3 * v],
+            globals: vec![[0.0; 12]; j],
+            skin_affine: vec![[0.0; 12]; j],
+            skin_f32: vec![0.0; 12 * j],
+            skinning_transforms: vec![0.0; 16 * j],
+            joints: vec![0.0; 3 * j],
+            vertices: vec![0.0; 3 * v],
+            normals: vec![0.0; 3 * v],
+            normals_valid: false,
+            pose: vec![0.0; 3 * j],
+            transl: [0.0; 3],
+            frames: 0,
+            model,
+        };
+        c.apply_betas(betas);
+        c.pose_body();
+        Ok(c)
+    }
+
+    /// The model this character poses.
+    pub fn model(&self) -> &Arc<Model> {
+        &self.model
+    }
+
+    /// The shape coefficients in use (B + E values, zero padded).
+    pub fn betas(&self) -> &[f32] {
+        &self.betas
+    }
+
+    /// Sets new shape coefficients (up to `num_betas`, missing ones zero) and recomputes the
+    /// shaped template and rest joints. The outputs keep describing the last step until the
+    /// next [`Character::step`].
+    pub fn set_betas(&mut self, betas: &[f32]) -> Result<()> {
+        check_betas(self.betas.len(), betas)?;
+        self.apply_betas(betas);
+        Ok(())
+    }
+
+    fn apply_betas(&mut self, betas: &[f32]) {
+        let model = Arc::clone(&self.model);
+        let body = model.body();
+        self.betas.fill(0.0);
+        self.betas[..betas.len()].copy_from_slice(betas);
+        self.v_shaped.copy_from_slice(&body.template);
+        let k = model.kernels();
+        k.vecmat_acc(
+            &body.shape_dirs,
+            self.betas.len(),
+            self.v_shaped.len(),
+            &self.betas,
+            &mut self.v_shaped,
+        );
+        k.csr_matmat(&body.joint_regressor, &self.v_shaped, 3, &mut self.rest_joints);
+    }
+
+    /// Poses the body for one frame: `pose` is J axis-angle triples (root first), `transl` the
+    /// global translation (3 values). Returns the posed vertices `[V, 3]`; the other outputs are
+    /// available from the accessors. Validates everything first: on error nothing changes.
+    pub fn step(&mut self, pose: &[f32], transl: &[f32]) -> Result<&[f32]> {
+        check_input("pose", pose, self.pose.len())?;
+        check_input("transl", transl, 3)?;
+        self.pose.copy_from_slice(pose);
+        self.transl.copy_from_slice(transl);
+        self.pose_body();
+        self.frames += 1;
+        Ok(&self.vertices)
+    }
+
+    /// The SMPL forward of the stored pose and translation (inputs already validated).
+    fn pose_body(&mut self) {
+        let model = Arc::clone(&self.model);
+        let body = model.body();
+        let k = model.kernels();
+        rotation::pose_rotations(&self.pose, &mut self.rotations);
+        rotation::pose_feature(&self.rotations, &mut self.pose_feature);
+
+        // Rest-pose offsets: the pose correctives (pose blend shapes) ...
+        self.rest_offsets.fill(0.0);
+        k.vecmat_acc(
+            &body.pose_dirs,
+            self.pose_feature.len(),
+            self.rest_offsets.len(),
+            &self.pose_feature,
+            &mut self.rest_offsets,
+        );
+        // ... plus, once a dynamics model is attached, its dynamic offsets (added here).
+
+        for ((p, s), o) in self.v_posed.iter_mut().zip(&self.v_shaped).zip(&self.rest_offsets) {
+            *p = s + o;
+        }
+
+        skinning::transform_chain(
+            &body.parents,
+            &self.rotations,
+            &self.rest_joints,
+            &mut self.globals,
+            &mut self.skin_affine,
+        );
+        let t = self.transl;
+        for (j, (g, a)) in self.globals.iter().zip(&self.skin_affine).enumerate() {
+            for i in 0..3 {
+                self.joints[3 * j + i] = (g[4 * i + 3] + t[i] as f64) as f32;
+            }
+            let f = &mut self.skin_f32[12 * j..12 * j + 12];
+            for (fi, ai) in f.iter_mut().zip(a) {
+                *fi = *ai as f32;
+            }
+            let m = &mut self.skinning_transforms[16 * j..16 * j + 16];
+            for i in 0..3 {
+                for c in 0..4 {
+                    m[4 * i + c] = a[4 * i + c] as f32;
+                }
+                m[4 * i + 3] = (a[4 * i + 3] + t[i] as f64) as f32;
+            }
+            m[12..16].copy_from_slice(&[0.0, 0.0, 0.0, 1.0]);
+        }
+        skinning::lbs(&body.skinning, &self.skin_f32, &self.v_posed, t, &mut self.vertices);
+        self.normals_valid = false;
+    }
+
+    /// Posed vertices of the last step, `[V, 3]` (translation included).
+    pub fn vertices(&self) -> &[f32] {
+        &self.vertices
+    }
+    /// Posed joints of the last step, `[J, 3]` (translation included).
+    pub fn joints(&self) -> &[f32] {
+        &self.joints
+    }
+    /// Rest-pose corrective offsets of the last step, `[V, 3]`: the pose blend shapes (plus the
+    /// dynamic offsets when a dynamics model is attached), i.e. posed-rest minus shaped template.
+    pub fn rest_offsets(&self) -> &[f32] {
+        &self.rest_offsets
+    }
+    /// The shaped template `[V, 3]` of the current betas (rest pose, no offsets).
+    pub fn shaped_template(&self) -> &[f32] {
+        &self.v_shaped
+    }
+    /// The rest-pose joints `[J, 3]` of the current betas.
+    pub fn rest_joints(&self) -> &[f32] {
+        &self.rest_joints
+    }
+    /// Per-joint skinning transforms of the last step, `[J * 16]`: row-major 4x4 matrices mapping
+    /// rest-pose points (shaped template plus rest offsets) to posed points, translation included.
+    pub fn skinning_transforms(&self) -> &[f32] {
+        &self.skinning_transforms
+    }
+    /// Area-weighted unit vertex normals of the last step's vertices, `[V, 3]`, computed on first
+    /// request after a step into a preallocated buffer.
+    pub fn normals(&mut self) -> &[f32] {
+        if !self.normals_valid {
+            normals::vertex_normals(
+                &self.vertices,
+                &self.model.body().triangles,
+                &mut self.normals,
+            );
+            self.normals_valid = true;
+        }
+        &self.normals
+    }
+    /// Writes the normals of the last step into `out` (`[V, 3]`) without touching the character.
+    pub fn write_normals(&self, out: &mut [f32]) -> Result<()> {
+        if out.len() < self.vertices.len() {
+            return Err(Error::BufferTooSmall {
+                what: "normals".into(),
+                needed: self.vertices.len(),
+                got: out.len(),
+            });
+        }
+        let out = &mut out[..self.vertices.len()];
+        if self.normals_valid {
+            out.copy_from_slice(&self.normals);
+        } else {
+            normals::vertex_normals(&self.vertices, &self.model.body().triangles, out);
+        }
+        Ok(())
+    }
+    /// The pose of the last step (J axis-angle triples).
+    pub fn pose(&self) -> &[f32] {
+        &self.pose
+    }
+    /// The translation of the last step.
+    pub fn transl(&self) -> [f32; 3] {
+        self.transl
+    }
+    /// Number of steps since creation or the last [`Character::reset`].
+    pub fn frame_index(&self) -> u64 {
+        self.frames
+    }
+    /// Forgets the streaming history (frame count, and the dynamics state once attached): the
+    /// next step is frame 0 again. Betas and the outputs of the last step are kept.
+    pub fn reset(&mut self) {
+        self.frames = 0;
+    }
+}
+
+fn check_betas(max: usize, betas: &[f32]) -> Result<()> {
+    if betas.len() > max {
+        return Err(Error::Length {
+            what: "betas (at most)".into(),
+            expected: max,
+            got: betas.len(),
+        });
+    }
+    check_finite("betas", betas)
+}
