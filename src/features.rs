@@ -146,11 +146,7 @@ impl FrameHistory {
     /// If `lag > 2`.
     pub fn transl(&self, lag: usize) -> [f32; 3] {
         let base = HISTORY_FRAMES * 3 * self.num_joints + (HISTORY_FRAMES - 1 - lag) * 3;
-        [
-            self.values[base],
-            self.values[base + 1],
-            self.values[base + 2],
-        ]
+        [self.values[base], self.values[base + 1], self.values[base + 2]]
     }
 
     /// The whole history as one flat slice (for state blobs): three poses oldest first, then three
@@ -271,9 +267,7 @@ impl FeatureBlock {
     fn validate(&self, index: usize, num_joints: usize) -> Result<()> {
         let name = self.type_name();
         let bad = |problem: String| {
-            Err(Error::InvalidArgument(format!(
-                "feature block {index} ({name}): {problem}"
-            )))
+            Err(Error::InvalidArgument(format!("feature block {index} ({name}): {problem}")))
         };
         let check_dt = |dt: f64| -> Result<()> {
             if dt.is_finite() && dt > 0.0 {
@@ -287,9 +281,9 @@ impl FeatureBlock {
                 return bad("the joint list is empty".into());
             }
             match joints.iter().find(|&&j| j >= num_joints) {
-                Some(j) => bad(format!(
-                    "joint {j} out of range (the pose has {num_joints} joints)"
-                )),
+                Some(j) => {
+                    bad(format!("joint {j} out of range (the pose has {num_joints} joints)"))
+                }
                 None => Ok(()),
             }
         };
@@ -318,9 +312,7 @@ impl FeatureBlock {
             }
             FeatureBlock::PoseFeature => {
                 if num_joints < 2 {
-                    bad(format!(
-                        "needs at least 2 joints, the pose has {num_joints}"
-                    ))
+                    bad(format!("needs at least 2 joints, the pose has {num_joints}"))
                 } else {
                     Ok(())
                 }
@@ -351,19 +343,13 @@ impl FeatureSet {
     /// Checks the blocks (joint indices, dt, counts) against poses of `num_joints` joints.
     pub fn new(blocks: Vec<FeatureBlock>, num_joints: usize) -> Result<Self> {
         if blocks.is_empty() {
-            return Err(Error::InvalidArgument(
-                "the feature block list is empty".into(),
-            ));
+            return Err(Error::InvalidArgument("the feature block list is empty".into()));
         }
         for (i, b) in blocks.iter().enumerate() {
             b.validate(i, num_joints)?;
         }
         let width = blocks.iter().map(|b| b.width(num_joints)).sum();
-        Ok(FeatureSet {
-            blocks,
-            num_joints,
-            width,
-        })
+        Ok(FeatureSet { blocks, num_joints, width })
     }
 
     /// The research code's 204 features (22 joints at 60 fps): angular velocity, root terms,
@@ -375,9 +361,7 @@ impl FeatureSet {
                 FeatureBlock::ResearchAngularVelocity { joints: 22, dt },
                 FeatureBlock::ResearchRootTerms { divisor: 60.0 },
                 FeatureBlock::ResearchAngularAcceleration { joints: 22, dt },
-                FeatureBlock::PoseAxisAngle {
-                    joints: (0..22).collect(),
-                },
+                FeatureBlock::PoseAxisAngle { joints: (0..22).collect() },
             ],
             num_joints,
         )
@@ -400,9 +384,7 @@ impl FeatureSet {
 
     /// True when a block reads the character's shape coefficients.
     pub fn uses_betas(&self) -> bool {
-        self.blocks
-            .iter()
-            .any(|b| matches!(b, FeatureBlock::Betas { .. }))
+        self.blocks.iter().any(|b| matches!(b, FeatureBlock::Betas { .. }))
     }
 
     /// Writes the features of the history's newest frame into `out` (length [`FeatureSet::width`]).
@@ -444,11 +426,7 @@ impl FeatureSet {
 /// The axis-angle triple of joint `j` in a pose, widened to f64.
 #[inline]
 fn joint(pose: &[f32], j: usize) -> [f64; 3] {
-    [
-        pose[3 * j] as f64,
-        pose[3 * j + 1] as f64,
-        pose[3 * j + 2] as f64,
-    ]
+    [pose[3 * j] as f64, pose[3 * j + 1] as f64, pose[3 * j + 2] as f64]
 }
 
 fn write_block(block: &FeatureBlock, h: &FrameHistory, betas: &[f32], out: &mut [f32]) {
@@ -538,11 +516,7 @@ pub type Quat = [f64; 4];
 /// Accurate for tiny angles (uses the series of `sin(theta/2) / theta`).
 pub fn quat_from_axis_angle(r: [f64; 3]) -> Quat {
     let theta = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
-    let s = if theta < 1e-6 {
-        0.5 - theta * theta / 48.0
-    } else {
-        (0.5 * theta).sin() / theta
-    };
+    let s = if theta < 1e-6 { 0.5 - theta * theta / 48.0 } else { (0.5 * theta).sin() / theta };
     [(0.5 * theta).cos(), s * r[0], s * r[1], s * r[2]]
 }
 
@@ -563,10 +537,7 @@ pub fn quat_conj(q: Quat) -> Quat {
 
 /// `q_to conj(q_from)` of the unit quaternions of two axis-angle vectors.
 fn relative_rotation(from: [f64; 3], to: [f64; 3]) -> Quat {
-    quat_mul(
-        quat_from_axis_angle(to),
-        quat_conj(quat_from_axis_angle(from)),
-    )
+    quat_mul(quat_from_axis_angle(to), quat_conj(quat_from_axis_angle(from)))
 }
 
 /// The research code's angular velocity between two axis-angle vectors (frame n-1, frame n):
@@ -589,11 +560,7 @@ pub fn angular_velocity(from: [f64; 3], to: [f64; 3], dt: f64) -> [f64; 3] {
     }
     let s = (dq[1] * dq[1] + dq[2] * dq[2] + dq[3] * dq[3]).sqrt();
     // 2 atan2(s, w) / s, with its limit 2 / w for s -> 0 (w is then about 1).
-    let f = if s < 1e-12 {
-        2.0 / dq[0]
-    } else {
-        2.0 * s.atan2(dq[0]) / s
-    };
+    let f = if s < 1e-12 { 2.0 / dq[0] } else { 2.0 * s.atan2(dq[0]) / s };
     [dq[1] * f / dt, dq[2] * f / dt, dq[3] * f / dt]
 }
 
@@ -648,11 +615,7 @@ mod tests {
         let r = research_angular_velocity(start, to, DT);
         let a = omega * DT;
         let expected = (a / 2.0).sin() * a / DT;
-        assert!(
-            (norm(r) - expected).abs() < 1e-9,
-            "{} vs {expected}",
-            norm(r)
-        );
+        assert!((norm(r) - expected).abs() < 1e-9, "{} vs {expected}", norm(r));
     }
 
     /// Axis-angle of a unit quaternion (for building test inputs).
@@ -685,14 +648,8 @@ mod tests {
         let transl = [0.1f32, 0.9, -0.3];
         let set = FeatureSet::new(
             vec![
-                FeatureBlock::AngularVelocity {
-                    joints: vec![0, 1],
-                    dt: DT,
-                },
-                FeatureBlock::AngularAcceleration {
-                    joints: vec![0, 1],
-                    dt: DT,
-                },
+                FeatureBlock::AngularVelocity { joints: vec![0, 1], dt: DT },
+                FeatureBlock::AngularAcceleration { joints: vec![0, 1], dt: DT },
                 FeatureBlock::RootVelocity { dt: DT },
                 FeatureBlock::RootAcceleration { dt: DT },
                 FeatureBlock::ResearchAngularVelocity { joints: 2, dt: DT },
@@ -714,10 +671,7 @@ mod tests {
     #[test]
     fn root_velocity_and_acceleration_are_physical() {
         let set = FeatureSet::new(
-            vec![
-                FeatureBlock::RootVelocity { dt: DT },
-                FeatureBlock::RootAcceleration { dt: DT },
-            ],
+            vec![FeatureBlock::RootVelocity { dt: DT }, FeatureBlock::RootAcceleration { dt: DT }],
             1,
         )
         .unwrap();
@@ -773,9 +727,7 @@ mod tests {
         h.push(&[0.1; 6], &[0.0; 3]).unwrap();
         let before = h.clone();
         assert!(h.push(&[0.1; 5], &[0.0; 3]).is_err());
-        assert!(h
-            .push(&[0.1, 0.1, f32::NAN, 0.1, 0.1, 0.1], &[0.0; 3])
-            .is_err());
+        assert!(h.push(&[0.1, 0.1, f32::NAN, 0.1, 0.1, 0.1], &[0.0; 3]).is_err());
         assert!(h.push(&[0.1; 6], &[0.0, f32::INFINITY, 0.0]).is_err());
         assert_eq!(h, before);
         let saved = (h.frames_pushed(), h.values().to_vec());
@@ -787,14 +739,9 @@ mod tests {
 
     #[test]
     fn block_validation_names_the_problem() {
-        let e = FeatureSet::new(
-            vec![FeatureBlock::PoseAxisAngle {
-                joints: vec![0, 24],
-            }],
-            24,
-        )
-        .unwrap_err()
-        .to_string();
+        let e = FeatureSet::new(vec![FeatureBlock::PoseAxisAngle { joints: vec![0, 24] }], 24)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("block 0") && e.contains("joint 24"), "{e}");
         let e = FeatureSet::new(
             vec![
@@ -805,27 +752,21 @@ mod tests {
         )
         .unwrap_err()
         .to_string();
-        assert!(
-            e.contains("block 1") && e.contains("research_angular_velocity"),
-            "{e}"
-        );
+        assert!(e.contains("block 1") && e.contains("research_angular_velocity"), "{e}");
         assert!(FeatureSet::new(vec![FeatureBlock::RootVelocity { dt: 0.0 }], 24).is_err());
         assert_eq!(FeatureSet::research(24).unwrap().width(), 204);
     }
 
     #[test]
     fn pose_feature_and_betas() {
-        let set = FeatureSet::new(
-            vec![FeatureBlock::PoseFeature, FeatureBlock::Betas { count: 3 }],
-            2,
-        )
-        .unwrap();
+        let set =
+            FeatureSet::new(vec![FeatureBlock::PoseFeature, FeatureBlock::Betas { count: 3 }], 2)
+                .unwrap();
         assert_eq!(set.width(), 12);
         let mut h = FrameHistory::new(2, Startup::RepeatFirst);
         // Joint 1 rotated by 90 degrees about z.
         let half_pi = std::f32::consts::FRAC_PI_2;
-        h.push(&[0.5, 0.5, 0.5, 0.0, 0.0, half_pi], &[0.0; 3])
-            .unwrap();
+        h.push(&[0.5, 0.5, 0.5, 0.0, 0.0, half_pi], &[0.0; 3]).unwrap();
         let mut out = [0.0f32; 12];
         set.compute(&h, &[0.7, -0.2], &mut out).unwrap();
         let expected = [-1.0, -1.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, 0.0];

@@ -38,9 +38,8 @@ fn research_features_match_the_research_code() {
         })
         .collect();
     for n in 0..40 {
-        let complete = history
-            .push(&poses[n * 72..(n + 1) * 72], &transl[n * 3..(n + 1) * 3])
-            .unwrap();
+        let complete =
+            history.push(&poses[n * 72..(n + 1) * 72], &transl[n * 3..(n + 1) * 3]).unwrap();
         assert_eq!(complete, n >= 2, "frame {n}");
         if n < 2 {
             assert!(set.compute(&history, &[], &mut out).is_err());

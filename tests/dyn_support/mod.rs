@@ -28,14 +28,9 @@ impl Tensor {
 impl Fixture {
     /// Reads `tests/fixtures/<name>`.
     pub fn open(name: &str) -> Fixture {
-        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("tests/fixtures")
-            .join(name);
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name);
         let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        Fixture {
-            bytes,
-            name: name.into(),
-        }
+        Fixture { bytes, name: name.into() }
     }
 
     fn view(&self) -> SafeTensors<'_> {
@@ -50,15 +45,12 @@ impl Fixture {
     /// Tensor `name` (F64, F32 or I64) as f64 values.
     pub fn tensor(&self, name: &str) -> Tensor {
         let st = self.view();
-        let t = st
-            .tensor(name)
-            .unwrap_or_else(|e| panic!("{}: {name}: {e}", self.name));
+        let t = st.tensor(name).unwrap_or_else(|e| panic!("{}: {name}: {e}", self.name));
         let data = t.data();
         let values: Vec<f64> = match t.dtype() {
-            Dtype::F64 => data
-                .chunks_exact(8)
-                .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-                .collect(),
+            Dtype::F64 => {
+                data.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect()
+            }
             Dtype::F32 => data
                 .chunks_exact(4)
                 .map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64)
@@ -69,10 +61,7 @@ impl Fixture {
                 .collect(),
             d => panic!("{}: {name}: unexpected dtype {d:?}", self.name),
         };
-        Tensor {
-            shape: t.shape().to_vec(),
-            values,
-        }
+        Tensor { shape: t.shape().to_vec(), values }
     }
 
     /// Tensor `name` narrowed to f32, checking its shape.
@@ -92,18 +81,12 @@ impl Fixture {
     /// An integer tensor `name` (I64) as usize values with its shape.
     pub fn indices(&self, name: &str) -> (Vec<usize>, Vec<usize>) {
         let t = self.tensor(name);
-        (
-            t.shape.clone(),
-            t.values.iter().map(|&v| v as usize).collect(),
-        )
+        (t.shape.clone(), t.values.iter().map(|&v| v as usize).collect())
     }
 }
 
 /// Largest absolute difference between two equally long slices.
 pub fn max_abs_diff(a: &[f32], b: &[f64]) -> f64 {
     assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(&x, &y)| (x as f64 - y).abs())
-        .fold(0.0, f64::max)
+    a.iter().zip(b).map(|(&x, &y)| (x as f64 - y).abs()).fold(0.0, f64::max)
 }

@@ -1,0 +1,91 @@
+//! GRU layer (one layer of a stack) with PyTorch semantics, gate order r, z, n.
+
+use crate::error::{check_finite, Error, Result};
+use crate::kernels::{Kernels, Weights};
+
+/// One GRU layer: `weight_ih` `[3H, inputs]`, `weight_hh` `[3H, H]`, `bias_ih`, `bias_hh` `[3H]`;
+/// `n = tanh(W_n x + b_in + r (U_n h + b_hn))`, `h' = (1 - z) n + z h`. Keras `reset_after=True`
+/// GRUs are the same after reordering their gates (z, r, h) to r, z, n. State `h` (`H`), output `h`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Gru {
+    inputs: usize,
+    hidden: usize,
+    weight_ih: Weights,
+    weight_hh: Weights,
+    bias_ih: Vec<f32>,
+    bias_hh: Vec<f32>,
+}
+
+impl Gru {
+    /// Checks the sizes and that the biases are finite.
+    pub fn new(
+        inputs: usize,
+        hidden: usize,
+        weight_ih: Weights,
+        weight_hh: Weights,
+        bias_ih: Vec<f32>,
+        bias_hh: Vec<f32>,
+    ) -> Result<Gru> {
+        if inputs == 0 || hidden == 0 {
+            return Err(Error::InvalidArgument(format!(
+                "gru layer {inputs} -> {hidden}: widths must be positive"
+            )));
+        }
+        let g = 3 * hidden;
+        let check = |name: &str, got: usize, want: usize| -> Result<()> {
+            if got == want {
+                Ok(())
+            } else {
+                Err(Error::tensor(
+                    name,
+                    format!("gru {inputs} -> {hidden} needs {want} values, got {got}"),
+                ))
+            }
+        };
+        check("weight_ih", weight_ih.len(), g * inputs)?;
+        check("weight_hh", weight_hh.len(), g * hidden)?;
+        check("bias_ih", bias_ih.len(), g)?;
+        check("bias_hh", bias_hh.len(), g)?;
+        check_finite("gru bias_ih", &bias_ih)?;
+        check_finite("gru bias_hh", &bias_hh)?;
+        Ok(Gru { inputs, hidden, weight_ih, weight_hh, bias_ih, bias_hh })
+    }
+
+    /// Input width.
+    pub fn inputs(&self) -> usize {
+        self.inputs
+    }
+    /// Hidden (and output) width H.
+    pub fn hidden(&self) -> usize {
+        self.hidden
+    }
+    /// Recurrent state length: `h`, `H`.
+    pub fn state_len(&self) -> usize {
+        self.hidden
+    }
+    /// Scratch length needed by [`Gru::forward`]: the two gate products, `6H`.
+    pub fn scratch_len(&self) -> usize {
+        6 * self.hidden
+    }
+
+    /// One time step: updates `state` (`h`) from input `x` and writes `h` to `y`.
+    ///
+    /// # Panics
+    /// If a slice has the wrong length (`x`: inputs, `state`: H, `scratch`: at least 6H, `y`: H).
+    pub fn forward(
+        &self,
+        kernels: &Kernels,
+        x: &[f32],
+        state: &mut [f32],
+        scratch: &mut [f32],
+        y: &mut [f32],
+    ) {
+        let (n, g) = (self.hidden, 3 * self.hidden);
+        let (gx, rest) = scratch.split_at_mut(g);
+        let gh = &mut rest[..g];
+        kernels.gemv(&self.weight_ih, g, self.inputs, x, gx);
+        kernels.gemv(&self.weight_hh, g, n, state, gh);
+        kernels.gru_cell(gx, gh, &self.bias_ih, &self.bias_hh, state);
+        y.copy_from_slice(state);
+    }
+}
