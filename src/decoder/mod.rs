@@ -1,1 +1,286 @@
-//! (being written)
+//! The CoMA mesh decoder of a dynamics model: an ordered list of stages (dense, reshape,
+//! up-sampling, Chebyshev graph convolution, plus activation and batch norm) turning the latent
+//! into per-vertex values, with widths checked at construction.
+//!
+//! The stages ([`Decoder`]) are immutable and shared; the ping-pong and Chebyshev buffers
+//! ([`DecoderScratch`]) are allocated once per character, so [`Decoder::forward`] never allocates.
+
+pub mod cheb_conv;
+pub mod upsample;
+
+pub use cheb_conv::ChebConv;
+pub use upsample::{check_csr, Upsample};
+
+use crate::error::{Error, Result};
+use crate::kernels::Kernels;
+use crate::network::{Activation, BatchNorm, Dense};
+
+/// One stage of a decoder.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Stage {
+    /// Fully connected layer on the flat vector.
+    Dense(Dense),
+    /// Element-wise activation.
+    Activation(Activation),
+    /// Per-channel (or per-value) affine batch normalization.
+    BatchNorm(BatchNorm),
+    /// Reads the flat vector as `[vertices, channels]`, vertex-major (checked; no data change).
+    Reshape {
+        /// Vertex count.
+        vertices: usize,
+        /// Channels per vertex.
+        channels: usize,
+    },
+    /// Sparse up-sampling to a finer mesh.
+    Upsample(Upsample),
+    /// Chebyshev graph convolution.
+    ChebConv(ChebConv),
+}
+
+impl Stage {
+    /// The stage's type name in a dynamics file.
+    pub fn type_name(&self) -> &'static str {
+        match self {
+            Stage::Dense(_) => "dense",
+            Stage::Activation(_) => "activation",
+            Stage::BatchNorm(_) => "batch_norm",
+            Stage::Reshape { .. } => "reshape",
+            Stage::Upsample(_) => "upsample",
+            Stage::ChebConv(_) => "cheb_conv",
+        }
+    }
+}
+
+/// Shape bookkeeping of one stage, fixed at construction.
+#[derive(Clone, Debug, PartialEq)]
+struct Plan {
+    input: usize,
+    output: usize,
+    /// Channels per vertex of the input (used by up-sampling).
+    channels: usize,
+}
+
+/// An ordered list of decoder stages with checked widths.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Decoder {
+    stages: Vec<Stage>,
+    plans: Vec<Plan>,
+    input_width: usize,
+    output_width: usize,
+    max_width: usize,
+    scratch_len: usize,
+}
+
+impl Decoder {
+    /// Checks each stage against the width flowing into it (the first against `input_width`);
+    /// a mismatch names the stage by index.
+    pub fn new(input_width: usize, stages: Vec<Stage>) -> Result<Decoder> {
+        if input_width == 0 {
+            return Err(Error::InvalidArgument("decoder input width must be positive".into()));
+        }
+        let mut plans = Vec::with_capacity(stages.len());
+        let mut width = input_width;
+        // Channels per vertex when the signal is known to be [V, C]; None for a flat vector.
+        let mut channels: Option<usize> = None;
+        for (i, stage) in stages.iter().enumerate() {
+            let name = stage.type_name();
+            let mismatch = |what: String| {
+                Err(Error::Mismatch(format!(
+                    "decoder stage {i} ({name}) {what}, but its input has width {width}"
+                )))
+            };
+            let (output, next_channels, in_channels) = match stage {
+                Stage::Dense(d) => {
+                    if d.inputs() != width {
+                        return mismatch(format!("takes width {}", d.inputs()));
+                    }
+                    (d.outputs(), None, 1)
+                }
+                Stage::Activation(_) => (width, channels, 1),
+                Stage::BatchNorm(b) => {
+                    if b.features() != width && Some(b.features()) != channels {
+                        return mismatch(format!(
+                            "has {} features (neither the width nor the channels per vertex, {channels:?})",
+                            b.features()
+                        ));
+                    }
+                    (width, channels, 1)
+                }
+                Stage::Reshape { vertices, channels: c } => {
+                    if vertices.checked_mul(*c) != Some(width) || *c == 0 {
+                        return mismatch(format!("reshapes to [{vertices}, {c}]"));
+                    }
+                    (width, Some(*c), 1)
+                }
+                Stage::Upsample(u) => {
+                    if width % u.from() != 0 {
+                        return mismatch(format!("up-samples from {} vertices", u.from()));
+                    }
+                    let c = width / u.from();
+                    if channels.is_some_and(|k| k != c) {
+                        return mismatch(format!(
+                            "up-samples from {} vertices of {c} channels, not {channels:?}",
+                            u.from()
+                        ));
+                    }
+                    (u.to() * c, Some(c), c)
+                }
+                Stage::ChebConv(conv) => {
+                    if conv.vertices() * conv.inputs() != width {
+                        return mismatch(format!("takes [{}, {}]", conv.vertices(), conv.inputs()));
+                    }
+                    (conv.vertices() * conv.outputs(), Some(conv.outputs()), conv.inputs())
+                }
+            };
+            plans.push(Plan { input: width, output, channels: in_channels });
+            width = output;
+            channels = next_channels;
+        }
+        let max_width =
+            plans.iter().map(|p| p.output).chain([input_width]).max().unwrap_or(input_width);
+        let scratch_len = stages
+            .iter()
+            .map(|s| match s {
+                Stage::ChebConv(c) => c.scratch_len(),
+                _ => 0,
+            })
+            .max()
+            .unwrap_or(0);
+        Ok(Decoder { stages, plans, input_width, output_width: width, max_width, scratch_len })
+    }
+
+    /// The stages, in order.
+    pub fn stages(&self) -> &[Stage] {
+        &self.stages
+    }
+    /// Width of the latent input.
+    pub fn input_width(&self) -> usize {
+        self.input_width
+    }
+    /// Width of the output (3V for a mesh decoder).
+    pub fn output_width(&self) -> usize {
+        self.output_width
+    }
+
+    /// Fresh per-character buffers for [`Decoder::forward`].
+    pub fn new_scratch(&self) -> DecoderScratch {
+        DecoderScratch {
+            ping: vec![0.0; self.max_width],
+            pong: vec![0.0; self.max_width],
+            cheb: vec![0.0; self.scratch_len],
+        }
+    }
+
+    /// Decodes `z` (input width) into `out` (output width). Fails without writing when a length
+    /// is wrong or `scratch` was made by another decoder.
+    pub fn forward(
+        &self,
+        kernels: &Kernels,
+        scratch: &mut DecoderScratch,
+        z: &[f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        if z.len() != self.input_width {
+            return Err(Error::Length {
+                what: "decoder input".into(),
+                expected: self.input_width,
+                got: z.len(),
+            });
+        }
+        if out.len() != self.output_width {
+            return Err(Error::Length {
+                what: "decoder output".into(),
+                expected: self.output_width,
+                got: out.len(),
+            });
+        }
+        if scratch.ping.len() < self.max_width
+            || scratch.pong.len() < self.max_width
+            || scratch.cheb.len() < self.scratch_len
+        {
+            return Err(Error::Mismatch("decoder scratch was made for another decoder".into()));
+        }
+        let DecoderScratch { ping, pong, cheb } = scratch;
+        let (mut a, mut b) = (&mut ping[..], &mut pong[..]);
+        a[..self.input_width].copy_from_slice(z);
+        for (stage, plan) in self.stages.iter().zip(&self.plans) {
+            let (x, y) = (&a[..plan.input], &mut b[..plan.output]);
+            match stage {
+                Stage::Dense(d) => d.forward(kernels, x, y),
+                Stage::Activation(act) => {
+                    y.copy_from_slice(x);
+                    act.apply(y);
+                }
+                Stage::BatchNorm(bn) => bn.forward(x, y),
+                Stage::Reshape { .. } => y.copy_from_slice(x),
+                Stage::Upsample(u) => u.forward(kernels, x, plan.channels, y),
+                Stage::ChebConv(c) => c.forward(kernels, x, cheb, y),
+            }
+            std::mem::swap(&mut a, &mut b);
+        }
+        out.copy_from_slice(&a[..self.output_width]);
+        Ok(())
+    }
+}
+
+/// Per-character buffers of a [`Decoder`]: two ping-pong buffers of the widest stage output and
+/// the three Chebyshev `T` buffers.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DecoderScratch {
+    ping: Vec<f32>,
+    pong: Vec<f32>,
+    cheb: Vec<f32>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::{Csr, Weights};
+
+    #[test]
+    fn widths_are_checked_stage_by_stage() {
+        let dense = Dense::new(2, 6, Weights::F32(vec![0.5; 12]), None, Activation::Relu).unwrap();
+        // Up-sampling 3 -> 4 vertices: fine vertex 3 averages coarse 1 and 2.
+        let u = Csr {
+            rows: 4,
+            cols: 3,
+            indptr: vec![0, 1, 2, 3, 5],
+            indices: vec![0, 1, 2, 1, 2],
+            values: vec![1.0, 1.0, 1.0, 0.5, 0.5],
+        };
+        let up = Upsample::new(3, 4, u).unwrap();
+        let dec = Decoder::new(
+            2,
+            vec![
+                Stage::Dense(dense.clone()),
+                Stage::Reshape { vertices: 3, channels: 2 },
+                Stage::Upsample(up.clone()),
+            ],
+        )
+        .unwrap();
+        assert_eq!(dec.output_width(), 8);
+        let mut s = dec.new_scratch();
+        let mut out = vec![0.0; 8];
+        dec.forward(&Kernels::scalar(), &mut s, &[1.0, 2.0], &mut out).unwrap();
+        assert_eq!(out, vec![1.5, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5]);
+        let e = Decoder::new(
+            2,
+            vec![Stage::Dense(dense.clone()), Stage::Reshape { vertices: 4, channels: 2 }],
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("stage 1") && e.contains("reshape") && e.contains("width 6"), "{e}");
+        let e = Decoder::new(
+            2,
+            vec![
+                Stage::Dense(dense),
+                Stage::Reshape { vertices: 6, channels: 1 },
+                Stage::Upsample(up),
+            ],
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("stage 2") && e.contains("upsample"), "{e}");
+        assert!(dec.forward(&Kernels::scalar(), &mut s, &[1.0], &mut out).is_err());
+    }
+}
