@@ -1,0 +1,353 @@
+//! The character handle: one body's streaming state, stepped frame by frame.
+
+use std::sync::Arc;
+
+use super::args;
+use super::dsnet_status;
+use super::model::dsnet_model;
+use super::status::{guard, guard_value, CResult, Failure};
+use crate::character::Character;
+
+/// One character: a shape, the outputs of its last step and (with dynamics) its frame history.
+/// Use a character from one thread at a time (it may move between threads); different characters
+/// may be stepped concurrently, also when they share a model.
+///
+/// Made by `dsnet_character_new()` or `dsnet_character_clone()`, released by
+/// `dsnet_character_free()`. It holds its own reference to its model.
+pub struct dsnet_character {
+    character: Character,
+    /// Set while a call is inside the Rust code; still set after a caught panic, which marks the
+    /// character unusable (its state may be half updated).
+    busy: bool,
+}
+
+// The C API promises that a character may move between threads.
+const _: () = {
+    const fn movable<T: Send>() {}
+    movable::<dsnet_character>()
+};
+
+/// The error of every call on a character that a panic interrupted earlier.
+fn poisoned() -> Failure {
+    Failure::new(
+        dsnet_status::Panic,
+        "character is unusable: an internal error (panic) interrupted an earlier call on it; free it",
+    )
+}
+
+/// Runs `f` on the live character behind `ptr`, marking it unusable if `f` panics.
+///
+/// # Safety
+/// A non-null `ptr` must be a live character handle not used by another thread during the call.
+unsafe fn with_character<T>(
+    ptr: *mut dsnet_character,
+    f: impl FnOnce(&mut Character) -> CResult<T>,
+) -> CResult<T> {
+    // SAFETY: forwarded from the caller.
+    let handle = unsafe { args::handle_mut("character", ptr) }?;
+    if handle.busy {
+        return Err(poisoned());
+    }
+    handle.busy = true;
+    let result = f(&mut handle.character);
+    handle.busy = false;
+    result
+}
+
+/// Runs `f` on the live character behind `ptr`, read-only.
+///
+/// # Safety
+/// A non-null `ptr` must be a live character handle not used by another thread during the call.
+unsafe fn with_character_ref<T>(
+    ptr: *const dsnet_character,
+    f: impl FnOnce(&Character) -> CResult<T>,
+) -> CResult<T> {
+    // SAFETY: forwarded from the caller.
+    let handle = unsafe { args::handle("character", ptr) }?;
+    if handle.busy {
+        return Err(poisoned());
+    }
+    f(&handle.character)
+}
+
+/// Stores a new character handle in `*out`.
+fn store_character(out: std::ptr::NonNull<*mut dsnet_character>, character: Character) {
+    let handle = Box::into_raw(Box::new(dsnet_character { character, busy: false }));
+    // SAFETY: `out` was checked non-null and aligned by `args::out_pointer`, and the caller
+    // guarantees it is writable.
+    unsafe { out.as_ptr().write(handle) };
+}
+
+/// Makes a character of `model` with the shape coefficients `betas[0..num_betas]`, at most
+/// `dsnet_model_num_betas()` of them; missing ones are zero (`betas` may be NULL when `num_betas` is
+/// 0). Until its first step the character is in the rest pose (zero pose, zero translation).
+///
+/// On success stores a new handle in `*out_character` (release it with `dsnet_character_free()`);
+/// on failure `*out_character` is not written. Errors: `DSNET_STATUS_WRONG_LENGTH` (too many betas),
+/// `DSNET_STATUS_NON_FINITE`, `DSNET_STATUS_NULL_POINTER`.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_new(
+    model: *const dsnet_model,
+    betas: *const f32,
+    num_betas: usize,
+    out_character: *mut *mut dsnet_character,
+) -> dsnet_status {
+    guard(|| {
+        let out = args::out_pointer("out_character", out_character)?;
+        // SAFETY: the caller passes NULL or a live model handle.
+        let model = unsafe { args::handle("model", model) }?;
+        // SAFETY: the caller guarantees `num_betas` readable values at `betas`.
+        let betas = unsafe { args::input("betas", betas, num_betas) }?;
+        let character = Character::new(Arc::clone(&model.model), betas)?;
+        store_character(out, character);
+        Ok(())
+    })
+}
+
+/// Makes an independent copy of `character` (shape, last outputs and streaming state), e.g. to
+/// warm one character up and start many from it. Stores the new handle in `*out_character` on
+/// success.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_clone(
+    character: *const dsnet_character,
+    out_character: *mut *mut dsnet_character,
+) -> dsnet_status {
+    guard(|| {
+        let out = args::out_pointer("out_character", out_character)?;
+        // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
+        let copy = unsafe { with_character_ref(character, |c| Ok(c.clone())) }?;
+        store_character(out, copy);
+        Ok(())
+    })
+}
+
+/// Releases a character handle. NULL is accepted and ignored. The handle must not be used afterwards.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_free(character: *mut dsnet_character) {
+    guard_value((), || {
+        if !character.is_null() {
+            // SAFETY: a non-null `character` was made by Box::into_raw in `store_character` and, by
+            // the caller's contract, is freed once.
+            drop(unsafe { Box::from_raw(character) });
+        }
+    })
+}
+
+/// Sets new shape coefficients `betas[0..num_betas]` (at most `dsnet_model_num_betas()`, missing
+/// ones zero). The getters keep describing the last step until the next step. On failure the
+/// character is unchanged.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_set_betas(
+    character: *mut dsnet_character,
+    betas: *const f32,
+    num_betas: usize,
+) -> dsnet_status {
+    guard(|| {
+        // SAFETY: the caller guarantees `num_betas` readable values at `betas`.
+        let betas = unsafe { args::input("betas", betas, num_betas) }?;
+        // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
+        unsafe { with_character(character, |c| Ok(c.set_betas(betas)?)) }
+    })
+}
+
+/// Poses the character for one frame. `pose` holds `pose_len` = 3 J values, the axis-angle
+/// rotation of each joint (root first, radians); `transl` points to 3 values, the global
+/// translation (metres).
+///
+/// Copies the posed vertices (3 V values, translation included) into `out_vertices`, which holds
+/// `out_len` values; `out_vertices` may be NULL with `out_len` 0 to skip the copy and read the
+/// outputs with the getters instead. Buffers must not overlap.
+///
+/// Everything is checked before anything changes: on failure (`DSNET_STATUS_WRONG_LENGTH`,
+/// `DSNET_STATUS_NON_FINITE`, `DSNET_STATUS_BUFFER_TOO_SMALL`, `DSNET_STATUS_NULL_POINTER`) the
+/// character and `out_vertices` are unchanged.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_step(
+    character: *mut dsnet_character,
+    pose: *const f32,
+    pose_len: usize,
+    transl: *const f32,
+    out_vertices: *mut f32,
+    out_len: usize,
+) -> dsnet_status {
+    guard(|| {
+        // SAFETY: the caller guarantees `pose_len` readable values at `pose`.
+        let pose = unsafe { args::input("pose", pose, pose_len) }?;
+        if transl.is_null() {
+            return Err(Failure::null("transl"));
+        }
+        // SAFETY: the caller guarantees 3 readable values at the non-null `transl`.
+        let transl = unsafe { args::input("transl", transl, 3) }?;
+        // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
+        unsafe {
+            with_character(character, |c| {
+                let needed =
+                    if out_vertices.is_null() && out_len == 0 { 0 } else { c.vertices().len() };
+                args::check_disjoint(
+                    "pose",
+                    pose.as_ptr(),
+                    pose.len(),
+                    "out_vertices",
+                    out_vertices,
+                    needed,
+                )?;
+                args::check_disjoint(
+                    "transl",
+                    transl.as_ptr(),
+                    3,
+                    "out_vertices",
+                    out_vertices,
+                    needed,
+                )?;
+                // SAFETY: the caller guarantees `out_len` writable values at `out_vertices`, and it
+                // overlaps no input (checked).
+                let out = args::output("out_vertices", out_vertices, out_len, needed)?;
+                let vertices = c.step(pose, transl)?;
+                out.copy_from_slice(vertices);
+                Ok(())
+            })
+        }
+    })
+}
+
+/// Copies one output of the last step into the caller's buffer.
+///
+/// # Safety
+/// As `with_character_ref`; a non-null `out` must point to `out_len` writable values.
+unsafe fn copy_output(
+    character: *const dsnet_character,
+    what: &str,
+    out: *mut f32,
+    out_len: usize,
+    get: impl FnOnce(&Character) -> &[f32],
+) -> dsnet_status {
+    guard(|| {
+        // SAFETY: forwarded from the caller.
+        unsafe {
+            with_character_ref(character, |c| {
+                let values = get(c);
+                // SAFETY: forwarded from the caller.
+                let out = args::output(what, out, out_len, values.len())?;
+                out.copy_from_slice(values);
+                Ok(())
+            })
+        }
+    })
+}
+
+/// Copies the posed vertices of the last step (3 V values, translation included) into
+/// `out_vertices`, which holds `out_len` values.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_get_vertices(
+    character: *const dsnet_character,
+    out_vertices: *mut f32,
+    out_len: usize,
+) -> dsnet_status {
+    // SAFETY: the caller passes a live handle (or NULL) and a writable buffer (or NULL).
+    unsafe { copy_output(character, "out_vertices", out_vertices, out_len, |c| c.vertices()) }
+}
+
+/// Copies the posed joints of the last step (3 J values, translation included) into `out_joints`,
+/// which holds `out_len` values.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_get_joints(
+    character: *const dsnet_character,
+    out_joints: *mut f32,
+    out_len: usize,
+) -> dsnet_status {
+    // SAFETY: the caller passes a live handle (or NULL) and a writable buffer (or NULL).
+    unsafe { copy_output(character, "out_joints", out_joints, out_len, |c| c.joints()) }
+}
+
+/// Copies the rest-pose offsets of the last step (3 V values) into `out_offsets`, which holds
+/// `out_len` values: the pose corrective blend shapes (plus, with dynamics, the dynamic offsets),
+/// i.e. the posed rest shape minus the shaped template. For engines that apply only deltas.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_get_rest_offsets(
+    character: *const dsnet_character,
+    out_offsets: *mut f32,
+    out_len: usize,
+) -> dsnet_status {
+    // SAFETY: the caller passes a live handle (or NULL) and a writable buffer (or NULL).
+    unsafe { copy_output(character, "out_offsets", out_offsets, out_len, |c| c.rest_offsets()) }
+}
+
+/// Copies the shaped template of the current betas (3 V values, rest pose, no offsets) into
+/// `out_template`, which holds `out_len` values. Shaped template plus rest offsets, transformed by
+/// the skinning transforms and blended by the skinning weights, gives the posed vertices.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_get_shaped_template(
+    character: *const dsnet_character,
+    out_template: *mut f32,
+    out_len: usize,
+) -> dsnet_status {
+    // SAFETY: the caller passes a live handle (or NULL) and a writable buffer (or NULL).
+    unsafe {
+        copy_output(character, "out_template", out_template, out_len, |c| c.shaped_template())
+    }
+}
+
+/// Copies the per-joint skinning transforms of the last step (16 J values: one row-major 4x4
+/// matrix per joint, mapping rest-pose points to posed points, translation included; what a GPU
+/// skinning shader needs) into `out_transforms`, which holds `out_len` values.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_get_skinning_transforms(
+    character: *const dsnet_character,
+    out_transforms: *mut f32,
+    out_len: usize,
+) -> dsnet_status {
+    // SAFETY: the caller passes a live handle (or NULL) and a writable buffer (or NULL).
+    unsafe {
+        copy_output(character, "out_transforms", out_transforms, out_len, |c| {
+            c.skinning_transforms()
+        })
+    }
+}
+
+/// Copies the area-weighted unit vertex normals of the last step's vertices (3 V values) into
+/// `out_normals`, which holds `out_len` values. Computed on the first request after a step (and
+/// cached until the next step), hence the non-const character.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_get_normals(
+    character: *mut dsnet_character,
+    out_normals: *mut f32,
+    out_len: usize,
+) -> dsnet_status {
+    guard(|| {
+        // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
+        unsafe {
+            with_character(character, |c| {
+                let needed = c.vertices().len();
+                // SAFETY: the caller guarantees `out_len` writable values at `out_normals`.
+                let out = args::output("out_normals", out_normals, out_len, needed)?;
+                out.copy_from_slice(c.normals());
+                Ok(())
+            })
+        }
+    })
+}
+
+/// Forgets the streaming history: the next step is frame 0 again (with dynamics: the start-up
+/// policy applies again and the recurrent state is zero). Betas and the outputs of the last step
+/// are kept.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_reset(character: *mut dsnet_character) -> dsnet_status {
+    guard(|| {
+        // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
+        unsafe {
+            with_character(character, |c| {
+                c.reset();
+                Ok(())
+            })
+        }
+    })
+}
+
+/// Number of steps since the character was made or last reset (0 if `character` is NULL).
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_frame_index(character: *const dsnet_character) -> u64 {
+    guard_value(0, || {
+        // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
+        unsafe { with_character_ref(character, |c| Ok(c.frame_index())) }.unwrap_or(0)
+    })
+}
