@@ -137,7 +137,7 @@ fn skinning_and_blend_shapes_have_smpl_structure() {
         let sum: f32 = ws.iter().sum();
         assert!((sum - 1.0).abs() < 1e-5, "vertex {v}: {sum}");
     }
-    assert!(max_influences <= 4 && max_influences >= 2);
+    assert!((2..=4).contains(&max_influences));
     // Every joint drives some vertices, and the regressor is sparse.
     for j in 0..24u32 {
         assert!(b.skinning.indices.contains(&j), "joint {j} skins nothing");

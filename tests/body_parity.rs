@@ -100,8 +100,8 @@ fn skinning_transforms_reproduce_vertices_and_joints() {
                         + m[4 * i + 3]);
             }
         }
-        for i in 0..3 {
-            worst = worst.max((p[i] - ch.vertices()[3 * v + i]).abs());
+        for (pi, out) in p.iter().zip(&ch.vertices()[3 * v..3 * v + 3]) {
+            worst = worst.max((pi - out).abs());
         }
     }
     // Weights sum to 1 within 1e-4 only, so the translation blends with that error (2 m * 1e-4).
