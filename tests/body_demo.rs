@@ -155,11 +155,11 @@ fn skinning_and_blend_shapes_have_smpl_structure() {
 fn is_deterministic_and_round_trips_through_a_body_file() {
     let a = build_demo_body();
     let b = demo_body();
-    assert_eq!(a, b);
+    assert!(a == b);
     let bytes = b.to_bytes();
     assert_eq!(bytes, a.to_bytes(), "deterministic bytes");
     let c = BodyModel::from_bytes(&bytes).unwrap();
-    assert_eq!(c, b);
+    assert!(c == b);
     assert_eq!(c.fingerprint_topology(), b.fingerprint_topology());
     assert_eq!(c.fingerprint_rest_shape(), b.fingerprint_rest_shape());
     assert_eq!(b.fingerprint_topology().len(), 16);
@@ -169,7 +169,7 @@ fn is_deterministic_and_round_trips_through_a_body_file() {
     std::fs::write(&path, &bytes).unwrap();
     let d = BodyModel::load(&path).unwrap();
     std::fs::remove_file(&path).unwrap();
-    assert_eq!(d, b);
+    assert!(d == b);
 }
 
 #[test]
