@@ -415,13 +415,12 @@ def json_metadata(value) -> str:
     return json.dumps(value, separators=(",", ":"), sort_keys=True)
 
 
-def run_cli(main_body, argv: Optional[Iterable[str]] = None) -> int:
+def run_cli(main_body, argv: Optional[Iterable[str]] = None, prog: str = "dsnet") -> int:
     """Run ``main_body(argv)``; a :class:`DsnetError` becomes one stderr line and exit status 1.
 
     Any other exception is reported the same way (one line naming its type), never as a
     traceback, because the tools promise exactly one line on failure.
     """
-    prog = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else "dsnet"
     try:
         main_body(argv)
         return 0

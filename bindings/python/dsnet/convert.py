@@ -453,7 +453,7 @@ def _main(argv: Optional[Sequence[str]]) -> None:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Command-line entry point; returns the exit status."""
-    return run_cli(_main, argv)
+    return run_cli(_main, argv, "dsnet.convert")
 
 
 if __name__ == "__main__":

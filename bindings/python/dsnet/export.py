@@ -555,6 +555,7 @@ def from_research(
     which is the operator the research code gave it. ``body`` (a body file) adds the
     ``rest_shape`` fingerprint and must have the graph's mesh.
     """
+    _format_rate(frame_rate)
     sd = {k: np.asarray(v) for k, v in state_dict.items()}
     what = "research state_dict"
     network = torch_rnn_layers(sd, "lstm")
@@ -883,7 +884,7 @@ def _main(argv: Optional[Sequence[str]]) -> None:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Command-line entry point; returns the exit status."""
-    return run_cli(_main, argv)
+    return run_cli(_main, argv, "dsnet.export")
 
 
 if __name__ == "__main__":

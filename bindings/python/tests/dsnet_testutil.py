@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -79,3 +80,38 @@ def csr_dense(f: SafetensorsFile, prefix: str, index: str, values: str, shape) -
     rows = np.repeat(np.arange(shape[0]), np.diff(indptr))
     np.add.at(out, (rows, idx), val)
     return out
+
+
+def _rodrigues(r):
+    """smplx's batch_rodrigues for one axis-angle (angle = |r + 1e-8|)."""
+    theta = np.linalg.norm(r + 1e-8)
+    k = r / theta
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(theta) * K + (1 - np.cos(theta)) * K @ K
+
+
+def numpy_smpl(f, betas, pose, transl, offsets=None):
+    """SMPL forward in float64 from a body file (reference LBS of DSNET_REFERENCE.md section 2);
+    ``offsets`` [V,3] are added to the posed rest shape (joints from the shaped template alone)."""
+    parents = json.loads(f.metadata["parents"])
+    J = len(parents)
+    template = f.array("template").astype(np.float64)
+    V = template.shape[0]
+    v_shaped = template + (betas @ f.array("shape_dirs").astype(np.float64)[: betas.size]).reshape(V, 3)
+    joints = csr_dense(f, "joint_regressor", "indices", "values", (J, V)) @ v_shaped
+    R = [_rodrigues(pose[3 * j : 3 * j + 3]) for j in range(J)]
+    feat = np.concatenate([(R[j] - np.eye(3)).ravel() for j in range(1, J)])
+    v_posed = v_shaped + (feat @ f.array("pose_dirs").astype(np.float64)).reshape(V, 3)
+    if offsets is not None:
+        v_posed = v_posed + offsets
+    G = []
+    for j in range(J):
+        L = np.eye(4)
+        L[:3, :3] = R[j]
+        L[:3, 3] = joints[j] - (joints[parents[j]] if j else 0)
+        G.append(L if j == 0 else G[parents[j]] @ L)
+    A = np.stack(G)
+    A[:, :3, 3] -= np.einsum("jab,jb->ja", A[:, :3, :3], joints)
+    T = np.einsum("vj,jab->vab", csr_dense(f, "skinning", "joints", "weights", (V, J)), A)
+    verts = np.einsum("vab,vb->va", T[:, :3, :3], v_posed) + T[:, :3, 3] + transl
+    return verts, np.stack(G)[:, :3, 3] + transl
