@@ -380,6 +380,15 @@ dsnet_status dsnet_character_get_shaped_template(const dsnet_character *characte
                                                  size_t out_len);
 
 /**
+ * Copies the rest-pose joints of the current betas (3 J values, the joint regressor applied to the
+ * shaped template; no translation) into `out_joints`, which holds `out_len` values. The skinning
+ * transform of joint j maps rest joint j to posed joint j.
+ */
+dsnet_status dsnet_character_get_rest_joints(const dsnet_character *character,
+                                             float *out_joints,
+                                             size_t out_len);
+
+/**
  * Copies the per-joint skinning transforms of the last step (16 J values: one row-major 4x4
  * matrix per joint, mapping rest-pose points to posed points, translation included; what a GPU
  * skinning shader needs) into `out_transforms`, which holds `out_len` values.

@@ -203,7 +203,9 @@ pub unsafe extern "C" fn dsnet_character_step(
                 // overlaps no input (checked).
                 let out = args::output("out_vertices", out_vertices, out_len, needed)?;
                 let vertices = c.step(pose, transl)?;
-                out.copy_from_slice(vertices);
+                if needed > 0 {
+                    out.copy_from_slice(vertices);
+                }
                 Ok(())
             })
         }
@@ -287,6 +289,19 @@ pub unsafe extern "C" fn dsnet_character_get_shaped_template(
     }
 }
 
+/// Copies the rest-pose joints of the current betas (3 J values, the joint regressor applied to the
+/// shaped template; no translation) into `out_joints`, which holds `out_len` values. The skinning
+/// transform of joint j maps rest joint j to posed joint j.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_get_rest_joints(
+    character: *const dsnet_character,
+    out_joints: *mut f32,
+    out_len: usize,
+) -> dsnet_status {
+    // SAFETY: the caller passes a live handle (or NULL) and a writable buffer (or NULL).
+    unsafe { copy_output(character, "out_joints", out_joints, out_len, |c| c.rest_joints()) }
+}
+
 /// Copies the per-joint skinning transforms of the last step (16 J values: one row-major 4x4
 /// matrix per joint, mapping rest-pose points to posed points, translation included; what a GPU
 /// skinning shader needs) into `out_transforms`, which holds `out_len` values.
@@ -350,4 +365,32 @@ pub unsafe extern "C" fn dsnet_character_frame_index(character: *const dsnet_cha
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
         unsafe { with_character_ref(character, |c| Ok(c.frame_index())) }.unwrap_or(0)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Model;
+
+    #[test]
+    fn a_panic_inside_a_call_makes_the_character_unusable() {
+        let model = Arc::new(Model::demo());
+        let mut handle =
+            dsnet_character { character: Character::new(model, &[]).unwrap(), busy: false };
+        let ptr: *mut dsnet_character = &mut handle;
+        // SAFETY: `ptr` is a live handle used by this thread only.
+        let status =
+            guard(|| unsafe { with_character(ptr, |_| -> CResult<()> { panic!("inside") }) });
+        assert_eq!(status, dsnet_status::Panic);
+        // SAFETY: as above.
+        let status = unsafe { dsnet_character_reset(ptr) };
+        assert_eq!(status, dsnet_status::Panic);
+        // SAFETY: dsnet_last_error returns a NUL-terminated string.
+        let message = unsafe { std::ffi::CStr::from_ptr(crate::capi::dsnet_last_error()) };
+        assert!(message.to_str().unwrap().starts_with("character is unusable"));
+        let mut out = [0.0f32; 72];
+        // SAFETY: as above, `out` with its length.
+        let status = unsafe { dsnet_character_get_joints(ptr, out.as_mut_ptr(), 72) };
+        assert_eq!(status, dsnet_status::Panic);
+    }
 }

@@ -1,0 +1,513 @@
+/*
+ * C test of libdsnet's C API (include/dsnet.h), compiled with the system C compiler against the
+ * built shared library and run by tests/capi_c.rs.
+ *
+ * Usage: test_dsnet BODY_FILE CASES_FILE
+ *   BODY_FILE   tests/fixtures/body_small.body.safetensors
+ *   CASES_FILE  the golden body_small cases, flattened by tests/capi_c.rs to little-endian f32:
+ *               header "DSNC" u32 n V J B, then per case betas[B] pose[3J] transl[3]
+ *               vertices[3V] joints[3J] (smplx float64 reference, rounded to f32).
+ *
+ * Prints one line per failed check and a summary; exits 0 only if every check passed.
+ */
+#include "dsnet.h"
+
+#include <math.h>
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+static int checks = 0;
+static int failures = 0;
+
+#define CHECK(cond)                                                                   \
+    do {                                                                              \
+        checks++;                                                                     \
+        if (!(cond)) {                                                                \
+            failures++;                                                               \
+            fprintf(stderr, "%s:%d: check failed: %s (last error: \"%s\")\n", __FILE__, \
+                    __LINE__, #cond, dsnet_last_error());                             \
+        }                                                                             \
+    } while (0)
+
+/* True if `needle` is NULL or occurs in `haystack`. */
+static int contains(const char *haystack, const char *needle) {
+    return needle == NULL || strstr(haystack, needle) != NULL;
+}
+
+/* The status must be `expected`, and the last error must contain `needle` (if not NULL). */
+#define CHECK_STATUS(call, expected, needle)                                                  \
+    do {                                                                                      \
+        dsnet_status s_ = (call);                                                             \
+        checks++;                                                                             \
+        if (s_ != (expected)) {                                                               \
+            failures++;                                                                       \
+            fprintf(stderr, "%s:%d: %s returned %s, expected %s (last error: \"%s\")\n",      \
+                    __FILE__, __LINE__, #call, dsnet_status_name(s_), #expected,              \
+                    dsnet_last_error());                                                      \
+        } else if (!contains(dsnet_last_error(), (needle))) {                                 \
+            failures++;                                                                       \
+            fprintf(stderr, "%s:%d: %s: message \"%s\" lacks \"%s\"\n", __FILE__, __LINE__,   \
+                    #call, dsnet_last_error(), (const char *)(needle));                       \
+        }                                                                                     \
+    } while (0)
+
+#define CHECK_OK(call) CHECK_STATUS(call, DSNET_STATUS_OK, NULL)
+
+static float max_abs_diff(const float *a, const float *b, size_t n) {
+    float m = 0.0f;
+    size_t i;
+    for (i = 0; i < n; i++) {
+        float d = fabsf(a[i] - b[i]);
+        if (d > m || d != d) m = d != d ? INFINITY : d;
+    }
+    return m;
+}
+
+static int all_equal(const float *a, float value, size_t n) {
+    size_t i;
+    for (i = 0; i < n; i++)
+        if (a[i] != value) return 0;
+    return 1;
+}
+
+static void *read_file(const char *path, size_t *len) {
+    FILE *f = fopen(path, "rb");
+    void *data;
+    long n;
+    if (!f) return NULL;
+    fseek(f, 0, SEEK_END);
+    n = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    data = malloc((size_t)n);
+    if (data && fread(data, 1, (size_t)n, f) != (size_t)n) {
+        free(data);
+        data = NULL;
+    }
+    fclose(f);
+    *len = (size_t)n;
+    return data;
+}
+
+static void test_version_and_status(void) {
+    char buf[8];
+    size_t n;
+    CHECK(strcmp(dsnet_version(), DSNET_VERSION_STRING) == 0);
+    CHECK(dsnet_version_number() == DSNET_VERSION_NUMBER);
+    CHECK(DSNET_VERSION_NUMBER ==
+          DSNET_VERSION_MAJOR * 10000 + DSNET_VERSION_MINOR * 100 + DSNET_VERSION_PATCH);
+    CHECK(DSNET_STATUS_OK == 0);
+    CHECK(strcmp(dsnet_status_str(DSNET_STATUS_OK), "ok") == 0);
+    CHECK(strcmp(dsnet_status_str(DSNET_STATUS_WRONG_LENGTH), "wrong length") == 0);
+    CHECK(strcmp(dsnet_status_name(DSNET_STATUS_BUFFER_TOO_SMALL), "DSNET_STATUS_BUFFER_TOO_SMALL") == 0);
+    CHECK(strcmp(dsnet_status_name(DSNET_STATUS_PANIC), "DSNET_STATUS_PANIC") == 0);
+    CHECK(strcmp(dsnet_status_str(12345), "unknown status") == 0);
+    CHECK(strcmp(dsnet_status_name(-1), "DSNET_STATUS_UNKNOWN") == 0);
+    /* No call has failed on this thread yet. */
+    CHECK(strcmp(dsnet_last_error(), "") == 0);
+    CHECK(dsnet_last_error_copy(NULL, 0) == 0);
+
+    /* Copy variant: snprintf semantics, never changes the last error. */
+    CHECK_STATUS(dsnet_model_load(NULL, NULL, NULL), DSNET_STATUS_NULL_POINTER, "out_model is NULL");
+    n = dsnet_last_error_copy(NULL, 0);
+    CHECK(n == strlen("out_model is NULL"));
+    CHECK(dsnet_last_error_copy(buf, sizeof buf) == n);
+    CHECK(strcmp(buf, "out_mod") == 0);
+    CHECK(strcmp(dsnet_last_error(), "out_model is NULL") == 0);
+}
+
+static void test_params(void) {
+    dsnet_model_params p = dsnet_model_default_params();
+    dsnet_model *m = NULL;
+    CHECK(p.struct_size == sizeof(dsnet_model_params));
+    CHECK(p.isa == DSNET_ISA_AUTO);
+    p.struct_size = sizeof(dsnet_model_params) + 8;
+    CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "struct_size");
+    CHECK(m == NULL);
+    p = dsnet_model_default_params();
+    p.isa = 99;
+    CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "isa");
+    p.isa = DSNET_ISA_SCALAR;
+    CHECK_OK(dsnet_model_load(NULL, &p, &m));
+    CHECK(m != NULL && strcmp(dsnet_model_isa(m), "scalar") == 0);
+    dsnet_model_free(m);
+}
+
+static void test_demo_body(void) {
+    dsnet_model *m = NULL;
+    dsnet_character *c = NULL;
+    size_t v, j, f;
+    uint32_t *faces;
+    int32_t parents[24];
+    float *verts, *normals;
+    float pose[72], transl[3] = {0.1f, 0.2f, 0.3f};
+    size_t i;
+
+    CHECK_OK(dsnet_model_load(NULL, NULL, &m));
+    if (!m) return;
+    v = dsnet_model_num_vertices(m);
+    j = dsnet_model_num_joints(m);
+    f = dsnet_model_num_faces(m);
+    CHECK(v == 6890);
+    CHECK(j == 24);
+    CHECK(f == 13776);
+    CHECK(dsnet_model_num_betas(m) == 10);
+    CHECK(strcmp(dsnet_model_joint_name(m, 0), "pelvis") == 0);
+    CHECK(dsnet_model_joint_name(m, 24) == NULL);
+    CHECK_OK(dsnet_model_joint_parents(m, parents, 24));
+    CHECK(parents[0] == -1);
+    for (i = 1; i < 24; i++) CHECK(parents[i] >= 0 && (size_t)parents[i] < i);
+
+    faces = (uint32_t *)malloc(3 * f * sizeof(uint32_t));
+    CHECK_STATUS(dsnet_model_faces(m, faces, 3 * f - 1), DSNET_STATUS_BUFFER_TOO_SMALL, "41328 needed");
+    CHECK_OK(dsnet_model_faces(m, faces, 3 * f));
+    for (i = 0; i < 3 * f; i++)
+        if (faces[i] >= v) break;
+    CHECK(i == 3 * f);
+    free(faces);
+
+    CHECK_OK(dsnet_character_new(m, NULL, 0, &c));
+    verts = (float *)malloc(3 * v * sizeof(float));
+    normals = (float *)malloc(3 * v * sizeof(float));
+    for (i = 0; i < 72; i++) pose[i] = 0.05f * (float)((i % 7) - 3);
+    CHECK_OK(dsnet_character_step(c, pose, 72, transl, verts, 3 * v));
+    CHECK_OK(dsnet_character_get_normals(c, normals, 3 * v));
+    {
+        float worst = 0.0f;
+        for (i = 0; i < v; i++) {
+            float *n3 = normals + 3 * i;
+            float len = sqrtf(n3[0] * n3[0] + n3[1] * n3[1] + n3[2] * n3[2]);
+            if (fabsf(len - 1.0f) > worst) worst = fabsf(len - 1.0f);
+        }
+        CHECK(worst < 1e-5f); /* unit length up to f32 rounding */
+    }
+    free(verts);
+    free(normals);
+    dsnet_character_free(c);
+    dsnet_model_free(m);
+}
+
+typedef struct {
+    uint32_t n, v, j, b;
+    float *data;
+} cases_t;
+
+static float *case_part(const cases_t *k, uint32_t i, int part) {
+    size_t per = k->b + 3 * k->j + 3 + 3 * k->v + 3 * k->j;
+    float *base = k->data + i * per;
+    switch (part) {
+    case 0: return base;                                             /* betas */
+    case 1: return base + k->b;                                      /* pose */
+    case 2: return base + k->b + 3 * k->j;                           /* transl */
+    case 3: return base + k->b + 3 * k->j + 3;                       /* vertices */
+    default: return base + k->b + 3 * k->j + 3 + 3 * k->v;           /* joints */
+    }
+}
+
+static int load_cases(const char *path, cases_t *k) {
+    size_t len;
+    unsigned char *bytes = (unsigned char *)read_file(path, &len);
+    if (!bytes || len < 20 || memcmp(bytes, "DSNC", 4) != 0) return 0;
+    memcpy(&k->n, bytes + 4, 4);
+    memcpy(&k->v, bytes + 8, 4);
+    memcpy(&k->j, bytes + 12, 4);
+    memcpy(&k->b, bytes + 16, 4);
+    k->data = (float *)malloc(len - 20);
+    memcpy(k->data, bytes + 20, len - 20);
+    free(bytes);
+    return (len - 20) == (size_t)k->n * (k->b + 6 * k->j + 3 + 3 * k->v) * sizeof(float);
+}
+
+/* Parity with the smplx float64 reference through the C API, 1e-5 m (the bound). */
+static void test_parity(dsnet_model *m, const cases_t *k) {
+    uint32_t i;
+    float *verts = (float *)malloc(3 * k->v * sizeof(float));
+    float *joints = (float *)malloc(3 * k->j * sizeof(float));
+    float worst_v = 0.0f, worst_j = 0.0f;
+    for (i = 0; i < k->n; i++) {
+        dsnet_character *c = NULL;
+        float dv, dj;
+        CHECK_OK(dsnet_character_new(m, case_part(k, i, 0), k->b, &c));
+        if (!c) continue;
+        CHECK_OK(dsnet_character_step(c, case_part(k, i, 1), 3 * k->j, case_part(k, i, 2), verts,
+                                      3 * k->v));
+        CHECK_OK(dsnet_character_get_joints(c, joints, 3 * k->j));
+        dv = max_abs_diff(verts, case_part(k, i, 3), 3 * k->v);
+        dj = max_abs_diff(joints, case_part(k, i, 4), 3 * k->j);
+        if (dv > worst_v) worst_v = dv;
+        if (dj > worst_j) worst_j = dj;
+        CHECK(dv <= 1e-5f);
+        CHECK(dj <= 1e-5f);
+        /* The getter returns what step wrote. */
+        {
+            float *again = (float *)malloc(3 * k->v * sizeof(float));
+            CHECK_OK(dsnet_character_get_vertices(c, again, 3 * k->v));
+            CHECK(memcmp(again, verts, 3 * k->v * sizeof(float)) == 0);
+            free(again);
+        }
+        dsnet_character_free(c);
+    }
+    printf("parity over %u cases: max vertex error %.3g m, max joint error %.3g m\n", k->n,
+           (double)worst_v, (double)worst_j);
+    free(verts);
+    free(joints);
+}
+
+/* The skinning transforms map rest-pose points to posed points: T_j applied to rest joint j gives
+ * posed joint j; their rotation parts are orthonormal; their last row is 0 0 0 1. */
+static void test_skinning_transforms(dsnet_model *m, const cases_t *k) {
+    dsnet_character *c = NULL;
+    size_t j = k->j, v = k->v, i;
+    float *t = (float *)malloc(16 * j * sizeof(float));
+    float *joints = (float *)malloc(3 * j * sizeof(float));
+    float *rest = (float *)malloc(3 * j * sizeof(float));
+    float *offsets = (float *)malloc(3 * v * sizeof(float));
+    float *tmpl = (float *)malloc(3 * v * sizeof(float));
+    float worst_joint = 0.0f, worst_ortho = 0.0f;
+    CHECK_OK(dsnet_character_new(m, case_part(k, 3, 0), k->b, &c));
+    CHECK_OK(dsnet_character_step(c, case_part(k, 3, 1), 3 * j, case_part(k, 3, 2), NULL, 0));
+    CHECK_STATUS(dsnet_character_get_skinning_transforms(c, t, 16 * j - 1),
+                 DSNET_STATUS_BUFFER_TOO_SMALL, "384 needed");
+    CHECK_OK(dsnet_character_get_skinning_transforms(c, t, 16 * j));
+    CHECK_OK(dsnet_character_get_joints(c, joints, 3 * j));
+    CHECK_OK(dsnet_character_get_rest_joints(c, rest, 3 * j));
+    CHECK_OK(dsnet_character_get_rest_offsets(c, offsets, 3 * v));
+    CHECK_OK(dsnet_character_get_shaped_template(c, tmpl, 3 * v));
+    CHECK(max_abs_diff(joints, case_part(k, 3, 4), 3 * j) <= 1e-5f);
+    CHECK(!all_equal(offsets, 0.0f, 3 * v)); /* a non-zero pose has pose correctives */
+    for (i = 0; i < j; i++) {
+        const float *r = t + 16 * i, *p = rest + 3 * i;
+        int a, b;
+        CHECK(r[12] == 0.0f && r[13] == 0.0f && r[14] == 0.0f && r[15] == 1.0f);
+        for (a = 0; a < 3; a++) {
+            float posed = r[4 * a] * p[0] + r[4 * a + 1] * p[1] + r[4 * a + 2] * p[2] + r[4 * a + 3];
+            float e = fabsf(posed - joints[3 * i + a]);
+            if (e > worst_joint) worst_joint = e;
+            for (b = 0; b < 3; b++) {
+                float dot = r[a] * r[b] + r[4 + a] * r[4 + b] + r[8 + a] * r[8 + b];
+                float e2 = fabsf(dot - (a == b ? 1.0f : 0.0f));
+                if (e2 > worst_ortho) worst_ortho = e2;
+            }
+        }
+    }
+    CHECK(worst_joint < 1e-5f); /* f32 rounding of a 4x4 product at metre scale */
+    CHECK(worst_ortho < 1e-5f);
+    dsnet_character_free(c);
+    free(t);
+    free(joints);
+    free(rest);
+    free(offsets);
+    free(tmpl);
+}
+
+/* Bad input: typed errors, messages naming the problem, nothing written, state unchanged. */
+static void test_bad_input(dsnet_model *m, const cases_t *k) {
+    dsnet_character *c = NULL, *c2 = NULL;
+    size_t v = k->v, j = k->j;
+    float *before = (float *)malloc(3 * v * sizeof(float));
+    float *after = (float *)malloc(3 * v * sizeof(float));
+    float *out = (float *)malloc(3 * v * sizeof(float));
+    float pose[72], transl[3] = {0, 0, 0}, betas[11];
+    dsnet_model *bad = (dsnet_model *)&k; /* never used: only checks that out-pointers stay untouched */
+    size_t i;
+
+    CHECK_OK(dsnet_character_new(m, case_part(k, 4, 0), k->b, &c));
+    CHECK_OK(dsnet_character_step(c, case_part(k, 4, 1), 3 * j, case_part(k, 4, 2), NULL, 0));
+    CHECK_OK(dsnet_character_get_vertices(c, before, 3 * v));
+
+    memcpy(pose, case_part(k, 5, 1), sizeof pose);
+    pose[7] = NAN;
+    for (i = 0; i < 3 * v; i++) out[i] = -7.0f;
+    CHECK_STATUS(dsnet_character_step(c, pose, 72, transl, out, 3 * v), DSNET_STATUS_NON_FINITE,
+                 "pose: value 7");
+    pose[7] = INFINITY;
+    CHECK_STATUS(dsnet_character_step(c, pose, 72, transl, out, 3 * v), DSNET_STATUS_NON_FINITE, "pose");
+    pose[7] = 0.0f;
+    CHECK_STATUS(dsnet_character_step(c, pose, 71, transl, out, 3 * v), DSNET_STATUS_WRONG_LENGTH,
+                 "expected 72 values, got 71");
+    CHECK_STATUS(dsnet_character_step(c, pose, 72, transl, out, 3 * v - 1),
+                 DSNET_STATUS_BUFFER_TOO_SMALL, "1716 needed");
+    CHECK_STATUS(dsnet_character_step(c, NULL, 72, transl, out, 3 * v), DSNET_STATUS_NULL_POINTER, "pose");
+    CHECK_STATUS(dsnet_character_step(c, pose, 72, NULL, out, 3 * v), DSNET_STATUS_NULL_POINTER, "transl");
+    CHECK_STATUS(dsnet_character_step(NULL, pose, 72, transl, out, 3 * v), DSNET_STATUS_NULL_POINTER,
+                 "character");
+    CHECK_STATUS(dsnet_character_step(c, pose, 72, transl, NULL, 3 * v), DSNET_STATUS_NULL_POINTER,
+                 "out_vertices");
+    /* Output overlapping an input. */
+    CHECK_STATUS(dsnet_character_step(c, out, 72, transl, out, 3 * v), DSNET_STATUS_INVALID_ARGUMENT,
+                 "overlap");
+    CHECK(all_equal(out, -7.0f, 3 * v)); /* nothing written by any failed call */
+    transl[1] = NAN;
+    CHECK_STATUS(dsnet_character_step(c, pose, 72, transl, out, 3 * v), DSNET_STATUS_NON_FINITE, "transl");
+    transl[1] = 0.0f;
+    CHECK(dsnet_character_frame_index(c) == 1);
+    CHECK_OK(dsnet_character_get_vertices(c, after, 3 * v));
+    CHECK(memcmp(before, after, 3 * v * sizeof(float)) == 0); /* state unchanged */
+
+    /* Betas: too many, non-finite; the character keeps its shape. */
+    for (i = 0; i < 11; i++) betas[i] = 0.1f;
+    CHECK_STATUS(dsnet_character_set_betas(c, betas, 11), DSNET_STATUS_WRONG_LENGTH, "10");
+    betas[3] = NAN;
+    CHECK_STATUS(dsnet_character_set_betas(c, betas, 10), DSNET_STATUS_NON_FINITE, "betas");
+    CHECK_STATUS(dsnet_character_new(m, betas, 10, &c2), DSNET_STATUS_NON_FINITE, "betas");
+    CHECK(c2 == NULL);
+    CHECK_STATUS(dsnet_character_new(m, NULL, 3, &c2), DSNET_STATUS_NULL_POINTER, "betas");
+    CHECK_STATUS(dsnet_character_new(NULL, NULL, 0, &c2), DSNET_STATUS_NULL_POINTER, "model");
+    CHECK(c2 == NULL);
+    CHECK_OK(dsnet_character_step(c, case_part(k, 4, 1), 3 * j, case_part(k, 4, 2), after, 3 * v));
+    CHECK(memcmp(before, after, 3 * v * sizeof(float)) == 0); /* same shape, same pose */
+
+    /* Getters: NULL buffers and handles. */
+    CHECK_STATUS(dsnet_character_get_joints(c, NULL, 72), DSNET_STATUS_NULL_POINTER, "out_joints");
+    CHECK_STATUS(dsnet_character_get_joints(NULL, out, 72), DSNET_STATUS_NULL_POINTER, "character");
+    CHECK_STATUS(dsnet_character_get_normals(c, out, 10), DSNET_STATUS_BUFFER_TOO_SMALL, "1716 needed");
+    CHECK_STATUS(dsnet_character_reset(NULL), DSNET_STATUS_NULL_POINTER, "character");
+    CHECK(dsnet_model_num_vertices(NULL) == 0);
+    CHECK(dsnet_character_frame_index(NULL) == 0);
+
+    /* Loading: missing file, garbage, truncated, NULL bytes; out-pointer untouched. */
+    CHECK_STATUS(dsnet_model_load("/nonexistent/x.body.safetensors", NULL, &bad), DSNET_STATUS_IO,
+                 "/nonexistent/x.body.safetensors");
+    CHECK(bad == (dsnet_model *)&k);
+    CHECK_STATUS(dsnet_model_load("", NULL, &bad), DSNET_STATUS_INVALID_ARGUMENT, "empty");
+    {
+        static const unsigned char garbage[] = "this is not a safetensors file at all";
+        CHECK_STATUS(dsnet_model_load_from_memory(garbage, sizeof garbage, NULL, &bad),
+                     DSNET_STATUS_MALFORMED_FILE, NULL);
+        CHECK_STATUS(dsnet_model_load_from_memory(NULL, 10, NULL, &bad), DSNET_STATUS_NULL_POINTER,
+                     "body_bytes");
+        CHECK_STATUS(dsnet_model_load_from_memory(garbage, 3, NULL, &bad), DSNET_STATUS_MALFORMED_FILE,
+                     "8-byte");
+    }
+    CHECK(bad == (dsnet_model *)&k);
+
+    /* reset keeps the outputs and betas, restarts the frame count. */
+    CHECK_OK(dsnet_character_reset(c));
+    CHECK(dsnet_character_frame_index(c) == 0);
+    CHECK_OK(dsnet_character_get_vertices(c, after, 3 * v));
+    CHECK(memcmp(before, after, 3 * v * sizeof(float)) == 0);
+
+    /* Free functions accept NULL. */
+    dsnet_character_free(NULL);
+    dsnet_model_free(NULL);
+    dsnet_character_free(c);
+    free(before);
+    free(after);
+    free(out);
+}
+
+/* A character outlives its model handle; a clone is independent of its original. */
+static void test_lifetimes(const char *body_path, const cases_t *k) {
+    dsnet_model *m = NULL;
+    dsnet_character *c = NULL, *copy = NULL;
+    float *a = (float *)malloc(3 * k->v * sizeof(float));
+    float *b = (float *)malloc(3 * k->v * sizeof(float));
+    CHECK_OK(dsnet_model_load(body_path, NULL, &m));
+    CHECK_OK(dsnet_character_new(m, case_part(k, 1, 0), k->b, &c));
+    dsnet_model_free(m); /* the character keeps the model alive */
+    CHECK_OK(dsnet_character_step(c, case_part(k, 1, 1), 3 * k->j, case_part(k, 1, 2), a, 3 * k->v));
+    CHECK(max_abs_diff(a, case_part(k, 1, 3), 3 * k->v) <= 1e-5f);
+    CHECK_OK(dsnet_character_clone(c, &copy));
+    CHECK_OK(dsnet_character_step(c, case_part(k, 2, 1), 3 * k->j, case_part(k, 2, 2), NULL, 0));
+    CHECK_OK(dsnet_character_get_vertices(copy, b, 3 * k->v));
+    CHECK(memcmp(a, b, 3 * k->v * sizeof(float)) == 0); /* the copy still shows case 1 */
+    dsnet_character_free(c);
+    CHECK_OK(dsnet_character_step(copy, case_part(k, 1, 1), 3 * k->j, case_part(k, 1, 2), b, 3 * k->v));
+    CHECK(memcmp(a, b, 3 * k->v * sizeof(float)) == 0);
+    dsnet_character_free(copy);
+    free(a);
+    free(b);
+}
+
+/* One model shared by threads, each stepping its own characters: same results as one thread. */
+typedef struct {
+    dsnet_model *model;
+    const cases_t *cases;
+    int failed;
+} thread_arg;
+
+static void *thread_main(void *p) {
+    thread_arg *arg = (thread_arg *)p;
+    const cases_t *k = arg->cases;
+    float *verts = (float *)malloc(3 * k->v * sizeof(float));
+    int round;
+    uint32_t i;
+    for (round = 0; round < 20; round++) {
+        for (i = 0; i < k->n; i++) {
+            dsnet_character *c = NULL;
+            if (dsnet_character_new(arg->model, case_part(k, i, 0), k->b, &c) != DSNET_STATUS_OK ||
+                dsnet_character_step(c, case_part(k, i, 1), 3 * k->j, case_part(k, i, 2), verts,
+                                     3 * k->v) != DSNET_STATUS_OK ||
+                max_abs_diff(verts, case_part(k, i, 3), 3 * k->v) > 1e-5f)
+                arg->failed = 1;
+            dsnet_character_free(c);
+        }
+        /* Errors are per thread: a failure here must not disturb other threads' messages. */
+        if (dsnet_character_step(NULL, NULL, 0, NULL, NULL, 0) != DSNET_STATUS_NULL_POINTER ||
+            strstr(dsnet_last_error(), "NULL") == NULL)
+            arg->failed = 1;
+    }
+    free(verts);
+    return NULL;
+}
+
+static void test_threads(dsnet_model *m, const cases_t *k) {
+    pthread_t threads[4];
+    thread_arg args[4];
+    int i;
+    for (i = 0; i < 4; i++) {
+        args[i].model = m;
+        args[i].cases = k;
+        args[i].failed = 0;
+        CHECK(pthread_create(&threads[i], NULL, thread_main, &args[i]) == 0);
+    }
+    for (i = 0; i < 4; i++) {
+        pthread_join(threads[i], NULL);
+        CHECK(!args[i].failed);
+    }
+}
+
+int main(int argc, char **argv) {
+    dsnet_model *m = NULL, *from_memory = NULL;
+    cases_t cases;
+    void *bytes;
+    size_t len;
+    if (argc != 3) {
+        fprintf(stderr, "usage: %s BODY_FILE CASES_FILE\n", argv[0]);
+        return 2;
+    }
+    test_version_and_status();
+    test_params();
+    test_demo_body();
+
+    if (!load_cases(argv[2], &cases)) {
+        fprintf(stderr, "cannot read cases file %s\n", argv[2]);
+        return 2;
+    }
+    CHECK_OK(dsnet_model_load(argv[1], NULL, &m));
+    if (m) {
+        CHECK(dsnet_model_num_vertices(m) == cases.v);
+        CHECK(dsnet_model_num_joints(m) == cases.j);
+        CHECK(dsnet_model_num_betas(m) == cases.b);
+        test_parity(m, &cases);
+        test_skinning_transforms(m, &cases);
+        test_bad_input(m, &cases);
+        test_threads(m, &cases);
+    }
+    bytes = read_file(argv[1], &len);
+    CHECK(bytes != NULL);
+    CHECK_OK(dsnet_model_load_from_memory((const uint8_t *)bytes, len, NULL, &from_memory));
+    free(bytes); /* the model copied what it needs */
+    if (from_memory) {
+        CHECK(dsnet_model_num_vertices(from_memory) == cases.v);
+        test_parity(from_memory, &cases);
+    }
+    test_lifetimes(argv[1], &cases);
+    dsnet_model_free(m);
+    dsnet_model_free(from_memory);
+    free(cases.data);
+
+    printf("C API test: %d passed, %d failed\n", checks - failures, failures);
+    return failures == 0 ? 0 : 1;
+}
