@@ -13,6 +13,7 @@
 //! ([`FeatureSet`]) is immutable and shared by all characters of a model; the history
 //! ([`FrameHistory`]) is per character. Neither allocates per frame.
 
+use crate::body::rotation;
 use crate::error::{check_input, Error, Result};
 
 /// How the first frames of a stream are handled (FORMAT.md, section 2.3).
@@ -460,13 +461,11 @@ fn write_block(block: &FeatureBlock, h: &FrameHistory, betas: &[f32], out: &mut 
             }
         }
         FeatureBlock::PoseFeature => {
-            for j in 1..h.num_joints() {
-                let r = rodrigues_smplx(joint(p0, j));
-                for a in 0..3 {
-                    for b in 0..3 {
-                        let id = if a == b { 1.0 } else { 0.0 };
-                        out[9 * (j - 1) + 3 * a + b] = (r[a][b] - id) as f32;
-                    }
+            // Exactly the body's pose feature (smplx Rodrigues, f64 per joint).
+            for (j, o) in (1..h.num_joints()).zip(out.chunks_exact_mut(9)) {
+                let r = rotation::rodrigues([p0[3 * j], p0[3 * j + 1], p0[3 * j + 2]]);
+                for (k, v) in o.iter_mut().enumerate() {
+                    *v = (r[k] - rotation::IDENTITY[k]) as f32;
                 }
             }
         }
@@ -562,25 +561,6 @@ pub fn angular_velocity(from: [f64; 3], to: [f64; 3], dt: f64) -> [f64; 3] {
     // 2 atan2(s, w) / s, with its limit 2 / w for s -> 0 (w is then about 1).
     let f = if s < 1e-12 { 2.0 / dq[0] } else { 2.0 * s.atan2(dq[0]) / s };
     [dq[1] * f / dt, dq[2] * f / dt, dq[3] * f / dt]
-}
-
-/// The rotation matrix of an axis-angle vector as smplx computes it: the angle is the norm of
-/// `r + 1e-8` (the epsilon added to every component), `k = r / angle`, Rodrigues' formula.
-pub fn rodrigues_smplx(r: [f64; 3]) -> [[f64; 3]; 3] {
-    let e = 1e-8;
-    let theta = ((r[0] + e).powi(2) + (r[1] + e).powi(2) + (r[2] + e).powi(2)).sqrt();
-    let k = [r[0] / theta, r[1] / theta, r[2] / theta];
-    let (s, c) = theta.sin_cos();
-    let kx = [[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]];
-    let mut out = [[0.0; 3]; 3];
-    for a in 0..3 {
-        for b in 0..3 {
-            let k2: f64 = (0..3).map(|m| kx[a][m] * kx[m][b]).sum();
-            let id = if a == b { 1.0 } else { 0.0 };
-            out[a][b] = id + s * kx[a][b] + (1.0 - c) * k2;
-        }
-    }
-    out
 }
 
 #[cfg(test)]

@@ -17,55 +17,11 @@ mod dyn_support;
 use dsnet::decoder::{ChebConv, Decoder, Stage, Upsample};
 use dsnet::kernels::{Csr, Kernels, Weights};
 use dsnet::network::{Activation, Dense};
-use dyn_support::Fixture;
-
-/// CSR from COO triplets (row-sorted, stable within a row).
-fn csr_from_coo(rows: usize, cols: usize, entries: &[(usize, usize, f64)]) -> Csr {
-    let mut order: Vec<usize> = (0..entries.len()).collect();
-    order.sort_by_key(|&i| entries[i].0);
-    let mut indptr = vec![0u32; rows + 1];
-    for &(r, _, _) in entries {
-        indptr[r + 1] += 1;
-    }
-    for r in 0..rows {
-        indptr[r + 1] += indptr[r];
-    }
-    let indices = order.iter().map(|&i| entries[i].1 as u32).collect();
-    let values = order.iter().map(|&i| entries[i].2 as f32).collect();
-    Csr { rows, cols, indptr, indices, values }
-}
-
-/// `L~ = -D^-1/2 A D^-1/2` of graph `adjacency.{level}` (a symmetric edge list without self
-/// loops), as a `[size, size]` operator (`size` may exceed the graph's vertex count: the graph is
-/// then embedded in the first vertices).
-fn scaled_laplacian(graph: &Fixture, level: usize, graph_vertices: usize, size: usize) -> Csr {
-    let (shape, idx) = graph.indices(&format!("adjacency.{level}"));
-    assert_eq!(shape[0], 2);
-    let e = shape[1];
-    let (src, dst) = (&idx[..e], &idx[e..]);
-    let mut degree = vec![0usize; graph_vertices];
-    for &s in src {
-        degree[s] += 1;
-    }
-    let entries: Vec<(usize, usize, f64)> = src
-        .iter()
-        .zip(dst)
-        .map(|(&i, &j)| {
-            assert!(i != j && i < graph_vertices && j < graph_vertices);
-            (i, j, -1.0 / ((degree[i] * degree[j]) as f64).sqrt())
-        })
-        .collect();
-    csr_from_coo(size, size, &entries)
-}
+use dyn_support::{scaled_laplacian, upsample_matrix, Fixture};
 
 fn upsample(graph: &Fixture, level: usize) -> Upsample {
-    let (_, shape) = graph.indices(&format!("upsample.{level}.shape"));
-    let (ishape, idx) = graph.indices(&format!("upsample.{level}.indices"));
-    let values = graph.tensor(&format!("upsample.{level}.values")).values;
-    let nnz = ishape[1];
-    let entries: Vec<(usize, usize, f64)> =
-        (0..nnz).map(|k| (idx[k], idx[nnz + k], values[k])).collect();
-    Upsample::new(shape[1], shape[0], csr_from_coo(shape[0], shape[1], &entries)).unwrap()
+    let m = upsample_matrix(graph, level);
+    Upsample::new(m.cols, m.rows, m).unwrap()
 }
 
 fn cheb(

@@ -15,6 +15,10 @@ use crate::error::{Error, Result};
 use crate::kernels::Kernels;
 use crate::network::{Activation, BatchNorm, Dense};
 
+/// Largest number of values a decoder stage may output (1 GiB of f32), so that a hostile file
+/// cannot make the per-character buffers explode.
+pub const MAX_VALUES: usize = 1 << 28;
+
 /// One stage of a decoder.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Stage {
@@ -123,15 +127,24 @@ impl Decoder {
                             u.from()
                         ));
                     }
-                    (u.to() * c, Some(c), c)
+                    (u.to().saturating_mul(c), Some(c), c)
                 }
                 Stage::ChebConv(conv) => {
-                    if conv.vertices() * conv.inputs() != width {
+                    if conv.vertices().checked_mul(conv.inputs()) != Some(width) {
                         return mismatch(format!("takes [{}, {}]", conv.vertices(), conv.inputs()));
                     }
-                    (conv.vertices() * conv.outputs(), Some(conv.outputs()), conv.inputs())
+                    (
+                        conv.vertices().saturating_mul(conv.outputs()),
+                        Some(conv.outputs()),
+                        conv.inputs(),
+                    )
                 }
             };
+            if output > MAX_VALUES {
+                return Err(Error::Unsupported(format!(
+                    "decoder stage {i} ({name}) outputs {output} values, more than the limit of {MAX_VALUES}"
+                )));
+            }
             plans.push(Plan { input: width, output, channels: in_channels });
             width = output;
             channels = next_channels;

@@ -90,3 +90,63 @@ pub fn max_abs_diff(a: &[f32], b: &[f64]) -> f64 {
     assert_eq!(a.len(), b.len());
     a.iter().zip(b).map(|(&x, &y)| (x as f64 - y).abs()).fold(0.0, f64::max)
 }
+
+/// CSR from COO triplets (row-sorted, stable within a row).
+pub fn csr_from_coo(
+    rows: usize,
+    cols: usize,
+    entries: &[(usize, usize, f64)],
+) -> dsnet::kernels::Csr {
+    let mut order: Vec<usize> = (0..entries.len()).collect();
+    order.sort_by_key(|&i| entries[i].0);
+    let mut indptr = vec![0u32; rows + 1];
+    for &(r, _, _) in entries {
+        indptr[r + 1] += 1;
+    }
+    for r in 0..rows {
+        indptr[r + 1] += indptr[r];
+    }
+    let indices = order.iter().map(|&i| entries[i].1 as u32).collect();
+    let values = order.iter().map(|&i| entries[i].2 as f32).collect();
+    dsnet::kernels::Csr { rows, cols, indptr, indices, values }
+}
+
+/// `L~ = -D^-1/2 A D^-1/2` of graph `adjacency.{level}` of a research graph file (a symmetric
+/// edge list without self loops) as a `[size, size]` operator; when `size` exceeds the graph's
+/// `graph_vertices`, the graph is embedded in the first vertices (the research code's last
+/// ChebConv).
+pub fn scaled_laplacian(
+    graph: &Fixture,
+    level: usize,
+    graph_vertices: usize,
+    size: usize,
+) -> dsnet::kernels::Csr {
+    let (shape, idx) = graph.indices(&format!("adjacency.{level}"));
+    assert_eq!(shape[0], 2);
+    let e = shape[1];
+    let (src, dst) = (&idx[..e], &idx[e..]);
+    let mut degree = vec![0usize; graph_vertices];
+    for &s in src {
+        degree[s] += 1;
+    }
+    let entries: Vec<(usize, usize, f64)> = src
+        .iter()
+        .zip(dst)
+        .map(|(&i, &j)| {
+            assert!(i != j && i < graph_vertices && j < graph_vertices);
+            (i, j, -1.0 / ((degree[i] * degree[j]) as f64).sqrt())
+        })
+        .collect();
+    csr_from_coo(size, size, &entries)
+}
+
+/// The up-sampling matrix `upsample.{level}` of a research graph file as CSR `[fine, coarse]`.
+pub fn upsample_matrix(graph: &Fixture, level: usize) -> dsnet::kernels::Csr {
+    let (_, shape) = graph.indices(&format!("upsample.{level}.shape"));
+    let (ishape, idx) = graph.indices(&format!("upsample.{level}.indices"));
+    let values = graph.tensor(&format!("upsample.{level}.values")).values;
+    let nnz = ishape[1];
+    let entries: Vec<(usize, usize, f64)> =
+        (0..nnz).map(|k| (idx[k], idx[nnz + k], values[k])).collect();
+    csr_from_coo(shape[0], shape[1], &entries)
+}
