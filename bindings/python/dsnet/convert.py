@@ -127,7 +127,7 @@ def read_official(path: str) -> Dict[str, Any]:
         raise DsnetError(f"cannot read {path}: {e.strerror or e}") from None
     if data[:4] == b"PK\x03\x04" or data[:4] == b"PK\x05\x06":
         return _read_npz(path, label)
-    if not data[:1] == b"\x80" and not data[:1] in (b"(", b"}", b"]"):
+    if data[:1] not in (b"\x80", b"(", b"}", b"]"):  # protocol 2+ header, or protocol 0/1 openers
         raise DsnetError(f"{label}: not an official model file (neither .npz nor .pkl)")
     return _pickle.load_pickle(data, label)
 

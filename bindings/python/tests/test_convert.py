@@ -285,6 +285,16 @@ def test_sparse_formats_and_python2_style_strings(tmp_path, blocked, official):
         assert np.array_equal(f.raw(t), ref.raw(t)), t
 
 
+def test_bytes_keys_read_like_str_keys(tmp_path, blocked, official):
+    """Python 3 pickles of a dict keyed by ``bytes`` (as ``encoding="bytes"`` tools write)."""
+    path = tmp_path / "bytes_keys.pkl"
+    path.write_bytes(pickle.dumps({k.encode(): v for k, v in official.items()}, protocol=2))
+    f = _ok(tmp_path, blocked, path)
+    ref = _ok(tmp_path, blocked, "body_small.npz", out="ref.body.safetensors")
+    for t in ref.names():
+        assert np.array_equal(f.raw(t), ref.raw(t)), t
+
+
 def test_unsafe_pickle_is_refused(tmp_path, blocked):
     marker = tmp_path / "pwned"
 
