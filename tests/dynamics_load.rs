@@ -377,3 +377,42 @@ fn arbitrary_bytes_never_panic() {
     }
     println!("{loaded} header mutations still loaded (changed values that stay valid)");
 }
+
+#[test]
+fn state_saved_mid_sequence_restores_bit_identically() {
+    let model = research_spec().load().unwrap();
+    let cases = Fixture::open("research_small.cases.safetensors");
+    let poses = cases.f32("poses", &[40, 72]);
+    let transl = cases.f32("transl", &[40, 3]);
+    let k = Kernels::scalar();
+    let frame = |n: usize| (&poses[n * 72..(n + 1) * 72], &transl[n * 3..(n + 1) * 3]);
+    let mut a = model.new_state();
+    let mut out_a = vec![0.0f32; 1716];
+    for n in 0..17 {
+        let (p, t) = frame(n);
+        model.step(&k, &mut a, p, t, &[], &mut out_a).unwrap();
+    }
+    // Save: frames pushed, history values, recurrent state.
+    let h = a.history().unwrap();
+    let (frames, history) = (h.frames_pushed(), h.values().to_vec());
+    let recurrent = a.network().values().to_vec();
+    let mut b = model.new_state();
+    b.history_mut().unwrap().restore(frames, &history).unwrap();
+    b.network_mut().restore(&recurrent).unwrap();
+    let mut out_b = vec![0.0f32; 1716];
+    for n in 17..40 {
+        let (p, t) = frame(n);
+        assert!(model.step(&k, &mut a, p, t, &[], &mut out_a).unwrap());
+        assert!(model.step(&k, &mut b, p, t, &[], &mut out_b).unwrap());
+        assert_eq!(out_a, out_b, "frame {n}");
+        assert_eq!(a.latent(), b.latent());
+    }
+    // A failed step (bad pose) leaves the state untouched.
+    let before = a.clone();
+    assert!(model.step(&k, &mut a, &poses[..71], &transl[..3], &[], &mut out_a).is_err());
+    let mut nan_pose = poses[..72].to_vec();
+    nan_pose[5] = f32::NAN;
+    assert!(model.step(&k, &mut a, &nan_pose, &transl[..3], &[], &mut out_a).is_err());
+    assert!(model.step(&k, &mut a, &poses[..72], &transl[..3], &[], &mut out_a[..10]).is_err());
+    assert!(a == before, "a failed step changed the state");
+}
