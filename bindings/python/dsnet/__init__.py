@@ -1,4 +1,298 @@
 """libdsnet Python package: converters and exporters for libdsnet's file formats, and a ctypes
-binding to the runtime library."""
+binding to the runtime library.
+
+The converters (``dsnet.convert``) and exporters (``dsnet.export``) are pure Python. The binding
+(:class:`Model`, :class:`Character`) calls ``libdsnet`` through ctypes; the library is loaded when
+the first model is made (from ``$DSNET_LIBRARY``, else the repository's ``target/release`` then
+``target/debug``), so importing ``dsnet`` never needs it::
+
+    import dsnet
+    model = dsnet.Model()                       # the embedded demo body; or body="x.body.safetensors"
+    ch = model.character(betas)                 # up to model.num_betas values, the rest zero
+    verts = ch.step(pose, transl)               # pose: num_joints * 3 axis-angle values -> (V, 3)
+    ch.joints, ch.rest_offsets, ch.skinning_transforms, ch.normals   # of the last step
+
+Every failure the library reports raises :class:`dsnet.Error`, whose ``status`` is the status name
+(e.g. ``"WRONG_LENGTH"``) and whose ``message`` is the library's. Arrays in are any float array-like
+of the right size (converted to contiguous float32, flattened); arrays out are new numpy arrays.
+A model may be shared by threads; a character is used by one thread at a time (calls on one
+character from several threads are serialized by a lock).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import threading
+from typing import List, Union
+
+from ._library import Error
 
 __version__ = "0.1.0"
+
+__all__ = ["Error", "Model", "Character", "library_version", "__version__"]
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+
+def _np():
+    import numpy
+
+    return numpy
+
+
+def _f32(values, what: str):
+    """``values`` as a contiguous, flat float32 array (``what`` names it in errors). The caller
+    keeps it alive while the library reads it."""
+    np = _np()
+    try:
+        a = np.ascontiguousarray(np.asarray(values, dtype=np.float32).reshape(-1))
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"{what}: expected an array-like of floats ({e})") from None
+    return a
+
+
+def _ptr(a, ctype=ctypes.c_float):
+    return a.ctypes.data_as(ctypes.POINTER(ctype))
+
+
+def library_version() -> str:
+    """The version of the loaded libdsnet (loads it if needed)."""
+    from . import _library
+
+    return _library.load().dsnet_version().decode()
+
+
+class Model:
+    """A loaded body model (immutable, shareable between threads and characters).
+
+    Args:
+        body: path of a ``*.body.safetensors`` file, or its bytes, or ``None`` for the embedded
+            demo body.
+        isa: kernel level, ``"auto"`` (default), ``"scalar"``, ``"avx2"``, ``"avx512"`` or ``"neon"``.
+    """
+
+    def __init__(self, body: Union[None, PathLike, bytes, bytearray, memoryview] = None, *, isa: str = "auto"):
+        from . import _library
+
+        self._handle = None
+        lib = _library.load()
+        self._lib = lib
+        params = lib.dsnet_model_default_params()
+        if isa not in _library.ISA:
+            raise ValueError(f"isa must be one of {sorted(_library.ISA)}, not {isa!r}")
+        params.isa = _library.ISA[isa]
+        handle = ctypes.c_void_p()
+        if isinstance(body, (bytes, bytearray, memoryview)):
+            np = _np()
+            data = np.frombuffer(bytes(body), dtype=np.uint8)
+            status = lib.dsnet_model_load_from_memory(_ptr(data, ctypes.c_uint8), data.size, params, ctypes.byref(handle))
+        else:
+            path = None if body is None else os.fsencode(os.fspath(body))
+            status = lib.dsnet_model_load(path, params, ctypes.byref(handle))
+        _library.check(lib, status)
+        self._handle = handle
+        self.num_vertices: int = lib.dsnet_model_num_vertices(handle)
+        """Number of vertices V."""
+        self.num_joints: int = lib.dsnet_model_num_joints(handle)
+        """Number of joints J (a pose has 3 J values)."""
+        self.num_betas: int = lib.dsnet_model_num_betas(handle)
+        """Number of shape coefficients a character takes (betas, then expression coefficients)."""
+        self.num_faces: int = lib.dsnet_model_num_faces(handle)
+        """Number of triangles F."""
+
+    @property
+    def faces(self):
+        """The triangles, ``(F, 3)`` int32 vertex indices, counter-clockwise."""
+        from . import _library
+
+        np = _np()
+        out = np.empty((self.num_faces, 3), dtype=np.uint32)
+        _library.check(self._lib, self._lib.dsnet_model_faces(self._handle, _ptr(out, ctypes.c_uint32), out.size))
+        return out.astype(np.int32)
+
+    @property
+    def parents(self):
+        """Each joint's parent, ``(J,)`` int32, -1 for the root."""
+        from . import _library
+
+        np = _np()
+        out = np.empty(self.num_joints, dtype=np.int32)
+        _library.check(self._lib, self._lib.dsnet_model_joint_parents(self._handle, _ptr(out, ctypes.c_int32), out.size))
+        return out
+
+    @property
+    def joint_names(self) -> List[str]:
+        """The joints' names."""
+        return [self._lib.dsnet_model_joint_name(self._handle, j).decode() for j in range(self.num_joints)]
+
+    @property
+    def isa(self) -> str:
+        """The kernel level the model runs at (``"scalar"``, ``"avx2"``, ...)."""
+        return self._lib.dsnet_model_isa(self._handle).decode()
+
+    def character(self, betas=None) -> "Character":
+        """A new character of this model with shape coefficients ``betas`` (up to
+        :attr:`num_betas` values, the rest zero; ``None``: all zero)."""
+        return Character(self, betas)
+
+    def close(self) -> None:
+        """Releases the model now (characters made from it stay valid)."""
+        handle, self._handle = self._handle, None
+        if handle is not None and handle.value is not None:
+            self._lib.dsnet_model_free(handle)
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: the library may be gone
+            pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"dsnet.Model(num_vertices={self.num_vertices}, num_joints={self.num_joints}, num_betas={self.num_betas})"
+
+
+class Character:
+    """One character's streaming state: its shape and the outputs of its last step.
+
+    Made by :meth:`Model.character`. Every call validates its inputs before changing anything: a
+    call that raises leaves the character as it was.
+    """
+
+    def __init__(self, model: Model, betas=None, *, _handle=None):
+        from . import _library
+
+        self._lock = threading.Lock()
+        self._handle = None
+        self._lib = model._lib
+        self._model = model
+        self._v = model.num_vertices
+        self._j = model.num_joints
+        if _handle is None:
+            b = _f32([] if betas is None else betas, "betas")
+            _handle = ctypes.c_void_p()
+            _library.check(self._lib, self._lib.dsnet_character_new(model._handle, _ptr(b), b.size, ctypes.byref(_handle)))
+        self._handle = _handle
+
+    @property
+    def model(self) -> Model:
+        """The model this character poses."""
+        return self._model
+
+    def _call(self, name: str, *args) -> None:
+        from . import _library
+
+        with self._lock:
+            if self._handle is None:
+                raise Error("INVALID_ARGUMENT", "character is closed")
+            _library.check(self._lib, getattr(self._lib, name)(self._handle, *args))
+
+    def set_betas(self, betas) -> None:
+        """Sets new shape coefficients (up to ``num_betas`` values, the rest zero)."""
+        b = _f32(betas, "betas")
+        self._call("dsnet_character_set_betas", _ptr(b), b.size)
+
+    def step(self, pose, transl=(0.0, 0.0, 0.0)):
+        """Poses the character for one frame: ``pose`` holds ``num_joints * 3`` axis-angle values
+        (root first, radians), ``transl`` 3 values (metres). Returns the posed vertices ``(V, 3)``
+        float32."""
+        p = _f32(pose, "pose")
+        t = _f32(transl, "transl")
+        if t.size != 3:  # the C API reads exactly 3 values
+            raise Error("WRONG_LENGTH", f"transl: expected 3 values, got {t.size}", 3)
+        out = _np().empty((self._v, 3), dtype=_np().float32)
+        self._call("dsnet_character_step", _ptr(p), p.size, _ptr(t), _ptr(out), out.size)
+        return out
+
+    def _get(self, name: str, shape):
+        out = _np().empty(shape, dtype=_np().float32)
+        self._call(name, _ptr(out), out.size)
+        return out
+
+    @property
+    def vertices(self):
+        """Posed vertices of the last step, ``(V, 3)`` float32 (translation included)."""
+        return self._get("dsnet_character_get_vertices", (self._v, 3))
+
+    @property
+    def joints(self):
+        """Posed joints of the last step, ``(J, 3)`` float32 (translation included)."""
+        return self._get("dsnet_character_get_joints", (self._j, 3))
+
+    @property
+    def rest_joints(self):
+        """Rest-pose joints of the current betas, ``(J, 3)`` float32."""
+        return self._get("dsnet_character_get_rest_joints", (self._j, 3))
+
+    @property
+    def rest_offsets(self):
+        """Rest-pose offsets of the last step, ``(V, 3)`` float32: the pose correctives (plus, with
+        dynamics, the dynamic offsets)."""
+        return self._get("dsnet_character_get_rest_offsets", (self._v, 3))
+
+    @property
+    def shaped_template(self):
+        """The shaped template of the current betas, ``(V, 3)`` float32 (rest pose, no offsets)."""
+        return self._get("dsnet_character_get_shaped_template", (self._v, 3))
+
+    @property
+    def skinning_transforms(self):
+        """Per-joint skinning transforms of the last step, ``(J, 4, 4)`` float32: mapping rest-pose
+        points (shaped template plus rest offsets) to posed points, translation included."""
+        return self._get("dsnet_character_get_skinning_transforms", (self._j, 4, 4))
+
+    @property
+    def normals(self):
+        """Area-weighted unit vertex normals of the last step, ``(V, 3)`` float32."""
+        return self._get("dsnet_character_get_normals", (self._v, 3))
+
+    @property
+    def frame_index(self) -> int:
+        """Number of steps since the character was made or last reset."""
+        with self._lock:
+            return int(self._lib.dsnet_character_frame_index(self._handle)) if self._handle is not None else 0
+
+    def reset(self) -> None:
+        """Forgets the streaming history (the next step is frame 0); keeps betas and outputs."""
+        self._call("dsnet_character_reset")
+
+    def copy(self) -> "Character":
+        """An independent copy of this character (shape, outputs and streaming state)."""
+        from . import _library
+
+        handle = ctypes.c_void_p()
+        with self._lock:
+            if self._handle is None:
+                raise Error("INVALID_ARGUMENT", "character is closed")
+            _library.check(self._lib, self._lib.dsnet_character_clone(self._handle, ctypes.byref(handle)))
+        return Character(self._model, _handle=handle)
+
+    __copy__ = copy
+
+    def close(self) -> None:
+        """Releases the character now."""
+        with self._lock:
+            handle, self._handle = self._handle, None
+        if handle is not None and handle.value is not None:
+            self._lib.dsnet_character_free(handle)
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: the library may be gone
+            pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"dsnet.Character(num_vertices={self._v}, frame_index={self.frame_index})"
