@@ -14,11 +14,14 @@ const FPS: f32 = 60.0;
 
 /// A simple walk cycle on SMPL's joint indices: hips and knees swing, arms counter-swing.
 fn walk_pose(t: f32, num_joints: usize, pose: &mut [f32]) {
-    pose.fill(0.0);
+    // Every joint sways a little, as in captured motion (so every pose blend shape row is used).
+    for (i, p) in pose.iter_mut().enumerate() {
+        *p = 0.05 * (3.0 * t + 0.9 * i as f32).sin();
+    }
     let s = (2.0 * std::f32::consts::PI * t).sin();
     let set = |pose: &mut [f32], j: usize, axis: usize, v: f32| {
         if j < num_joints {
-            pose[3 * j + axis] = v;
+            pose[3 * j + axis] += v;
         }
     };
     set(pose, 1, 0, 0.5 * s); // left_hip about x
