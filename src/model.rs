@@ -48,6 +48,16 @@ impl Model {
         Model::from_body(body, params)
     }
 
+    /// Loads the body file at `body_path` (the embedded demo body when `None`), without dynamics.
+    pub fn load_body(body_path: Option<&Path>, params: &ModelParams) -> Result<Model> {
+        Model::load(body_path, params)
+    }
+
+    /// A model of the bytes of a body file, without dynamics.
+    pub fn from_body_bytes(body_bytes: &[u8], params: &ModelParams) -> Result<Model> {
+        Model::from_bytes(body_bytes, params)
+    }
+
     /// A model from the bytes of a body file.
     pub fn from_bytes(body_bytes: &[u8], params: &ModelParams) -> Result<Model> {
         Model::from_body(BodyModel::from_bytes(body_bytes)?, params)
