@@ -125,7 +125,7 @@ fn loads_from_path_memory_and_demo() {
         }
     }
     // Faces and parents equal the Rust model's.
-    let rust = Model::load(Some(std::path::Path::new(BODY)), &ModelParams::default()).unwrap();
+    let rust = Model::load_body(Some(std::path::Path::new(BODY)), &ModelParams::default()).unwrap();
     let mut faces = vec![0u32; 3 * 1140];
     let mut parents = vec![0i32; 24];
     // SAFETY: live handle, buffers with their lengths.
@@ -386,8 +386,9 @@ fn failed_steps_leave_the_character_unchanged() {
 #[test]
 fn results_equal_the_rust_api() {
     let m = load(Some(&body_c()));
-    let rust_model =
-        Arc::new(Model::load(Some(std::path::Path::new(BODY)), &ModelParams::default()).unwrap());
+    let rust_model = Arc::new(
+        Model::load_body(Some(std::path::Path::new(BODY)), &ModelParams::default()).unwrap(),
+    );
     let betas = [0.3f32, -0.7, 0.2];
     let c = character(&m, &betas);
     let mut r = Character::new(rust_model, &betas).unwrap();

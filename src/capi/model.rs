@@ -141,7 +141,7 @@ pub unsafe extern "C" fn dsnet_model_load(
         let path = unsafe { args::path("body_path", body_path) }?;
         // SAFETY: the caller passes NULL or a readable dsnet_model_params.
         let params = unsafe { model_params(params) }?;
-        let model = Model::load(path, &params)?;
+        let model = Model::load_body(path, &params)?;
         store_model(out, model);
         Ok(())
     })
@@ -166,7 +166,7 @@ pub unsafe extern "C" fn dsnet_model_load_from_memory(
         let bytes = unsafe { args::input("body_bytes", body_bytes, body_len) }?;
         // SAFETY: the caller passes NULL or a readable dsnet_model_params.
         let params = unsafe { model_params(params) }?;
-        let model = Model::from_bytes(bytes, &params)?;
+        let model = Model::from_body_bytes(bytes, &params)?;
         store_model(out, model);
         Ok(())
     })
