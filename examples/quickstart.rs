@@ -39,7 +39,7 @@ fn walk_pose(t: f32, num_joints: usize, pose: &mut [f32]) {
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let body_path = std::env::args().nth(1).map(PathBuf::from);
     let t0 = Instant::now();
-    let model = Arc::new(Model::load(body_path.as_deref(), &ModelParams::default())?);
+    let model = Arc::new(Model::load_body(body_path.as_deref(), &ModelParams::default())?);
     let load_time = t0.elapsed();
     println!(
         "body: {} ({} vertices, {} joints, {} triangles, {} shape coefficients), loaded in {:.1} ms",

@@ -1,11 +1,17 @@
-//! The per-character streaming state: shape cache, per-frame buffers, outputs of the last step.
+//! The per-character streaming state: shape cache, dynamics state (frame history and recurrent
+//! state), per-frame buffers, outputs of the last step.
 //!
 //! A [`Character`] owns every buffer a frame needs (allocated once in [`Character::new`]), so
 //! [`Character::step`] does not allocate. Every call validates all of its inputs before it changes
 //! anything: a failed call leaves the character exactly as it was.
+//!
+//! The whole streaming state can be saved as a versioned byte blob ([`Character::save_state`],
+//! layout in docs/FORMAT.md section 3) and restored into any character of the same model
+//! ([`Character::restore_state`]), on any kernel level.
 
 use crate::body::rotation::{self, Mat3};
 use crate::body::{normals, skinning};
+use crate::dynamics::DynamicsState;
 use crate::error::{check_finite, check_input, Error, Result};
 use crate::model::Model;
 use std::sync::Arc;
@@ -22,7 +28,13 @@ pub struct Character {
     rest_joints: Vec<f32>,
     rotations: Vec<Mat3>,
     pose_feature: Vec<f32>,
-    /// Rest-pose offsets of the last step: pose correctives (plus dynamic offsets later), `[V, 3]`.
+    /// The dynamics model's per-character state (history, recurrent state, buffers).
+    dynamics: Option<DynamicsState>,
+    /// Dynamic offsets of the last step, `[V, 3]` (zero without dynamics or in a start-up frame).
+    dynamic_offsets: Vec<f32>,
+    /// The latent of the last dynamics step (empty without dynamics).
+    latent: Vec<f32>,
+    /// Rest-pose offsets of the last step: pose correctives plus dynamic offsets, `[V, 3]`.
     rest_offsets: Vec<f32>,
     /// `v_shaped + rest_offsets`, `[V, 3]`.
     v_posed: Vec<f32>,
@@ -54,6 +66,9 @@ impl Character {
             rest_joints: vec![0.0; 3 * j],
             rotations: vec![rotation::IDENTITY; j],
             pose_feature: vec![0.0; b.pose_feature_len()],
+            dynamics: model.dynamics().map(|d| d.new_state()),
+            dynamic_offsets: vec![0.0; 3 * v],
+            latent: vec![0.0; model.latent_width()],
             rest_offsets: vec![0.0; 3 * v],
             v_posed: vec![0.0; 3 * v],
             globals: vec![[0.0; 12]; j],
@@ -110,17 +125,91 @@ impl Character {
         k.csr_matmat(&body.joint_regressor, &self.v_shaped, 3, &mut self.rest_joints);
     }
 
-    /// Poses the body for one frame: `pose` is J axis-angle triples (root first), `transl` the
-    /// global translation (3 values). Returns the posed vertices `[V, 3]`; the other outputs are
-    /// available from the accessors. Validates everything first: on error nothing changes.
+    /// Streams one frame: `pose` is J axis-angle triples (root first), `transl` the global
+    /// translation (3 values). With dynamics, the frame goes into the history and, once the
+    /// features are complete, the network (carrying its recurrent state) and the decoder give the
+    /// dynamic offsets, added with the pose correctives to the shaped template before skinning
+    /// (joints come from the shaped template alone). During a start-up frame that gives no
+    /// offsets, the dynamic offsets are zero and the result is the plain SMPL mesh. Returns the
+    /// posed vertices `[V, 3]`; the other outputs are available from the accessors. Validates
+    /// everything first: on error nothing changes.
     pub fn step(&mut self, pose: &[f32], transl: &[f32]) -> Result<&[f32]> {
         check_input("pose", pose, self.pose.len())?;
         check_input("transl", transl, 3)?;
+        if let Some(state) = &mut self.dynamics {
+            let model = &self.model;
+            let d = model.dynamics().expect("a character with a dynamics state has dynamics");
+            // Validates pose, transl, betas and every buffer before touching the state.
+            let produced = d.step(
+                model.kernels(),
+                state,
+                pose,
+                transl,
+                &self.betas,
+                &mut self.dynamic_offsets,
+            )?;
+            if produced {
+                self.latent.copy_from_slice(state.latent());
+            }
+        }
         self.pose.copy_from_slice(pose);
         self.transl.copy_from_slice(transl);
         self.pose_body();
         self.frames += 1;
         Ok(&self.vertices)
+    }
+
+    /// Stage call, no state change: the input features of the history's newest frame into `out`
+    /// (width [`Model::feature_width`]). Fails without dynamics, for a raw-input model, or while
+    /// the history is not complete under the start-up policy.
+    pub fn features(&self, out: &mut [f32]) -> Result<()> {
+        let (d, state) = self.dynamics_parts()?;
+        d.features(state, &self.betas, out)
+    }
+
+    /// Stage call that CHANGES the recurrent state: runs the network alone on the given input `x`
+    /// (features before normalization, width [`Model::feature_width`]) and writes the latent
+    /// (width [`Model::latent_width`]) to `latent_out`. The frame history, the frame counter,
+    /// [`Character::latent`] and the body outputs are not touched.
+    pub fn network_step(&mut self, x: &[f32], latent_out: &mut [f32]) -> Result<()> {
+        let model = &self.model;
+        let (d, state) = dynamics_parts_mut(model, &mut self.dynamics)?;
+        d.network_step(model.kernels(), state, x, latent_out)
+    }
+
+    /// Stage call, no state change: the decoder alone on a given `latent`, denormalized into
+    /// `offsets_out` (`[V, 3]` dynamic offsets). Only scratch buffers are used.
+    pub fn decode(&mut self, latent: &[f32], offsets_out: &mut [f32]) -> Result<()> {
+        let model = &self.model;
+        let (d, state) = dynamics_parts_mut(model, &mut self.dynamics)?;
+        d.decode(model.kernels(), state, latent, offsets_out)
+    }
+
+    /// Stage call: the body alone with given dynamic offsets (`[V, 3]`, rest pose) for `pose` and
+    /// `transl`. Changes the outputs (vertices, joints, rest and dynamic offsets, transforms) and
+    /// the last pose and translation, but neither the frame history, the recurrent state nor the
+    /// frame counter. Works without dynamics too. Validates everything first.
+    pub fn pose_with_offsets(
+        &mut self,
+        pose: &[f32],
+        transl: &[f32],
+        offsets: &[f32],
+    ) -> Result<&[f32]> {
+        check_input("pose", pose, self.pose.len())?;
+        check_input("transl", transl, 3)?;
+        check_input("dynamic offsets", offsets, self.dynamic_offsets.len())?;
+        self.pose.copy_from_slice(pose);
+        self.transl.copy_from_slice(transl);
+        self.dynamic_offsets.copy_from_slice(offsets);
+        self.pose_body();
+        Ok(&self.vertices)
+    }
+
+    fn dynamics_parts(&self) -> Result<(&crate::dynamics::DynamicsModel, &DynamicsState)> {
+        match (self.model.dynamics(), &self.dynamics) {
+            (Some(d), Some(s)) => Ok((d, s)),
+            _ => Err(no_dynamics()),
+        }
     }
 
     /// The SMPL forward of the stored pose and translation (inputs already validated).
@@ -140,7 +229,10 @@ impl Character {
             &self.pose_feature,
             &mut self.rest_offsets,
         );
-        // ... plus, once a dynamics model is attached, its dynamic offsets (added here).
+        // ... plus the dynamic offsets (zero without dynamics and in start-up frames).
+        for (o, d) in self.rest_offsets.iter_mut().zip(&self.dynamic_offsets) {
+            *o += d;
+        }
 
         for ((p, s), o) in self.v_posed.iter_mut().zip(&self.v_shaped).zip(&self.rest_offsets) {
             *p = s + o;
@@ -183,10 +275,27 @@ impl Character {
     pub fn joints(&self) -> &[f32] {
         &self.joints
     }
-    /// Rest-pose corrective offsets of the last step, `[V, 3]`: the pose blend shapes (plus the
-    /// dynamic offsets when a dynamics model is attached), i.e. posed-rest minus shaped template.
+    /// Rest-pose offsets of the last step, `[V, 3]`: the pose correctives (pose blend shapes)
+    /// plus the dynamic offsets, i.e. posed rest shape minus shaped template.
     pub fn rest_offsets(&self) -> &[f32] {
         &self.rest_offsets
+    }
+    /// The dynamic offsets of the last step alone, `[V, 3]` in the rest pose: zero without
+    /// dynamics and during start-up frames.
+    pub fn dynamic_offsets(&self) -> &[f32] {
+        &self.dynamic_offsets
+    }
+    /// The latent of the last step that ran the network (zero before; empty without dynamics).
+    pub fn latent(&self) -> &[f32] {
+        &self.latent
+    }
+    /// True when this character's model has dynamics.
+    pub fn has_dynamics(&self) -> bool {
+        self.dynamics.is_some()
+    }
+    /// The dynamics state (frame history, recurrent state), if the model has dynamics.
+    pub fn dynamics_state(&self) -> Option<&DynamicsState> {
+        self.dynamics.as_ref()
     }
     /// The shaped template `[V, 3]` of the current betas (rest pose, no offsets).
     pub fn shaped_template(&self) -> &[f32] {
@@ -239,14 +348,34 @@ impl Character {
     pub fn transl(&self) -> [f32; 3] {
         self.transl
     }
-    /// Number of steps since creation or the last [`Character::reset`].
+    /// Number of steps since creation or the last [`Character::reset`] (the index the next step
+    /// gets).
     pub fn frame_index(&self) -> u64 {
         self.frames
     }
-    /// Forgets the streaming history (frame count, and the dynamics state once attached): the
-    /// next step is frame 0 again. Betas and the outputs of the last step are kept.
+    /// Forgets the streaming history: the frame counter, the dynamics' frame history, its
+    /// recurrent state and the latent; the next step is frame 0 again (start-up included). Betas
+    /// and the outputs of the last step (vertices, offsets, ...) are kept.
     pub fn reset(&mut self) {
         self.frames = 0;
+        if let Some(state) = &mut self.dynamics {
+            state.reset();
+        }
+        self.latent.fill(0.0);
+    }
+}
+
+fn no_dynamics() -> Error {
+    Error::InvalidArgument("the character's model has no dynamics".into())
+}
+
+fn dynamics_parts_mut<'a>(
+    model: &'a Model,
+    state: &'a mut Option<DynamicsState>,
+) -> Result<(&'a crate::dynamics::DynamicsModel, &'a mut DynamicsState)> {
+    match (model.dynamics(), state.as_mut()) {
+        (Some(d), Some(s)) => Ok((d, s)),
+        _ => Err(no_dynamics()),
     }
 }
 

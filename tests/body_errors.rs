@@ -414,7 +414,7 @@ fn missing_file_is_an_io_error_naming_the_path() {
         other => panic!("{other:?}"),
     }
     assert!(matches!(
-        Model::load(
+        Model::load_body(
             Some(std::path::Path::new("/nonexistent.body.safetensors")),
             &ModelParams::default()
         ),
