@@ -1,12 +1,25 @@
 //! The numeric kernels every stage calls, behind one small interface.
 //!
-//! [`Kernels`] is chosen once per model (the SIMD level) and passed by reference into the stages.
-//! Each method has a plain scalar reference in [`scalar`], which is always compiled and is what the
-//! SIMD levels are tested against.
+//! [`Kernels`] is chosen once per model (the SIMD level, [`Isa`]) and passed by reference into the
+//! stages. Each method has a plain scalar reference in [`scalar`], which is always compiled and is
+//! what the SIMD levels are tested against. The SIMD levels share one generic body (`simd.rs`)
+//! expanded per level with that level's `#[target_feature]` primitives (`avx2.rs`, `avx512.rs`,
+//! `neon.rs`); see docs/KERNELS.md.
 
+#[macro_use]
+mod simd;
 pub mod scalar;
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+#[cfg(target_arch = "aarch64")]
+mod neon;
+
+use crate::error::{Error, Result};
 use half::{bf16, f16};
+use std::sync::OnceLock;
 
 /// Storage of a weight matrix or blend-shape tensor: f32, or 16-bit with f32 accumulation.
 #[derive(Clone, Debug, PartialEq)]
@@ -88,15 +101,99 @@ impl Csr {
 pub enum Isa {
     /// Portable scalar code, the reference.
     Scalar,
-    /// x86-64 AVX2 + FMA.
+    /// x86-64 AVX2 + FMA + F16C (8 lanes).
     Avx2,
-    /// x86-64 AVX-512F.
+    /// x86-64 AVX-512F + BW + VL (16 lanes, masked tails).
     Avx512,
-    /// aarch64 NEON.
+    /// aarch64 NEON (4 lanes).
     Neon,
 }
 
+impl Isa {
+    /// Every level, from the reference to the widest.
+    pub const ALL: [Isa; 4] = [Isa::Scalar, Isa::Avx2, Isa::Avx512, Isa::Neon];
+
+    /// The level's name as `DSNET_ISA` spells it: `scalar`, `avx2`, `avx512`, `neon`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Scalar => "scalar",
+            Isa::Avx2 => "avx2",
+            Isa::Avx512 => "avx512",
+            Isa::Neon => "neon",
+        }
+    }
+
+    /// Parses a level name (ASCII case-insensitive, surrounding spaces ignored).
+    ///
+    /// # Errors
+    /// [`Error::Unsupported`] naming the unknown value and the accepted names.
+    pub fn from_name(name: &str) -> Result<Isa> {
+        let n = name.trim();
+        Isa::ALL.into_iter().find(|isa| isa.name().eq_ignore_ascii_case(n)).ok_or_else(|| {
+            Error::Unsupported(format!(
+                "unknown kernel level `{n}` (expected scalar, avx2, avx512 or neon)"
+            ))
+        })
+    }
+
+    /// The CPU features the level needs, as a human-readable list.
+    pub fn required_features(self) -> &'static str {
+        match self {
+            Isa::Scalar => "none",
+            Isa::Avx2 => "x86-64 AVX2, FMA and F16C",
+            Isa::Avx512 => "x86-64 AVX-512F, AVX-512BW and AVX-512VL",
+            Isa::Neon => "aarch64 NEON",
+        }
+    }
+
+    /// True when this build and this CPU can run the level (detected at run time).
+    pub fn is_available(self) -> bool {
+        match self {
+            Isa::Scalar => true,
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => {
+                is_x86_feature_detected!("avx2")
+                    && is_x86_feature_detected!("fma")
+                    && is_x86_feature_detected!("f16c")
+            }
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => {
+                is_x86_feature_detected!("avx512f")
+                    && is_x86_feature_detected!("avx512bw")
+                    && is_x86_feature_detected!("avx512vl")
+            }
+            #[cfg(target_arch = "aarch64")]
+            Isa::Neon => std::arch::is_aarch64_feature_detected!("neon"),
+            #[allow(unreachable_patterns)]
+            _ => false,
+        }
+    }
+
+    /// The widest level available here (cached after the first call).
+    pub fn best() -> Isa {
+        static BEST: OnceLock<Isa> = OnceLock::new();
+        *BEST.get_or_init(|| {
+            [Isa::Avx512, Isa::Avx2, Isa::Neon]
+                .into_iter()
+                .find(|isa| isa.is_available())
+                .unwrap_or(Isa::Scalar)
+        })
+    }
+}
+
+impl std::fmt::Display for Isa {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The environment variable that forces a kernel level (`scalar`, `avx2`, `avx512`, `neon`).
+pub const ISA_ENV: &str = "DSNET_ISA";
+
 /// The kernels of one SIMD level. Cheap to copy; chosen once per model.
+///
+/// A value holding a SIMD level can only be built by the constructors below, which check at run
+/// time that the CPU has the level's features; that check is what makes the dispatch sound.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Kernels {
     isa: Isa,
@@ -108,51 +205,152 @@ impl Default for Kernels {
     }
 }
 
+/// Calls `$f` of the level module `self.isa` selects (the scalar reference for `Scalar`).
+macro_rules! dispatch {
+    ($self:ident, $f:ident($($arg:expr),*)) => {
+        match $self.isa {
+            // SAFETY: a `Kernels` holds `Isa::Avx2` only after `Isa::is_available` detected AVX2,
+            // FMA and F16C on this CPU (see `Kernels::for_isa`); the kernel checks all lengths.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => unsafe { avx2::$f($($arg),*) },
+            // SAFETY: as above, after detection of AVX-512F, AVX-512BW and AVX-512VL.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => unsafe { avx512::$f($($arg),*) },
+            // SAFETY: as above, after detection of NEON.
+            #[cfg(target_arch = "aarch64")]
+            Isa::Neon => unsafe { neon::$f($($arg),*) },
+            _ => scalar::$f($($arg),*),
+        }
+    };
+}
+
 impl Kernels {
     /// The scalar reference kernels.
     pub const fn scalar() -> Self {
         Kernels { isa: Isa::Scalar }
     }
+
+    /// The kernels of `isa`.
+    ///
+    /// # Errors
+    /// [`Error::Unsupported`] when this CPU (or this build's architecture) lacks the level.
+    pub fn for_isa(isa: Isa) -> Result<Kernels> {
+        if isa.is_available() {
+            Ok(Kernels { isa })
+        } else {
+            Err(Error::Unsupported(format!(
+                "kernel level `{isa}` needs {}, which this CPU lacks (best available: `{}`)",
+                isa.required_features(),
+                Isa::best()
+            )))
+        }
+    }
+
+    /// The widest level this CPU supports, detected once and cached. Ignores `DSNET_ISA`
+    /// (use [`Kernels::from_env`] or [`Kernels::select`] to honour it).
+    pub fn detect() -> Kernels {
+        Kernels { isa: Isa::best() }
+    }
+
+    /// The level a `DSNET_ISA` value asks for: `None` or an empty value gives [`Kernels::detect`].
+    ///
+    /// # Errors
+    /// [`Error::Unsupported`] for an unknown name or a level this CPU lacks.
+    pub fn from_setting(value: Option<&str>) -> Result<Kernels> {
+        match value.map(str::trim) {
+            None | Some("") => Ok(Kernels::detect()),
+            Some(name) => Isa::from_name(name).and_then(Kernels::for_isa).map_err(|e| {
+                Error::Unsupported(format!("{ISA_ENV}={name}: {}", unsupported_text(e)))
+            }),
+        }
+    }
+
+    /// The level the environment variable `DSNET_ISA` forces, else the best available.
+    ///
+    /// # Errors
+    /// [`Error::Unsupported`] for an unknown name, a non-UTF-8 value or a level this CPU lacks.
+    pub fn from_env() -> Result<Kernels> {
+        match std::env::var(ISA_ENV) {
+            Ok(v) => Kernels::from_setting(Some(&v)),
+            Err(std::env::VarError::NotPresent) => Ok(Kernels::detect()),
+            Err(std::env::VarError::NotUnicode(_)) => {
+                Err(Error::Unsupported(format!("{ISA_ENV} is not valid UTF-8")))
+            }
+        }
+    }
+
+    /// The choice at model load: `requested` (a load parameter) if given, else `DSNET_ISA`,
+    /// else the best level available.
+    ///
+    /// # Errors
+    /// [`Error::Unsupported`] when the requested or forced level is unknown or unavailable.
+    pub fn select(requested: Option<Isa>) -> Result<Kernels> {
+        match requested {
+            Some(isa) => Kernels::for_isa(isa),
+            None => Kernels::from_env(),
+        }
+    }
+
     /// The level these kernels run at.
     pub fn isa(&self) -> Isa {
         self.isa
     }
 
     /// `y = W x` for a row-major `W` of shape `[rows, cols]` (a dense layer without bias).
+    ///
+    /// # Panics
+    /// If a length does not match the shape.
     #[inline]
     pub fn gemv(&self, w: &Weights, rows: usize, cols: usize, x: &[f32], y: &mut [f32]) {
-        scalar::gemv(w, rows, cols, x, y)
+        dispatch!(self, gemv(w, rows, cols, x, y))
     }
 
     /// `y += x W` for a row-major `W` of shape `[rows, cols]`, `x` of length `rows`:
-    /// the blend-shape product (`rows` coefficients, `cols` = 3V outputs).
+    /// the blend-shape product (`rows` coefficients, `cols` = 3V outputs). Rows whose
+    /// coefficient is exactly zero are skipped.
+    ///
+    /// # Panics
+    /// If a length does not match the shape.
     #[inline]
     pub fn vecmat_acc(&self, w: &Weights, rows: usize, cols: usize, x: &[f32], y: &mut [f32]) {
-        scalar::vecmat_acc(w, rows, cols, x, y)
+        dispatch!(self, vecmat_acc(w, rows, cols, x, y))
     }
 
     /// `Y = S X` for a sparse `S` `[rows, cols]` and a row-major `X` `[cols, channels]`.
+    ///
+    /// # Panics
+    /// If a length does not match the shape or `S` is malformed.
     #[inline]
     pub fn csr_matmat(&self, s: &Csr, x: &[f32], channels: usize, y: &mut [f32]) {
-        scalar::csr_matmat(s, x, channels, y)
+        dispatch!(self, csr_matmat(s, x, channels, y))
     }
 
     /// `Y += X W` for row-major `X` `[n, k]`, `W` `[k, m]`, `Y` `[n, m]`.
+    ///
+    /// # Panics
+    /// If a length does not match the shape.
     #[inline]
     pub fn matmul_acc(&self, x: &[f32], n: usize, k: usize, w: &[f32], m: usize, y: &mut [f32]) {
-        scalar::matmul_acc(x, n, k, w, m, y)
+        dispatch!(self, matmul_acc(x, n, k, w, m, y))
     }
 
     /// One LSTM cell update (gate order i, f, g, o): gate pre-activations `gx + gh + bias`
     /// (`gx = W_ih x`, `gh = W_hh h`, each `4H`), cell `c` and hidden `h` (`H`) updated in place.
+    /// SIMD levels use the vector sigmoid/tanh approximations (see [`Kernels::sigmoid`]).
+    ///
+    /// # Panics
+    /// If a length does not match `H`.
     #[inline]
     pub fn lstm_cell(&self, gx: &[f32], gh: &[f32], bias: &[f32], c: &mut [f32], h: &mut [f32]) {
-        scalar::lstm_cell(gx, gh, bias, c, h)
+        dispatch!(self, lstm_cell(gx, gh, bias, c, h))
     }
 
     /// One GRU cell update with PyTorch semantics (gate order r, z, n): `gx = W_ih x`,
     /// `gh = W_hh h` (each `3H`), biases kept apart because `n` uses `r * (W_hn h + b_hn)`;
-    /// hidden `h` (`H`) updated in place.
+    /// hidden `h` (`H`) updated in place. SIMD levels use the vector sigmoid/tanh approximations.
+    ///
+    /// # Panics
+    /// If a length does not match `H`.
     #[inline]
     pub fn gru_cell(
         &self,
@@ -162,6 +360,31 @@ impl Kernels {
         bias_hh: &[f32],
         h: &mut [f32],
     ) {
-        scalar::gru_cell(gx, gh, bias_ih, bias_hh, h)
+        dispatch!(self, gru_cell(gx, gh, bias_ih, bias_hh, h))
+    }
+
+    /// In-place logistic sigmoid. Scalar: libm `exp`. SIMD levels: Cephes-style `expf`
+    /// (Cody-Waite reduction, degree-5 polynomial) and an IEEE division; measured maximum error
+    /// against f64 over 1e7 points in [-20, 20] plus extremes: see docs/KERNELS.md (about 1e-7
+    /// absolute). Saturates to 0 and 1 without NaN, also for infinite input.
+    #[inline]
+    pub fn sigmoid(&self, v: &mut [f32]) {
+        dispatch!(self, sigmoid_slice(v))
+    }
+
+    /// In-place tanh. Scalar: libm `tanh`. SIMD levels: an odd degree-11 polynomial for
+    /// |x| < 0.625, `1 - 2 / (exp(2|x|) + 1)` above (|x| clamped at 10); measured maximum error:
+    /// see docs/KERNELS.md (about 1e-7 absolute). Saturates to ±1 without NaN.
+    #[inline]
+    pub fn tanh(&self, v: &mut [f32]) {
+        dispatch!(self, tanh_slice(v))
+    }
+}
+
+/// The message of an `Unsupported` error (other variants as displayed).
+fn unsupported_text(e: Error) -> String {
+    match e {
+        Error::Unsupported(m) => m,
+        other => other.to_string(),
     }
 }

@@ -82,6 +82,16 @@ pub fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
 }
 
+/// In-place sigmoid of every value (libm `exp`).
+pub fn sigmoid_slice(v: &mut [f32]) {
+    v.iter_mut().for_each(|x| *x = sigmoid(*x));
+}
+
+/// In-place tanh of every value (libm `tanh`).
+pub fn tanh_slice(v: &mut [f32]) {
+    v.iter_mut().for_each(|x| *x = x.tanh());
+}
+
 /// One LSTM cell update from the gate pre-activations (gate order i, f, g, o, each `H` long):
 /// `gates = gx + gh + bias`, `c' = s(f) c + s(i) tanh(g)`, `h' = s(o) tanh(c')`.
 /// `gx = W_ih x`, `gh = W_hh h` (both `4H`), `c` and `h` (`H`) are updated in place.

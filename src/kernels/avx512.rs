@@ -1,0 +1,178 @@
+//! x86-64 AVX-512 level (F + BW + VL): 16 f32 lanes with masked tails; f16 weights widened by
+//! `vcvtph2ps`, bf16 by a shift. On Zen 4 the 512-bit FMAs are double-pumped, so this level gains
+//! fewer instructions and masked tails rather than FLOPs over AVX2.
+//!
+//! Only reachable through [`super::Kernels`] after runtime detection of the three features.
+// AVX-512 intrinsics are stable since Rust 1.89; the crate's declared MSRV is older (lead asked to bump).
+#![allow(clippy::incompatible_msrv)]
+
+use core::arch::x86_64::*;
+use half::{bf16, f16};
+
+type V = __m512;
+const L: usize = 16;
+
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn zero() -> V {
+    _mm512_setzero_ps()
+}
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn splat(v: f32) -> V {
+    _mm512_set1_ps(v)
+}
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn load(p: *const f32) -> V {
+    _mm512_loadu_ps(p)
+}
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn store(p: *mut f32, v: V) {
+    _mm512_storeu_ps(p, v)
+}
+/// Mask of the first `n < 16` lanes.
+#[inline]
+fn mask(n: usize) -> __mmask16 {
+    ((1u32 << n) - 1) as __mmask16
+}
+/// Masked load of `n < 16` lanes (masked-off lanes are not read, so no fault past the end).
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn load_part(p: *const f32, n: usize) -> V {
+    _mm512_maskz_loadu_ps(mask(n), p)
+}
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn store_part(p: *mut f32, n: usize, v: V) {
+    _mm512_mask_storeu_ps(p, mask(n), v)
+}
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn add(a: V, b: V) -> V {
+    _mm512_add_ps(a, b)
+}
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn sub(a: V, b: V) -> V {
+    _mm512_sub_ps(a, b)
+}
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn mul(a: V, b: V) -> V {
+    _mm512_mul_ps(a, b)
+}
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn div(a: V, b: V) -> V {
+    _mm512_div_ps(a, b)
+}
+/// `a * b + c`, fused.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn fma(a: V, b: V, c: V) -> V {
+    _mm512_fmadd_ps(a, b, c)
+}
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn min(a: V, b: V) -> V {
+    _mm512_min_ps(a, b)
+}
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn max(a: V, b: V) -> V {
+    _mm512_max_ps(a, b)
+}
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn hsum(v: V) -> f32 {
+    _mm512_reduce_add_ps(v)
+}
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn round(v: V) -> V {
+    _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(v)
+}
+/// `2^n` for integral `n` in [-126, 127].
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn pow2(n: V) -> V {
+    let e = _mm512_add_epi32(_mm512_cvtps_epi32(n), _mm512_set1_epi32(127));
+    _mm512_castsi512_ps(_mm512_slli_epi32::<23>(e))
+}
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn abs(v: V) -> V {
+    _mm512_abs_ps(v)
+}
+/// `|mag|` with the sign of `s`.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn copysign(mag: V, s: V) -> V {
+    let m = _mm512_set1_epi32(i32::MIN);
+    let (mag, s) = (_mm512_castps_si512(mag), _mm512_castps_si512(s));
+    _mm512_castsi512_ps(_mm512_or_si512(_mm512_andnot_si512(m, mag), _mm512_and_si512(m, s)))
+}
+/// `a < b ? t : f` per lane.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn blend_lt(a: V, b: V, t: V, f: V) -> V {
+    _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_LT_OQ>(a, b), f, t)
+}
+
+/// A weight element type widened to f32 lanes.
+trait Elem: Copy {
+    /// 16 values at `p`.
+    unsafe fn loadw(p: *const Self) -> V;
+    /// `n < 16` values at `p`, the rest zero.
+    unsafe fn loadw_part(p: *const Self, n: usize) -> V;
+}
+
+impl Elem for f32 {
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn loadw(p: *const f32) -> V {
+        load(p)
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn loadw_part(p: *const f32, n: usize) -> V {
+        load_part(p, n)
+    }
+}
+
+impl Elem for f16 {
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn loadw(p: *const f16) -> V {
+        _mm512_cvtph_ps(_mm256_loadu_si256(p as *const __m256i))
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn loadw_part(p: *const f16, n: usize) -> V {
+        _mm512_cvtph_ps(_mm256_maskz_loadu_epi16(mask(n), p as *const i16))
+    }
+}
+
+/// bf16 is the high half of an f32: zero-extend to 32 bits and shift left by 16.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn widen_bf16(h: __m256i) -> V {
+    _mm512_castsi512_ps(_mm512_slli_epi32::<16>(_mm512_cvtepu16_epi32(h)))
+}
+
+impl Elem for bf16 {
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn loadw(p: *const bf16) -> V {
+        widen_bf16(_mm256_loadu_si256(p as *const __m256i))
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn loadw_part(p: *const bf16, n: usize) -> V {
+        widen_bf16(_mm256_maskz_loadu_epi16(mask(n), p as *const i16))
+    }
+}
+
+simd_kernels!("avx512f,avx512bw,avx512vl");

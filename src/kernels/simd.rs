@@ -1,0 +1,477 @@
+//! The one generic body of the SIMD kernels, expanded once per level.
+//!
+//! A level module (`avx2`, `avx512`, `neon`) defines its vector type `V`, its lane count `L` and a
+//! handful of `#[target_feature]` primitives (`zero`, `splat`, `load`, `store`, `load_part`,
+//! `store_part`, `add`, `sub`, `mul`, `div`, `fma`, `min`, `max`, `hsum`, `round`, `pow2`, `abs`,
+//! `copysign`, `blend_lt`) plus an `Elem` trait that widens f32/f16/bf16 weights to `V`; then it
+//! invokes [`simd_kernels!`] with its feature string. Every function the macro generates has the
+//! level's `#[target_feature]`, so the primitives inline into it.
+//!
+//! Safety contract of every generated `pub unsafe fn`: the CPU supports the level's features.
+//! Nothing else: all lengths are checked here (with overflow-checked products) before any raw
+//! pointer is formed, and sparse indices go through checked slicing.
+
+/// Coefficients of the exp, sigmoid and tanh approximations (Cephes `expf`/`tanhf`).
+pub(crate) mod coef {
+    /// exp: inputs are clamped to this range so that `2^n` stays a normal f32.
+    pub const EXP_LO: f32 = -87.3;
+    /// exp: upper clamp (exp(88.3) = 2.2e38 < f32::MAX).
+    pub const EXP_HI: f32 = 88.3;
+    /// log2(e).
+    pub const LOG2E: f32 = std::f32::consts::LOG2_E;
+    /// ln 2 split in a part exact in few bits and the remainder (Cody-Waite).
+    pub const LN2_HI: f32 = 0.693_359_4;
+    /// ln 2 minus [`LN2_HI`].
+    pub const LN2_LO: f32 = -2.121_944_4e-4;
+    /// exp(r) - 1 - r = r^2 P(r) on |r| <= ln2/2.
+    pub const EXP_P: [f32; 6] =
+        [1.987_569_1e-4, 1.398_199_9e-3, 8.333_452e-3, 4.166_579_6e-2, 0.166_666_66, 0.5];
+    /// tanh: below this |x| the odd polynomial is used, above it 1 - 2 / (exp(2|x|) + 1).
+    pub const TANH_SMALL: f32 = 0.625;
+    /// tanh: |x| is clamped here (tanh(10) rounds to 1.0 in f32).
+    pub const TANH_CLAMP: f32 = 10.0;
+    /// tanh(x) = x + x^3 Q(x^2) on |x| < 0.625.
+    pub const TANH_Q: [f32; 5] =
+        [-0.005_704_988_7, 0.020_639_088, -0.053_739_715, 0.133_314_42, -0.333_332_8];
+}
+
+/// Expands the kernel bodies for one level; see the module docs for what must be in scope.
+macro_rules! simd_kernels {
+    ($feat:literal) => {
+        use super::simd::coef;
+        use $crate::kernels::{Csr, Weights};
+
+        /// Loads `n <= L` values of `p` (a full vector when `n == L`), zero-filled.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn ld(p: *const f32, n: usize) -> V {
+            if n == L {
+                load(p)
+            } else {
+                load_part(p, n)
+            }
+        }
+
+        /// Stores the first `n <= L` lanes of `v` to `p`.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn st(p: *mut f32, n: usize, v: V) {
+            if n == L {
+                store(p, v)
+            } else {
+                store_part(p, n, v)
+            }
+        }
+
+        /// Loads `n <= L` weights of `p` widened to f32.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn ldw<T: Elem>(p: *const T, n: usize) -> V {
+            if n == L {
+                T::loadw(p)
+            } else {
+                T::loadw_part(p, n)
+            }
+        }
+
+        /// Vector exp (Cephes expf: Cody-Waite reduction, degree-5 polynomial), inputs clamped
+        /// to [-87.3, 88.3].
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn exp_v(x: V) -> V {
+            let x = min(max(x, splat(coef::EXP_LO)), splat(coef::EXP_HI));
+            let n = round(mul(x, splat(coef::LOG2E)));
+            let r = fma(n, splat(-coef::LN2_HI), x);
+            let r = fma(n, splat(-coef::LN2_LO), r);
+            let p = coef::EXP_P;
+            let mut y = splat(p[0]);
+            for &c in &p[1..] {
+                y = fma(y, r, splat(c));
+            }
+            let y = fma(mul(y, r), r, add(r, splat(1.0)));
+            mul(y, pow2(n))
+        }
+
+        /// Vector logistic sigmoid `1 / (1 + exp(-x))`; never NaN for non-NaN input.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn sigmoid_v(x: V) -> V {
+            div(splat(1.0), add(splat(1.0), exp_v(sub(zero(), x))))
+        }
+
+        /// Vector tanh: odd polynomial below |x| = 0.625, `1 - 2 / (exp(2|x|) + 1)` above.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn tanh_v(x: V) -> V {
+            let a = abs(x);
+            let z = mul(x, x);
+            let q = coef::TANH_Q;
+            let mut p = splat(q[0]);
+            for &c in &q[1..] {
+                p = fma(p, z, splat(c));
+            }
+            let small = fma(mul(p, z), x, x);
+            let e = exp_v(mul(min(a, splat(coef::TANH_CLAMP)), splat(2.0)));
+            let large = sub(splat(1.0), div(splat(2.0), add(e, splat(1.0))));
+            blend_lt(a, splat(coef::TANH_SMALL), small, copysign(large, x))
+        }
+
+        /// In-place vector sigmoid over a slice.
+        #[target_feature(enable = $feat)]
+        pub unsafe fn sigmoid_slice(v: &mut [f32]) {
+            let p = v.as_mut_ptr();
+            let mut i = 0;
+            while i < v.len() {
+                let n = L.min(v.len() - i);
+                st(p.add(i), n, sigmoid_v(ld(p.add(i), n)));
+                i += n;
+            }
+        }
+
+        /// In-place vector tanh over a slice.
+        #[target_feature(enable = $feat)]
+        pub unsafe fn tanh_slice(v: &mut [f32]) {
+            let p = v.as_mut_ptr();
+            let mut i = 0;
+            while i < v.len() {
+                let n = L.min(v.len() - i);
+                st(p.add(i), n, tanh_v(ld(p.add(i), n)));
+                i += n;
+            }
+        }
+
+        fn check_dims(what: &str, len: usize, a: usize, b: usize) {
+            assert!(a.checked_mul(b) == Some(len), "{what}: length {len} is not {a} x {b}");
+        }
+
+        /// `y = W x`, `W` row-major `[rows, cols]`.
+        #[target_feature(enable = $feat)]
+        pub unsafe fn gemv(w: &Weights, rows: usize, cols: usize, x: &[f32], y: &mut [f32]) {
+            check_dims("gemv weights", w.len(), rows, cols);
+            assert!(x.len() == cols && y.len() == rows, "gemv: x or y length");
+            match w {
+                Weights::F32(w) => gemv_t(w, rows, cols, x, y),
+                Weights::F16(w) => gemv_t(w, rows, cols, x, y),
+                Weights::Bf16(w) => gemv_t(w, rows, cols, x, y),
+            }
+        }
+
+        /// Dot products of `R` consecutive rows starting at `r` with `x`.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn gemv_rows<T: Elem, const R: usize>(
+            w: *const T,
+            r: usize,
+            cols: usize,
+            x: *const f32,
+            y: *mut f32,
+        ) {
+            let mut acc = [zero(); R];
+            let mut c = 0;
+            while c < cols {
+                let n = L.min(cols - c);
+                let xv = ld(x.add(c), n);
+                for (i, a) in acc.iter_mut().enumerate() {
+                    *a = fma(ldw(w.add((r + i) * cols + c), n), xv, *a);
+                }
+                c += n;
+            }
+            for (i, a) in acc.iter().enumerate() {
+                *y.add(r + i) = hsum(*a);
+            }
+        }
+
+        #[target_feature(enable = $feat)]
+        unsafe fn gemv_t<T: Elem>(w: &[T], rows: usize, cols: usize, x: &[f32], y: &mut [f32]) {
+            let (wp, xp, yp) = (w.as_ptr(), x.as_ptr(), y.as_mut_ptr());
+            let mut r = 0;
+            while r + 4 <= rows {
+                gemv_rows::<T, 4>(wp, r, cols, xp, yp);
+                r += 4;
+            }
+            while r < rows {
+                gemv_rows::<T, 1>(wp, r, cols, xp, yp);
+                r += 1;
+            }
+        }
+
+        /// `y += x W`, `W` row-major `[rows, cols]`; rows with `x[r] == 0` are skipped.
+        #[target_feature(enable = $feat)]
+        pub unsafe fn vecmat_acc(w: &Weights, rows: usize, cols: usize, x: &[f32], y: &mut [f32]) {
+            check_dims("vecmat_acc weights", w.len(), rows, cols);
+            assert!(x.len() == rows && y.len() == cols, "vecmat_acc: x or y length");
+            match w {
+                Weights::F32(w) => vecmat_t(w, cols, x, y),
+                Weights::F16(w) => vecmat_t(w, cols, x, y),
+                Weights::Bf16(w) => vecmat_t(w, cols, x, y),
+            }
+        }
+
+        /// Rows per pass over `y` in `vecmat_acc` (each pass streams that many weight rows).
+        const VECMAT_ROWS: usize = 8;
+
+        #[target_feature(enable = $feat)]
+        unsafe fn vecmat_t<T: Elem>(w: &[T], cols: usize, x: &[f32], y: &mut [f32]) {
+            let mut idx = [0usize; VECMAT_ROWS];
+            let mut cnt = 0;
+            for (r, &xr) in x.iter().enumerate() {
+                if xr != 0.0 {
+                    idx[cnt] = r;
+                    cnt += 1;
+                    if cnt == VECMAT_ROWS {
+                        vecmat_rows::<T, VECMAT_ROWS>(w, cols, x, &idx, y);
+                        cnt = 0;
+                    }
+                }
+            }
+            let mut i = 0;
+            while i + 4 <= cnt {
+                vecmat_rows::<T, 4>(w, cols, x, &[idx[i], idx[i + 1], idx[i + 2], idx[i + 3]], y);
+                i += 4;
+            }
+            while i < cnt {
+                vecmat_rows::<T, 1>(w, cols, x, &[idx[i]], y);
+                i += 1;
+            }
+        }
+
+        /// One pass over `y` adding `R` rows (in order, so the sum order matches the scalar one).
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn vecmat_rows<T: Elem, const R: usize>(
+            w: &[T],
+            cols: usize,
+            x: &[f32],
+            idx: &[usize; R],
+            y: &mut [f32],
+        ) {
+            let mut rows = [w.as_ptr(); R];
+            let mut coefs = [zero(); R];
+            for i in 0..R {
+                rows[i] = w.as_ptr().add(idx[i] * cols);
+                coefs[i] = splat(x[idx[i]]);
+            }
+            let yp = y.as_mut_ptr();
+            let mut c = 0;
+            while c + L <= cols {
+                let mut acc = load(yp.add(c));
+                for i in 0..R {
+                    acc = fma(coefs[i], T::loadw(rows[i].add(c)), acc);
+                }
+                store(yp.add(c), acc);
+                c += L;
+            }
+            if c < cols {
+                let n = cols - c;
+                let mut acc = load_part(yp.add(c), n);
+                for i in 0..R {
+                    acc = fma(coefs[i], T::loadw_part(rows[i].add(c), n), acc);
+                }
+                store_part(yp.add(c), n, acc);
+            }
+        }
+
+        /// `Y = S X`, `S` sparse `[rows, cols]`, `X` row-major `[cols, channels]`.
+        #[target_feature(enable = $feat)]
+        pub unsafe fn csr_matmat(s: &Csr, x: &[f32], channels: usize, y: &mut [f32]) {
+            check_dims("csr_matmat x", x.len(), s.cols, channels);
+            check_dims("csr_matmat y", y.len(), s.rows, channels);
+            if channels == 0 {
+                return;
+            }
+            for r in 0..s.rows {
+                let (cols, vals) = s.row(r);
+                let out = &mut y[r * channels..(r + 1) * channels];
+                let mut c0 = 0;
+                while c0 < channels {
+                    let left = channels - c0;
+                    c0 += if left >= 4 * L {
+                        csr_row_chunk::<4>(cols, vals, x, channels, c0, L, out)
+                    } else if left >= 2 * L {
+                        csr_row_chunk::<2>(cols, vals, x, channels, c0, L, out)
+                    } else {
+                        csr_row_chunk::<1>(cols, vals, x, channels, c0, left.min(L), out)
+                    };
+                }
+            }
+        }
+
+        /// One output row's channels `c0 .. c0 + (N - 1) L + last`; returns how many it wrote.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn csr_row_chunk<const N: usize>(
+            cols: &[u32],
+            vals: &[f32],
+            x: &[f32],
+            channels: usize,
+            c0: usize,
+            last: usize,
+            out: &mut [f32],
+        ) -> usize {
+            let mut acc = [zero(); N];
+            for (&c, &v) in cols.iter().zip(vals) {
+                let start = c as usize * channels;
+                // Checked: a malformed index panics instead of reading out of bounds.
+                let xr = x[start..start + channels].as_ptr().add(c0);
+                let vv = splat(v);
+                for (j, a) in acc.iter_mut().enumerate() {
+                    let n = if j + 1 == N { last } else { L };
+                    *a = fma(vv, ld(xr.add(j * L), n), *a);
+                }
+            }
+            let op = out.as_mut_ptr().add(c0);
+            for (j, a) in acc.iter().enumerate() {
+                let n = if j + 1 == N { last } else { L };
+                st(op.add(j * L), n, *a);
+            }
+            (N - 1) * L + last
+        }
+
+        /// `Y += X W`, `X` `[n, k]`, `W` `[k, m]`, `Y` `[n, m]`, all row-major.
+        #[target_feature(enable = $feat)]
+        pub unsafe fn matmul_acc(
+            x: &[f32],
+            n: usize,
+            k: usize,
+            w: &[f32],
+            m: usize,
+            y: &mut [f32],
+        ) {
+            check_dims("matmul_acc x", x.len(), n, k);
+            check_dims("matmul_acc w", w.len(), k, m);
+            check_dims("matmul_acc y", y.len(), n, m);
+            let mut j0 = 0;
+            while j0 < m {
+                let width = (2 * L).min(m - j0);
+                let mut i = 0;
+                while i + 4 <= n {
+                    matmul_block::<4>(x, i, k, w, m, j0, width, y);
+                    i += 4;
+                }
+                while i < n {
+                    matmul_block::<1>(x, i, k, w, m, j0, width, y);
+                    i += 1;
+                }
+                j0 += width;
+            }
+        }
+
+        /// Rows `i .. i + R`, columns `j0 .. j0 + width` (`width <= 2L`) of `Y += X W`.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn matmul_block<const R: usize>(
+            x: &[f32],
+            i: usize,
+            k: usize,
+            w: &[f32],
+            m: usize,
+            j0: usize,
+            width: usize,
+            y: &mut [f32],
+        ) {
+            let (n0, n1) = (width.min(L), width.saturating_sub(L));
+            let (xp, wp, yp) = (x.as_ptr(), w.as_ptr(), y.as_mut_ptr());
+            let mut acc0 = [zero(); R];
+            let mut acc1 = [zero(); R];
+            for r in 0..R {
+                let yr = yp.add((i + r) * m + j0);
+                acc0[r] = ld(yr, n0);
+                if n1 > 0 {
+                    acc1[r] = ld(yr.add(L), n1);
+                }
+            }
+            for p in 0..k {
+                let wr = wp.add(p * m + j0);
+                let w0 = ld(wr, n0);
+                if n1 > 0 {
+                    let w1 = ld(wr.add(L), n1);
+                    for r in 0..R {
+                        let xb = splat(*xp.add((i + r) * k + p));
+                        acc0[r] = fma(xb, w0, acc0[r]);
+                        acc1[r] = fma(xb, w1, acc1[r]);
+                    }
+                } else {
+                    for r in 0..R {
+                        acc0[r] = fma(splat(*xp.add((i + r) * k + p)), w0, acc0[r]);
+                    }
+                }
+            }
+            for r in 0..R {
+                let yr = yp.add((i + r) * m + j0);
+                st(yr, n0, acc0[r]);
+                if n1 > 0 {
+                    st(yr.add(L), n1, acc1[r]);
+                }
+            }
+        }
+
+        /// `a[o..] + b[o..] + c[o..]` for `cnt` lanes.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn sum3(a: *const f32, b: *const f32, c: *const f32, o: usize, cnt: usize) -> V {
+            add(add(ld(a.add(o), cnt), ld(b.add(o), cnt)), ld(c.add(o), cnt))
+        }
+
+        /// LSTM cell (gate order i, f, g, o) with the vector sigmoid and tanh.
+        #[target_feature(enable = $feat)]
+        pub unsafe fn lstm_cell(
+            gx: &[f32],
+            gh: &[f32],
+            bias: &[f32],
+            c: &mut [f32],
+            h: &mut [f32],
+        ) {
+            let n = h.len();
+            assert!(c.len() == n, "lstm_cell: c length");
+            check_dims("lstm_cell gx", gx.len(), 4, n);
+            check_dims("lstm_cell gh", gh.len(), 4, n);
+            check_dims("lstm_cell bias", bias.len(), 4, n);
+            let (px, ph, pb) = (gx.as_ptr(), gh.as_ptr(), bias.as_ptr());
+            let (pc, phid) = (c.as_mut_ptr(), h.as_mut_ptr());
+            let mut j = 0;
+            while j < n {
+                let cnt = L.min(n - j);
+                let i = sigmoid_v(sum3(px, ph, pb, j, cnt));
+                let f = sigmoid_v(sum3(px, ph, pb, n + j, cnt));
+                let g = tanh_v(sum3(px, ph, pb, 2 * n + j, cnt));
+                let o = sigmoid_v(sum3(px, ph, pb, 3 * n + j, cnt));
+                let cj = fma(f, ld(pc.add(j), cnt), mul(i, g));
+                st(pc.add(j), cnt, cj);
+                st(phid.add(j), cnt, mul(o, tanh_v(cj)));
+                j += cnt;
+            }
+        }
+
+        /// GRU cell (PyTorch semantics, gate order r, z, n) with the vector sigmoid and tanh.
+        #[target_feature(enable = $feat)]
+        pub unsafe fn gru_cell(
+            gx: &[f32],
+            gh: &[f32],
+            bias_ih: &[f32],
+            bias_hh: &[f32],
+            h: &mut [f32],
+        ) {
+            let n = h.len();
+            check_dims("gru_cell gx", gx.len(), 3, n);
+            check_dims("gru_cell gh", gh.len(), 3, n);
+            check_dims("gru_cell bias_ih", bias_ih.len(), 3, n);
+            check_dims("gru_cell bias_hh", bias_hh.len(), 3, n);
+            let (px, ph, pbi, pbh) = (gx.as_ptr(), gh.as_ptr(), bias_ih.as_ptr(), bias_hh.as_ptr());
+            let phid = h.as_mut_ptr();
+            let mut j = 0;
+            while j < n {
+                let cnt = L.min(n - j);
+                let r = sigmoid_v(add(sum3(px, pbi, ph, j, cnt), ld(pbh.add(j), cnt)));
+                let z = sigmoid_v(add(sum3(px, pbi, ph, n + j, cnt), ld(pbh.add(n + j), cnt)));
+                let o = 2 * n + j;
+                let hn = add(ld(ph.add(o), cnt), ld(pbh.add(o), cnt));
+                let cand = tanh_v(fma(r, hn, add(ld(px.add(o), cnt), ld(pbi.add(o), cnt))));
+                let hj = ld(phid.add(j), cnt);
+                // (1 - z) n + z h = n + z (h - n)
+                st(phid.add(j), cnt, fma(z, sub(hj, cand), cand));
+                j += cnt;
+            }
+        }
+    };
+}
