@@ -9,6 +9,7 @@
 //! layout in docs/FORMAT.md section 3) and restored into any character of the same model
 //! ([`Character::restore_state`]), on any kernel level.
 
+use crate::body::fingerprint::{fnv1a, FNV_OFFSET};
 use crate::body::rotation::{self, Mat3};
 use crate::body::{normals, skinning};
 use crate::dynamics::DynamicsState;
@@ -34,6 +35,8 @@ pub struct Character {
     dynamic_offsets: Vec<f32>,
     /// The latent of the last dynamics step (empty without dynamics).
     latent: Vec<f32>,
+    /// Scratch for [`Character::restore_state`]: max(betas, history, recurrent state) values.
+    restore_scratch: Vec<f32>,
     /// Rest-pose offsets of the last step: pose correctives plus dynamic offsets, `[V, 3]`.
     rest_offsets: Vec<f32>,
     /// `v_shaped + rest_offsets`, `[V, 3]`.
@@ -60,13 +63,16 @@ impl Character {
         let b = model.body();
         let (v, j) = (b.num_vertices(), b.num_joints());
         check_betas(b.num_shape_coeffs(), betas)?;
+        let dynamics = model.dynamics().map(|d| d.new_state());
+        let scratch = restore_scratch_len(b.num_shape_coeffs(), dynamics.as_ref());
         let mut c = Character {
             betas: vec![0.0; b.num_shape_coeffs()],
             v_shaped: vec![0.0; 3 * v],
             rest_joints: vec![0.0; 3 * j],
             rotations: vec![rotation::IDENTITY; j],
             pose_feature: vec![0.0; b.pose_feature_len()],
-            dynamics: model.dynamics().map(|d| d.new_state()),
+            restore_scratch: vec![0.0; scratch],
+            dynamics,
             dynamic_offsets: vec![0.0; 3 * v],
             latent: vec![0.0; model.latent_width()],
             rest_offsets: vec![0.0; 3 * v],
@@ -363,6 +369,277 @@ impl Character {
         }
         self.latent.fill(0.0);
     }
+}
+
+/// The first four bytes of a state blob.
+pub const STATE_MAGIC: [u8; 4] = *b"DSNS";
+/// The state blob format version this library writes and reads.
+pub const STATE_VERSION: u32 = 1;
+/// Bytes before the f32 data of a state blob (FORMAT.md section 3).
+pub const STATE_HEADER_LEN: usize = 56;
+/// Bytes of the trailing checksum of a state blob.
+pub const STATE_CHECKSUM_LEN: usize = 8;
+
+/// The lengths a state blob's header records, in f32 values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct BlobLengths {
+    betas: usize,
+    pose: usize,
+    offsets: usize,
+    latent: usize,
+    history: usize,
+    recurrent: usize,
+}
+
+impl BlobLengths {
+    /// Number of f32 values after the header (betas, pose, transl, latent, history, recurrent
+    /// state, dynamic offsets), or `None` on overflow.
+    fn values(&self) -> Option<usize> {
+        [self.pose, 3, self.latent, self.history, self.recurrent, self.offsets]
+            .iter()
+            .try_fold(self.betas, |a, &b| a.checked_add(b))
+    }
+    /// Total blob size in bytes, or `None` on overflow.
+    fn blob_size(&self) -> Option<usize> {
+        self.values()?.checked_mul(4)?.checked_add(STATE_HEADER_LEN + STATE_CHECKSUM_LEN)
+    }
+}
+
+fn read_u32(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes(b[at..at + 4].try_into().expect("4 bytes"))
+}
+fn read_u64(b: &[u8], at: usize) -> u64 {
+    u64::from_le_bytes(b[at..at + 8].try_into().expect("8 bytes"))
+}
+
+/// Writes little-endian values into a byte slice sized beforehand.
+struct BlobWriter<'a> {
+    out: &'a mut [u8],
+    at: usize,
+}
+
+impl BlobWriter<'_> {
+    fn bytes(&mut self, b: &[u8]) {
+        self.out[self.at..self.at + b.len()].copy_from_slice(b);
+        self.at += b.len();
+    }
+    fn u32(&mut self, v: usize) {
+        self.bytes(&(v as u32).to_le_bytes());
+    }
+    fn u64(&mut self, v: u64) {
+        self.bytes(&v.to_le_bytes());
+    }
+    fn f32s(&mut self, v: &[f32]) {
+        for x in v {
+            self.bytes(&x.to_le_bytes());
+        }
+    }
+}
+
+impl Character {
+    fn blob_lengths(&self) -> BlobLengths {
+        let (history, recurrent) = match &self.dynamics {
+            Some(s) => (s.history().map_or(0, |h| h.values().len()), s.network().values().len()),
+            None => (0, 0),
+        };
+        BlobLengths {
+            betas: self.betas.len(),
+            pose: self.pose.len(),
+            offsets: self.dynamic_offsets.len(),
+            latent: self.latent.len(),
+            history,
+            recurrent,
+        }
+    }
+
+    /// Size in bytes of this character's state blob ([`Character::save_state_into`]); the same
+    /// for every character of a model. Does not allocate.
+    pub fn state_size(&self) -> usize {
+        self.blob_lengths().blob_size().expect("buffers that exist have a size")
+    }
+
+    /// The whole streaming state as a versioned byte blob (FORMAT.md section 3): betas, frame
+    /// counter, frame history, recurrent state, latent, last pose and translation and the last
+    /// dynamic offsets, tagged with the model identity. [`Character::restore_state`] on any
+    /// character of the same model (any kernel level) makes it continue exactly as this one.
+    pub fn save_state(&self) -> Vec<u8> {
+        let mut blob = vec![0u8; self.state_size()];
+        self.save_state_into(&mut blob).expect("the blob is sized by state_size");
+        blob
+    }
+
+    /// Writes the state blob into `out` (at least [`Character::state_size`] bytes) without
+    /// allocating; returns the number of bytes written.
+    pub fn save_state_into(&self, out: &mut [u8]) -> Result<usize> {
+        let size = self.state_size();
+        if out.len() < size {
+            return Err(Error::BufferTooSmall {
+                what: "state blob (bytes)".into(),
+                needed: size,
+                got: out.len(),
+            });
+        }
+        let n = self.blob_lengths();
+        let (history_frames, history, recurrent): (u64, &[f32], &[f32]) = match &self.dynamics {
+            Some(s) => (
+                s.history().map_or(0, |h| h.frames_pushed()),
+                s.history().map_or(&[], |h| h.values()),
+                s.network().values(),
+            ),
+            None => (0, &[], &[]),
+        };
+        let mut w = BlobWriter { out: &mut out[..size], at: 0 };
+        w.bytes(&STATE_MAGIC);
+        w.bytes(&STATE_VERSION.to_le_bytes());
+        w.u64(self.model.identity());
+        w.u64(self.frames);
+        w.u64(history_frames);
+        for len in [n.betas, n.pose, n.offsets, n.latent, n.history, n.recurrent] {
+            w.u32(len);
+        }
+        debug_assert_eq!(w.at, STATE_HEADER_LEN);
+        w.f32s(&self.betas);
+        w.f32s(&self.pose);
+        w.f32s(&self.transl);
+        w.f32s(&self.latent);
+        w.f32s(history);
+        w.f32s(recurrent);
+        w.f32s(&self.dynamic_offsets);
+        let checksum = fnv1a(FNV_OFFSET, &w.out[..w.at]);
+        w.u64(checksum);
+        debug_assert_eq!(w.at, size);
+        Ok(size)
+    }
+
+    /// Restores a blob written by [`Character::save_state`] of a character of the same model.
+    /// Everything is checked before the character changes: the magic, the version (an unknown
+    /// one is refused), the size (truncated or trailing bytes), the checksum (a garbled blob),
+    /// the model identity (a blob of another model is refused), every length and the
+    /// finiteness of every value. Afterwards the outputs equal the saved character's and the
+    /// next steps continue its stream bit for bit. Does not allocate.
+    pub fn restore_state(&mut self, blob: &[u8]) -> Result<()> {
+        let bad = |m: String| Error::Malformed(format!("state blob: {m}"));
+        if blob.len() < STATE_HEADER_LEN + STATE_CHECKSUM_LEN {
+            return Err(bad(format!(
+                "truncated: {} bytes, a blob has at least {}",
+                blob.len(),
+                STATE_HEADER_LEN + STATE_CHECKSUM_LEN
+            )));
+        }
+        if blob[..4] != STATE_MAGIC {
+            return Err(bad("not a libdsnet state blob (the magic `DSNS` is missing)".into()));
+        }
+        let version = read_u32(blob, 4);
+        if version != STATE_VERSION {
+            return Err(Error::Unsupported(format!(
+                "state blob version {version} is unknown (this library reads version {STATE_VERSION})"
+            )));
+        }
+        let identity = read_u64(blob, 8);
+        let frames = read_u64(blob, 16);
+        let history_frames = read_u64(blob, 24);
+        let len = |i: usize| read_u32(blob, 32 + 4 * i) as usize;
+        let n = BlobLengths {
+            betas: len(0),
+            pose: len(1),
+            offsets: len(2),
+            latent: len(3),
+            history: len(4),
+            recurrent: len(5),
+        };
+        match n.blob_size() {
+            Some(size) if size == blob.len() => {}
+            Some(size) if size > blob.len() => {
+                return Err(bad(format!(
+                    "truncated: {} bytes, its header announces {size}",
+                    blob.len()
+                )))
+            }
+            Some(size) => {
+                return Err(bad(format!(
+                    "{} bytes, its header announces {size} (trailing bytes)",
+                    blob.len()
+                )))
+            }
+            None => return Err(bad("its header announces impossible lengths".into())),
+        }
+        let body_end = blob.len() - STATE_CHECKSUM_LEN;
+        if fnv1a(FNV_OFFSET, &blob[..body_end]) != read_u64(blob, body_end) {
+            return Err(bad("checksum mismatch: the blob is corrupted".into()));
+        }
+        if identity != self.model.identity() {
+            return Err(Error::Mismatch(format!(
+                "the state blob was saved by a character of another model (identity {identity:016x}, this model's is {:016x})",
+                self.model.identity()
+            )));
+        }
+        let expected = self.blob_lengths();
+        if n != expected {
+            return Err(Error::Mismatch(format!(
+                "the state blob's lengths {n:?} do not fit this character's {expected:?}"
+            )));
+        }
+        if frames < history_frames {
+            return Err(bad(format!(
+                "frame counter {frames} is smaller than the history's {history_frames} frames"
+            )));
+        }
+        let data = &blob[STATE_HEADER_LEN..body_end];
+        let value = |i: usize| f32::from_le_bytes(data[4 * i..4 * i + 4].try_into().expect("4"));
+        if let Some(i) = (0..data.len() / 4).find(|&i| !value(i).is_finite()) {
+            return Err(Error::NonFinite {
+                what: "state blob values".into(),
+                index: i,
+                value: value(i),
+            });
+        }
+        let mut at = 0;
+        let mut take = |k: usize| {
+            let r = at..at + k;
+            at += k;
+            r
+        };
+        let (betas, pose, transl) = (take(n.betas), take(n.pose), take(3));
+        let (latent, history, recurrent) = (take(n.latent), take(n.history), take(n.recurrent));
+        let offsets = take(n.offsets);
+        let decode = |r: std::ops::Range<usize>, out: &mut [f32]| {
+            for (o, i) in out.iter_mut().zip(r) {
+                *o = value(i);
+            }
+        };
+
+        // Everything is valid: now change the character (the scratch buffer was sized at
+        // construction for betas, history and recurrent state, so this does not allocate).
+        let mut scratch = std::mem::take(&mut self.restore_scratch);
+        if let Some(state) = &mut self.dynamics {
+            if let Some(h) = state.history_mut() {
+                decode(history, &mut scratch[..n.history]);
+                h.restore(history_frames, &scratch[..n.history])?;
+            }
+            decode(recurrent, &mut scratch[..n.recurrent]);
+            state.network_mut().restore(&scratch[..n.recurrent])?;
+        }
+        decode(betas, &mut scratch[..n.betas]);
+        self.apply_betas(&scratch[..n.betas]);
+        self.restore_scratch = scratch;
+        decode(pose, &mut self.pose);
+        decode(transl, &mut self.transl);
+        decode(latent, &mut self.latent);
+        decode(offsets, &mut self.dynamic_offsets);
+        self.frames = frames;
+        self.pose_body();
+        Ok(())
+    }
+}
+
+/// Values [`Character::restore_state`] decodes before handing them over: the largest of the
+/// betas, the frame history and the recurrent state.
+fn restore_scratch_len(num_betas: usize, dynamics: Option<&DynamicsState>) -> usize {
+    let (history, recurrent) = match dynamics {
+        Some(s) => (s.history().map_or(0, |h| h.values().len()), s.network().values().len()),
+        None => (0, 0),
+    };
+    num_betas.max(history).max(recurrent)
 }
 
 fn no_dynamics() -> Error {

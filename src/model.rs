@@ -19,8 +19,8 @@ pub struct ModelParams {
 }
 
 /// A body model, optionally with a dynamics model fitted to it, ready for characters:
-/// validated, immutable, `Send + Sync`.
-#[derive(Debug)]
+/// validated, immutable, `Send + Sync`. Its `Debug` output is a summary (sizes, identity), not
+/// the weights.
 pub struct Model {
     body: BodyModel,
     dynamics: Option<Arc<DynamicsModel>>,
@@ -28,11 +28,23 @@ pub struct Model {
     identity: u64,
 }
 
-fn kernels_for(params: &ModelParams) -> Result<Kernels> {
-    match params.isa {
-        None | Some(Isa::Scalar) => Ok(Kernels::scalar()),
-        Some(isa) => Err(Error::Unsupported(format!("kernel level {isa:?} is not available"))),
+impl std::fmt::Debug for Model {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Model")
+            .field("family", &self.body.family)
+            .field("num_vertices", &self.num_vertices())
+            .field("num_joints", &self.num_joints())
+            .field("num_betas", &self.num_betas())
+            .field("dynamics", &self.dynamics().map(|d| (d.input_width(), d.latent_width())))
+            .field("kernels", &self.kernels)
+            .field("identity", &format_args!("{:016x}", self.identity))
+            .finish()
     }
+}
+
+/// The kernels of `params.isa`, else of `DSNET_ISA`, else the best level available.
+fn kernels_for(params: &ModelParams) -> Result<Kernels> {
+    Kernels::select(params.isa)
 }
 
 /// Where a model's dynamics came from, for its identity (see [`Model::identity`]).
@@ -154,11 +166,13 @@ impl Model {
     }
 
     /// The embedded demo body ([`crate::body::demo::demo_body`]) without dynamics, with default
-    /// parameters.
+    /// parameters (the kernel level of `DSNET_ISA`, else the best available; an invalid
+    /// `DSNET_ISA` is ignored here, [`Model::load`] reports it).
     pub fn demo() -> Model {
         let body = crate::body::demo::demo_body();
         let identity = model_identity(&body, DynamicsOrigin::None);
-        Model { body, dynamics: None, kernels: Kernels::scalar(), identity }
+        let kernels = Kernels::select(None).unwrap_or_else(|_| Kernels::detect());
+        Model { body, dynamics: None, kernels, identity }
     }
 
     /// Loads a model: the body file at `body` (the embedded demo body when `None`) and, when
