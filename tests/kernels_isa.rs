@@ -388,6 +388,40 @@ fn activation_approximations_error_is_measured_and_bounded() {
     }
 }
 
+/// Every one of the 65536 f16 and bf16 bit patterns (subnormals, infinities, NaNs, signed zeros)
+/// widens exactly like `half`'s conversion, on every level and in every lane position: `y = 1 w`.
+#[test]
+fn f16_and_bf16_widening_is_exact_for_every_bit_pattern() {
+    let mut levels = simd_levels();
+    levels.insert(0, Kernels::scalar());
+    // 65536 + 5 columns so the masked tail sees patterns too.
+    let bits: Vec<u16> = (0..=u16::MAX).chain(0x7bff..0x7c04).collect();
+    let n = bits.len();
+    let weights = [
+        Weights::F16(bits.iter().map(|&b| f16::from_bits(b)).collect()),
+        Weights::Bf16(bits.iter().map(|&b| bf16::from_bits(b)).collect()),
+    ];
+    for w in &weights {
+        let want = w.to_f32_vec();
+        for k in &levels {
+            let mut got = vec![0.0f32; n];
+            k.vecmat_acc(w, 1, n, &[1.0], &mut got);
+            for i in 0..n {
+                let ok = (got[i].is_nan() && want[i].is_nan()) || got[i] == want[i];
+                assert!(
+                    ok,
+                    "{} {} bits {:#06x}: {} vs {}",
+                    k.isa(),
+                    w.dtype_name(),
+                    bits[i],
+                    got[i],
+                    want[i]
+                );
+            }
+        }
+    }
+}
+
 #[test]
 fn bad_lengths_panic_on_every_level() {
     let mut levels = simd_levels();
@@ -485,6 +519,25 @@ fn dsnet_isa_environment_variable() {
         }
         return;
     }
+    let exe = std::env::current_exe().unwrap();
+    let child = || {
+        let mut c = std::process::Command::new(&exe);
+        c.args(["--exact", "dsnet_isa_environment_variable", "--test-threads=1"]);
+        c
+    };
+    // Probe: can this process re-run its own binary? Not under user-mode emulation without
+    // binfmt (qemu-aarch64 on x86); say so instead of failing for a reason unrelated to the code.
+    let probe = child().arg("--list").output();
+    let listed = probe.as_ref().is_ok_and(|o| {
+        o.status.success()
+            && String::from_utf8_lossy(&o.stdout).contains("dsnet_isa_environment_variable: test")
+    });
+    // Natively (no emulation) re-running must work: a failed probe there is a real failure.
+    assert!(listed || !cfg!(target_arch = "x86_64"), "cannot re-run the test binary: {probe:?}");
+    if !listed {
+        eprintln!("kernels_isa: cannot re-run the test binary ({probe:?}): DSNET_ISA child checks skipped");
+        return;
+    }
     let avx2 = if Isa::Avx2.is_available() { "avx2" } else { "err" };
     let neon = if Isa::Neon.is_available() { "neon" } else { "err" };
     for (value, expect) in [
@@ -494,13 +547,15 @@ fn dsnet_isa_environment_variable() {
         ("neon", neon),
         ("", Isa::best().name()),
     ] {
-        let status = std::process::Command::new(std::env::current_exe().unwrap())
-            .args(["--exact", "dsnet_isa_environment_variable", "--test-threads=1"])
+        let out = child()
             .env("DSNET_ISA", value)
             .env("DSNET_KERNELS_TEST_CHILD", expect)
-            .stdout(std::process::Stdio::null())
-            .status()
-            .unwrap();
-        assert!(status.success(), "DSNET_ISA={value:?} expected {expect}");
+            .output()
+            .expect("re-running the test binary");
+        assert!(
+            out.status.success(),
+            "DSNET_ISA={value:?} expected {expect}: {}",
+            String::from_utf8_lossy(&out.stdout)
+        );
     }
 }
