@@ -315,9 +315,12 @@ fn measure(
 
 /// The grid: 1e7 evenly spaced points over [-20, 20] (in 40 chunks, to bound memory) plus
 /// extremes; returns the max errors over all chunks.
+/// A level's in-place activation.
+type Apply = fn(&Kernels, &mut [f32]);
+
 fn sweep(k: &Kernels, which: &str) -> (f64, f64, f32) {
     let f64_sigmoid: fn(f64) -> f64 = |x| 1.0 / (1.0 + (-x).exp());
-    let (f, reference, lo): (fn(&Kernels, &mut [f32]), fn(f64) -> f64, f32) = match which {
+    let (f, reference, lo): (Apply, fn(f64) -> f64, f32) = match which {
         "sigmoid" => (|k, v| k.sigmoid(v), f64_sigmoid, 0.0),
         _ => (|k, v| k.tanh(v), f64::tanh, -1.0),
     };
@@ -422,13 +425,16 @@ fn f16_and_bf16_widening_is_exact_for_every_bit_pattern() {
     }
 }
 
+/// A call expected to panic.
+type Case<'a> = Box<dyn Fn() + 'a>;
+
 #[test]
 fn bad_lengths_panic_on_every_level() {
     let mut levels = simd_levels();
     levels.insert(0, Kernels::scalar());
     for k in &levels {
         let w = Weights::F32(vec![0.0; 6]);
-        let cases: Vec<(&str, Box<dyn Fn()>)> = vec![
+        let cases: Vec<(&str, Case)> = vec![
             ("gemv x", Box::new(|| k.gemv(&w, 2, 3, &[0.0; 2], &mut [0.0; 2]))),
             ("gemv shape", Box::new(|| k.gemv(&w, 3, 3, &[0.0; 3], &mut [0.0; 3]))),
             // rows * cols overflows usize: must be refused, not wrapped.
