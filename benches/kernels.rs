@@ -1,0 +1,186 @@
+//! Every kernel at the sizes the stages use, at every SIMD level this host runs, for every weight
+//! dtype: pose blend shapes (vecmat_acc 207 x 20670, memory bound), LSTM/GRU gate GEMVs, the
+//! Chebyshev sparse operator (6890-vertex mesh Laplacian pattern from the demo body) and dense
+//! per-order products, the recurrent cells, the vector activations.
+//!
+//! Run: `cargo bench --bench kernels` (filter e.g. `cargo bench --bench kernels -- vecmat`).
+//! Benchmark ids are `kernel/shape/dtype/level`.
+
+use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use dsnet::kernels::{Csr, Isa, Kernels, Weights};
+use half::{bf16, f16};
+use std::time::Duration;
+
+fn pseudo(seed: u64, n: usize, scale: f32) -> Vec<f32> {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    (0..n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            ((s >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * scale
+        })
+        .collect()
+}
+
+/// Scalar plus every SIMD level available here.
+fn levels() -> Vec<Kernels> {
+    Isa::ALL.into_iter().filter_map(|isa| Kernels::for_isa(isa).ok()).collect()
+}
+
+fn dtypes(v: &[f32]) -> [Weights; 3] {
+    [
+        Weights::F32(v.to_vec()),
+        Weights::F16(v.iter().map(|&x| f16::from_f32(x)).collect()),
+        Weights::Bf16(v.iter().map(|&x| bf16::from_f32(x)).collect()),
+    ]
+}
+
+fn bytes_of(w: &Weights) -> u64 {
+    (w.len() * if matches!(w, Weights::F32(_)) { 4 } else { 2 }) as u64
+}
+
+/// The demo body's mesh Laplacian pattern (vertex plus its edge neighbours, about 7 entries a
+/// row), normalized like a Chebyshev operator.
+fn mesh_operator() -> Csr {
+    let body = dsnet::body::demo::demo_body();
+    let v = body.num_vertices();
+    let mut nbrs: Vec<Vec<u32>> = (0..v as u32).map(|i| vec![i]).collect();
+    for t in &body.triangles {
+        for (a, b) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
+            nbrs[a as usize].push(b);
+            nbrs[b as usize].push(a);
+        }
+    }
+    let mut indptr = vec![0u32];
+    let (mut indices, mut values) = (Vec::new(), Vec::new());
+    for mut n in nbrs {
+        n.sort_unstable();
+        n.dedup();
+        let w = 1.0 / n.len() as f32;
+        for c in n {
+            indices.push(c);
+            values.push(w);
+        }
+        indptr.push(indices.len() as u32);
+    }
+    Csr { rows: v, cols: v, indptr, indices, values }
+}
+
+fn config() -> Criterion {
+    Criterion::default()
+        .warm_up_time(Duration::from_millis(400))
+        .measurement_time(Duration::from_millis(1500))
+        .sample_size(30)
+}
+
+fn bench_gemv(c: &mut Criterion) {
+    let mut g = c.benchmark_group("gemv");
+    // LSTM 204 -> 16 (input and recurrent gates), slides' LSTM 64 -> 128, slides' Dense 128 -> 60.
+    for (rows, cols) in [(64usize, 204usize), (64, 16), (512, 64), (512, 128), (60, 128)] {
+        let x = pseudo(1, cols, 1.0);
+        let mut y = vec![0.0; rows];
+        for w in dtypes(&pseudo(2, rows * cols, 0.1)) {
+            g.throughput(Throughput::Bytes(bytes_of(&w)));
+            for k in levels() {
+                let id = BenchmarkId::new(format!("{rows}x{cols}/{}", w.dtype_name()), k.isa());
+                g.bench_function(id, |b| b.iter(|| k.gemv(black_box(&w), rows, cols, &x, &mut y)));
+            }
+        }
+    }
+    g.finish();
+}
+
+fn bench_vecmat(c: &mut Criterion) {
+    let mut g = c.benchmark_group("vecmat_acc");
+    // Pose blend shapes (207 rows, 3 x 6890 columns) and shape blend shapes (10 betas).
+    for rows in [207usize, 10] {
+        let cols = 20670;
+        let x = pseudo(3, rows, 1.0);
+        let mut y = vec![0.0; cols];
+        for w in dtypes(&pseudo(4, rows * cols, 0.01)) {
+            g.throughput(Throughput::Bytes(bytes_of(&w)));
+            for k in levels() {
+                let id = BenchmarkId::new(format!("{rows}x{cols}/{}", w.dtype_name()), k.isa());
+                g.bench_function(id, |b| {
+                    b.iter(|| k.vecmat_acc(black_box(&w), rows, cols, &x, &mut y))
+                });
+            }
+        }
+    }
+    g.finish();
+}
+
+fn bench_csr(c: &mut Criterion) {
+    let mut g = c.benchmark_group("csr_matmat");
+    let s = mesh_operator();
+    for ch in [16usize, 32, 3] {
+        let x = pseudo(5, s.cols * ch, 1.0);
+        let mut y = vec![0.0; s.rows * ch];
+        for k in levels() {
+            let id = BenchmarkId::new(format!("{}v_nnz{}/ch{ch}", s.rows, s.nnz()), k.isa());
+            g.bench_function(id, |b| b.iter(|| k.csr_matmat(black_box(&s), &x, ch, &mut y)));
+        }
+    }
+    g.finish();
+}
+
+fn bench_matmul(c: &mut Criterion) {
+    let mut g = c.benchmark_group("matmul_acc");
+    for (n, kk, m) in [(6890usize, 16usize, 16usize), (6890, 16, 3), (1723, 32, 32), (1723, 16, 16)]
+    {
+        let x = pseudo(6, n * kk, 1.0);
+        let w = pseudo(7, kk * m, 0.3);
+        let mut y = vec![0.0; n * m];
+        g.throughput(Throughput::Elements((n * kk * m) as u64));
+        for k in levels() {
+            let id = BenchmarkId::new(format!("{n}x{kk}x{m}"), k.isa());
+            g.bench_function(id, |b| b.iter(|| k.matmul_acc(black_box(&x), n, kk, &w, m, &mut y)));
+        }
+    }
+    g.finish();
+}
+
+fn bench_cells(c: &mut Criterion) {
+    let mut g = c.benchmark_group("cells");
+    for hidden in [16usize, 128] {
+        let (gx, gh, bias) =
+            (pseudo(8, 4 * hidden, 3.0), pseudo(9, 4 * hidden, 3.0), pseudo(10, 4 * hidden, 1.0));
+        let (mut cs, mut h) = (pseudo(11, hidden, 1.0), pseudo(12, hidden, 1.0));
+        for k in levels() {
+            g.bench_function(BenchmarkId::new(format!("lstm_h{hidden}"), k.isa()), |b| {
+                b.iter(|| k.lstm_cell(black_box(&gx), &gh, &bias, &mut cs, &mut h))
+            });
+            let n3 = 3 * hidden;
+            g.bench_function(BenchmarkId::new(format!("gru_h{hidden}"), k.isa()), |b| {
+                b.iter(|| {
+                    k.gru_cell(black_box(&gx[..n3]), &gh[..n3], &bias[..n3], &bias[..n3], &mut h)
+                })
+            });
+        }
+    }
+    let xs = pseudo(13, 1024, 8.0);
+    let mut buf = xs.clone();
+    for k in levels() {
+        g.bench_function(BenchmarkId::new("tanh_1024", k.isa()), |b| {
+            b.iter(|| {
+                buf.copy_from_slice(&xs);
+                k.tanh(black_box(&mut buf))
+            })
+        });
+        g.bench_function(BenchmarkId::new("sigmoid_1024", k.isa()), |b| {
+            b.iter(|| {
+                buf.copy_from_slice(&xs);
+                k.sigmoid(black_box(&mut buf))
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group! {
+    name = kernels;
+    config = config();
+    targets = bench_vecmat, bench_gemv, bench_csr, bench_matmul, bench_cells
+}
+criterion_main!(kernels);
