@@ -44,7 +44,8 @@
  */
 typedef enum {
     /**
-     * The best level the CPU supports (the default).
+     * The level the environment variable `DSNET_ISA` names (`scalar`, `avx2`, `avx512`, `neon`),
+     * else the best level the CPU supports (the default).
      */
     DSNET_ISA_AUTO = 0,
     /**
@@ -101,17 +102,18 @@ typedef enum {
      */
     DSNET_STATUS_IO = 6,
     /**
-     * A file's bytes are malformed: not safetensors, truncated, or a tensor or metadata entry is
-     * missing or invalid.
+     * Bytes are malformed: a file that is not safetensors, is truncated, or has a tensor or
+     * metadata entry missing or invalid; or a truncated or garbled state blob.
      */
     DSNET_STATUS_MALFORMED_FILE = 7,
     /**
-     * Two things that must fit together do not (a dynamics file for another body, a state of
-     * another model).
+     * Two things that must fit together do not (a dynamics file for another body, a raw-input
+     * dynamics file given to a model, a state blob of another model).
      */
     DSNET_STATUS_MISMATCH = 8,
     /**
-     * The request is valid but not supported by this build or machine.
+     * The request is valid but not supported by this build or machine (a kernel level the CPU
+     * lacks, a state blob of an unknown version).
      */
     DSNET_STATUS_UNSUPPORTED = 9,
     /**
@@ -140,6 +142,17 @@ typedef struct dsnet_character dsnet_character;
  * freed while characters made from it live: it is released with the last of them.
  */
 typedef struct dsnet_model dsnet_model;
+
+/**
+ * A dynamics file's network (and decoder, if any) with its recurrent state: the caller supplies
+ * each frame's input vector. For raw-input files (a trained sequence network checked on its own);
+ * any dynamics file may be run this way on its network input.
+ *
+ * Per-stream state, like a character: use it from one thread at a time (it may move between
+ * threads). Made by `dsnet_network_load()`, `dsnet_network_load_from_memory()` or
+ * `dsnet_network_clone()`, released by `dsnet_network_free()`.
+ */
+typedef struct dsnet_network dsnet_network;
 
 /**
  * Options for loading a model. Get the defaults from `dsnet_model_default_params()`, then change
@@ -215,7 +228,8 @@ dsnet_model_params dsnet_model_default_params(void);
 
 /**
  * Loads a model from the body file at `body_path` (a `*.body.safetensors` file, see docs/FORMAT.md),
- * or the embedded demo body when `body_path` is NULL. `params` may be NULL for the defaults.
+ * or the embedded demo body when `body_path` is NULL, without dynamics. `params` may be NULL for
+ * the defaults.
  *
  * On success stores a new handle in `*out_model` (release it with `dsnet_model_free()`); on failure
  * `*out_model` is not written. Errors: `DSNET_STATUS_IO` (unreadable file),
@@ -227,6 +241,20 @@ dsnet_status dsnet_model_load(const char *body_path,
                               dsnet_model **out_model);
 
 /**
+ * Loads a model from the body file at `body_path` (the embedded demo body when NULL) and the
+ * dynamics file at `dynamics_path` (a `*.dsnet.safetensors` file; NULL: no dynamics). The
+ * dynamics must be made for this body (vertex and joint counts, topology and rest-shape
+ * fingerprints) and take feature input; a raw-input file is run with `dsnet_network_load()`.
+ *
+ * Errors as `dsnet_model_load()`, plus `DSNET_STATUS_MISMATCH` (dynamics for another body, or
+ * a raw-input file; the message says which).
+ */
+dsnet_status dsnet_model_load_with_dynamics(const char *body_path,
+                                            const char *dynamics_path,
+                                            const dsnet_model_params *params,
+                                            dsnet_model **out_model);
+
+/**
  * Loads a model from the `body_len` bytes of a body file at `body_bytes` (which must not be NULL;
  * the bytes are copied, the buffer may be released after the call). `params` may be NULL for the
  * defaults. Otherwise as `dsnet_model_load()`.
@@ -235,6 +263,19 @@ dsnet_status dsnet_model_load_from_memory(const uint8_t *body_bytes,
                                           size_t body_len,
                                           const dsnet_model_params *params,
                                           dsnet_model **out_model);
+
+/**
+ * Loads a model from file bytes in memory: the `body_len` bytes of a body file at `body_bytes`
+ * (NULL with `body_len` 0: the embedded demo body) and the `dynamics_len` bytes of a dynamics file
+ * at `dynamics_bytes` (NULL with `dynamics_len` 0: no dynamics). The bytes are copied; the buffers
+ * may be released after the call. Otherwise as `dsnet_model_load_with_dynamics()`.
+ */
+dsnet_status dsnet_model_load_with_dynamics_from_memory(const uint8_t *body_bytes,
+                                                        size_t body_len,
+                                                        const uint8_t *dynamics_bytes,
+                                                        size_t dynamics_len,
+                                                        const dsnet_model_params *params,
+                                                        dsnet_model **out_model);
 
 /**
  * Releases a model handle. Characters made from it stay valid (they hold their own reference).
@@ -262,6 +303,30 @@ size_t dsnet_model_num_betas(const dsnet_model *model);
  * Number of triangles F of the model's body (0 if `model` is NULL).
  */
 size_t dsnet_model_num_faces(const dsnet_model *model);
+
+/**
+ * 1 if characters of the model get dynamic offsets (it was loaded with dynamics), else 0 (also
+ * for NULL).
+ */
+int dsnet_model_has_dynamics(const dsnet_model *model);
+
+/**
+ * Width of the dynamics model's input features per frame (`dsnet_character_features()`; 0
+ * without dynamics or for NULL).
+ */
+size_t dsnet_model_feature_width(const dsnet_model *model);
+
+/**
+ * Width of the dynamics model's latent per frame (`dsnet_character_network_step()`; 0 without
+ * dynamics or for NULL).
+ */
+size_t dsnet_model_latent_width(const dsnet_model *model);
+
+/**
+ * The frame rate (frames per second) the dynamics model was trained at, at which characters
+ * should be stepped; 0 without dynamics or for NULL.
+ */
+double dsnet_model_frame_rate(const dsnet_model *model);
 
 /**
  * Copies the triangles, 3 F vertex indices (counter-clockwise), into `out_faces`, which holds
@@ -407,6 +472,103 @@ dsnet_status dsnet_character_get_normals(dsnet_character *character,
                                          size_t out_len);
 
 /**
+ * Copies the dynamic offsets of the last step (3 V values, rest pose; zero without dynamics and
+ * in start-up frames) into `out_offsets`, which holds `out_len` values. They are part of the
+ * rest offsets (`dsnet_character_get_rest_offsets()`).
+ */
+dsnet_status dsnet_character_get_dynamic_offsets(const dsnet_character *character,
+                                                 float *out_offsets,
+                                                 size_t out_len);
+
+/**
+ * Copies the latent of the last dynamics step (`dsnet_model_latent_width()` values; none
+ * without dynamics) into `out_latent`, which holds `out_len` values.
+ */
+dsnet_status dsnet_character_get_latent(const dsnet_character *character,
+                                        float *out_latent,
+                                        size_t out_len);
+
+/**
+ * Size in bytes of the character's state blob (`dsnet_character_save_state()`); the same for
+ * every character of a model. 0 if `character` is NULL.
+ */
+size_t dsnet_character_state_size(const dsnet_character *character);
+
+/**
+ * Saves the character's whole streaming state (betas, frame counter, frame history, recurrent
+ * state, latent, last pose and offsets) as a versioned byte blob (docs/FORMAT.md section 3) into
+ * `out_blob`, which holds `out_len` bytes (at least `dsnet_character_state_size()`). Stores the
+ * number of bytes written in `*out_written` unless it is NULL.
+ *
+ * `dsnet_character_restore_state()` on any character of the same model, at any kernel level,
+ * makes it continue exactly as this one: to rewind, or to warm one character and copy it.
+ */
+dsnet_status dsnet_character_save_state(const dsnet_character *character,
+                                        uint8_t *out_blob,
+                                        size_t out_len,
+                                        size_t *out_written);
+
+/**
+ * Restores a state blob saved by `dsnet_character_save_state()` from a character of the same
+ * model (`blob_len` bytes at `blob`). Everything is checked before the character changes: a
+ * truncated or garbled blob is `DSNET_STATUS_MALFORMED_FILE`, an unknown blob version
+ * `DSNET_STATUS_UNSUPPORTED`, a blob of another model `DSNET_STATUS_MISMATCH`; the character is
+ * then unchanged.
+ */
+dsnet_status dsnet_character_restore_state(dsnet_character *character,
+                                           const uint8_t *blob,
+                                           size_t blob_len);
+
+/**
+ * Stage call, no state change: the input features of the character's newest frame
+ * (`dsnet_model_feature_width()` values) into `out_features`, which holds `out_len` values. Fails
+ * (`DSNET_STATUS_INVALID_ARGUMENT`) without dynamics or while the frame history is still
+ * incomplete under the model's start-up policy.
+ */
+dsnet_status dsnet_character_features(const dsnet_character *character,
+                                      float *out_features,
+                                      size_t out_len);
+
+/**
+ * Stage call that advances the recurrent state: runs the network alone on `features`
+ * (`features_len` = `dsnet_model_feature_width()` values, before normalization) and writes the
+ * latent (`dsnet_model_latent_width()` values) into `out_latent`, which holds `out_len` values.
+ * The frame history, frame counter and body outputs are not touched.
+ */
+dsnet_status dsnet_character_network_step(dsnet_character *character,
+                                          const float *features,
+                                          size_t features_len,
+                                          float *out_latent,
+                                          size_t out_len);
+
+/**
+ * Stage call, no state change: the decoder alone on `latent` (`latent_len` =
+ * `dsnet_model_latent_width()` values), denormalized into the dynamic offsets (3 V values, rest
+ * pose) in `out_offsets`, which holds `out_len` values.
+ */
+dsnet_status dsnet_character_decode(dsnet_character *character,
+                                    const float *latent,
+                                    size_t latent_len,
+                                    float *out_offsets,
+                                    size_t out_len);
+
+/**
+ * Stage call: the body alone with given dynamic offsets (`offsets_len` = 3 V values, rest pose)
+ * for `pose` (3 J values) and `transl` (3 values); works without dynamics too. Sets the outputs
+ * (read them with the getters) and copies the posed vertices into `out_vertices` as
+ * `dsnet_character_step()` does (NULL with `out_len` 0 skips the copy), but neither the frame
+ * history, the recurrent state nor the frame counter changes.
+ */
+dsnet_status dsnet_character_pose_with_offsets(dsnet_character *character,
+                                               const float *pose,
+                                               size_t pose_len,
+                                               const float *transl,
+                                               const float *offsets,
+                                               size_t offsets_len,
+                                               float *out_vertices,
+                                               size_t out_len);
+
+/**
  * Forgets the streaming history: the next step is frame 0 again (with dynamics: the start-up
  * policy applies again and the recurrent state is zero). Betas and the outputs of the last step
  * are kept.
@@ -417,6 +579,93 @@ dsnet_status dsnet_character_reset(dsnet_character *character);
  * Number of steps since the character was made or last reset (0 if `character` is NULL).
  */
 uint64_t dsnet_character_frame_index(const dsnet_character *character);
+
+/**
+ * Loads the dynamics file at `path` (`*.dsnet.safetensors`) as a network with a zero state.
+ * `params` may be NULL for the defaults. On success stores a new handle in `*out_network`;
+ * on failure it is not written. Errors: `DSNET_STATUS_IO`, `DSNET_STATUS_MALFORMED_FILE`
+ * (the message names the problem), `DSNET_STATUS_INVALID_ARGUMENT`, `DSNET_STATUS_UNSUPPORTED`.
+ */
+dsnet_status dsnet_network_load(const char *path,
+                                const dsnet_model_params *params,
+                                dsnet_network **out_network);
+
+/**
+ * Loads a network from the `len` bytes of a dynamics file at `bytes` (not NULL; copied, the
+ * buffer may be released after the call). Otherwise as `dsnet_network_load()`.
+ */
+dsnet_status dsnet_network_load_from_memory(const uint8_t *bytes,
+                                            size_t len,
+                                            const dsnet_model_params *params,
+                                            dsnet_network **out_network);
+
+/**
+ * Makes an independent copy of `network`, its recurrent state included. Stores the new handle
+ * in `*out_network` on success.
+ */
+dsnet_status dsnet_network_clone(const dsnet_network *network, dsnet_network **out_network);
+
+/**
+ * Releases a network handle. NULL is accepted and ignored.
+ */
+void dsnet_network_free(dsnet_network *network);
+
+/**
+ * Width of one frame's input vector (0 if `network` is NULL).
+ */
+size_t dsnet_network_input_width(const dsnet_network *network);
+
+/**
+ * Width of one frame's output vector, after the decoder and denormalization if the file has them
+ * (0 if `network` is NULL).
+ */
+size_t dsnet_network_output_width(const dsnet_network *network);
+
+/**
+ * 1 if the file declares raw input (the caller supplies each frame's vector), 0 if it declares
+ * feature blocks (it can also drive characters) or `network` is NULL.
+ */
+int dsnet_network_is_raw(const dsnet_network *network);
+
+/**
+ * Runs one frame: `input` holds `input_len` = `dsnet_network_input_width()` values; the output
+ * (`dsnet_network_output_width()` values) is written to `out_output`, which holds `out_len`
+ * values. Advances the recurrent state. On failure (`DSNET_STATUS_WRONG_LENGTH`,
+ * `DSNET_STATUS_NON_FINITE`, `DSNET_STATUS_BUFFER_TOO_SMALL`, ...) nothing changes.
+ */
+dsnet_status dsnet_network_step(dsnet_network *network,
+                                const float *input,
+                                size_t input_len,
+                                float *out_output,
+                                size_t out_len);
+
+/**
+ * Runs `num_frames` frames in order, continuing from the current state (call
+ * `dsnet_network_reset()` first for a new sequence): `inputs` holds `inputs_len` =
+ * `num_frames * dsnet_network_input_width()` values, frame after frame; the outputs
+ * (`num_frames * dsnet_network_output_width()` values) are written to `out_outputs`, which holds
+ * `out_len` values. Every input is checked before the first frame runs; on failure nothing
+ * changes.
+ */
+dsnet_status dsnet_network_run(dsnet_network *network,
+                               const float *inputs,
+                               size_t inputs_len,
+                               size_t num_frames,
+                               float *out_outputs,
+                               size_t out_len);
+
+/**
+ * Copies the latent of the last frame (the network's output before the decoder) into
+ * `out_latent`, which holds `out_len` values.
+ */
+dsnet_status dsnet_network_get_latent(const dsnet_network *network,
+                                      float *out_latent,
+                                      size_t out_len);
+
+/**
+ * Clears the recurrent state: the next step starts a new sequence.
+ */
+dsnet_status dsnet_network_reset(dsnet_network *network);
 
 #ifdef __cplusplus
 }  // extern "C"

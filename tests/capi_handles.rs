@@ -107,7 +107,9 @@ fn loads_from_path_memory_and_demo() {
         );
         assert!(dsnet_model_joint_name(demo.0, 24).is_null());
         assert!(dsnet_model_joint_name(null(), 0).is_null());
-        assert_eq!(CStr::from_ptr(dsnet_model_isa(demo.0)).to_str().unwrap(), "scalar");
+        // The default level: DSNET_ISA if set, else the best this CPU has.
+        let expected = dsnet::kernels::Kernels::select(None).unwrap().isa().name();
+        assert_eq!(CStr::from_ptr(dsnet_model_isa(demo.0)).to_str().unwrap(), expected);
     }
     let from_path = load(Some(&body_c()));
     let bytes = std::fs::read(BODY).unwrap();

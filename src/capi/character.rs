@@ -342,6 +342,247 @@ pub unsafe extern "C" fn dsnet_character_get_normals(
     })
 }
 
+/// Copies the dynamic offsets of the last step (3 V values, rest pose; zero without dynamics and
+/// in start-up frames) into `out_offsets`, which holds `out_len` values. They are part of the
+/// rest offsets (`dsnet_character_get_rest_offsets()`).
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_get_dynamic_offsets(
+    character: *const dsnet_character,
+    out_offsets: *mut f32,
+    out_len: usize,
+) -> dsnet_status {
+    // SAFETY: the caller passes a live handle (or NULL) and a writable buffer (or NULL).
+    unsafe { copy_output(character, "out_offsets", out_offsets, out_len, |c| c.dynamic_offsets()) }
+}
+
+/// Copies the latent of the last dynamics step (`dsnet_model_latent_width()` values; none
+/// without dynamics) into `out_latent`, which holds `out_len` values.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_get_latent(
+    character: *const dsnet_character,
+    out_latent: *mut f32,
+    out_len: usize,
+) -> dsnet_status {
+    // SAFETY: the caller passes a live handle (or NULL) and a writable buffer (or NULL).
+    unsafe { copy_output(character, "out_latent", out_latent, out_len, |c| c.latent()) }
+}
+
+/// Size in bytes of the character's state blob (`dsnet_character_save_state()`); the same for
+/// every character of a model. 0 if `character` is NULL.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_state_size(character: *const dsnet_character) -> usize {
+    guard_value(0, || {
+        // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
+        unsafe { with_character_ref(character, |c| Ok(c.state_size())) }.unwrap_or(0)
+    })
+}
+
+/// Saves the character's whole streaming state (betas, frame counter, frame history, recurrent
+/// state, latent, last pose and offsets) as a versioned byte blob (docs/FORMAT.md section 3) into
+/// `out_blob`, which holds `out_len` bytes (at least `dsnet_character_state_size()`). Stores the
+/// number of bytes written in `*out_written` unless it is NULL.
+///
+/// `dsnet_character_restore_state()` on any character of the same model, at any kernel level,
+/// makes it continue exactly as this one: to rewind, or to warm one character and copy it.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_save_state(
+    character: *const dsnet_character,
+    out_blob: *mut u8,
+    out_len: usize,
+    out_written: *mut usize,
+) -> dsnet_status {
+    guard(|| {
+        if !out_written.is_null() {
+            args::pointer("out_written", out_written.cast_const())?;
+        }
+        // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
+        let written = unsafe {
+            with_character_ref(character, |c| {
+                let size = c.state_size();
+                // SAFETY: the caller guarantees `out_len` writable bytes at `out_blob`.
+                let out = args::output("out_blob", out_blob, out_len, size)?;
+                Ok(c.save_state_into(out)?)
+            })
+        }?;
+        if !out_written.is_null() {
+            // SAFETY: checked non-null and aligned above; writable by the caller's contract.
+            unsafe { out_written.write(written) };
+        }
+        Ok(())
+    })
+}
+
+/// Restores a state blob saved by `dsnet_character_save_state()` from a character of the same
+/// model (`blob_len` bytes at `blob`). Everything is checked before the character changes: a
+/// truncated or garbled blob is `DSNET_STATUS_MALFORMED_FILE`, an unknown blob version
+/// `DSNET_STATUS_UNSUPPORTED`, a blob of another model `DSNET_STATUS_MISMATCH`; the character is
+/// then unchanged.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_restore_state(
+    character: *mut dsnet_character,
+    blob: *const u8,
+    blob_len: usize,
+) -> dsnet_status {
+    guard(|| {
+        if blob.is_null() {
+            return Err(Failure::null("blob"));
+        }
+        // SAFETY: the caller guarantees `blob_len` readable bytes at the non-null `blob`.
+        let blob = unsafe { args::input("blob", blob, blob_len) }?;
+        // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
+        unsafe { with_character(character, |c| Ok(c.restore_state(blob)?)) }
+    })
+}
+
+/// Stage call, no state change: the input features of the character's newest frame
+/// (`dsnet_model_feature_width()` values) into `out_features`, which holds `out_len` values. Fails
+/// (`DSNET_STATUS_INVALID_ARGUMENT`) without dynamics or while the frame history is still
+/// incomplete under the model's start-up policy.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_features(
+    character: *const dsnet_character,
+    out_features: *mut f32,
+    out_len: usize,
+) -> dsnet_status {
+    guard(|| {
+        // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
+        unsafe {
+            with_character_ref(character, |c| {
+                let needed = c.model().feature_width();
+                // SAFETY: the caller guarantees `out_len` writable values at `out_features`.
+                let out = args::output("out_features", out_features, out_len, needed)?;
+                Ok(c.features(out)?)
+            })
+        }
+    })
+}
+
+/// Stage call that advances the recurrent state: runs the network alone on `features`
+/// (`features_len` = `dsnet_model_feature_width()` values, before normalization) and writes the
+/// latent (`dsnet_model_latent_width()` values) into `out_latent`, which holds `out_len` values.
+/// The frame history, frame counter and body outputs are not touched.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_network_step(
+    character: *mut dsnet_character,
+    features: *const f32,
+    features_len: usize,
+    out_latent: *mut f32,
+    out_len: usize,
+) -> dsnet_status {
+    guard(|| {
+        // SAFETY: the caller guarantees `features_len` readable values at `features`.
+        let x = unsafe { args::input("features", features, features_len) }?;
+        // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
+        unsafe {
+            with_character(character, |c| {
+                let needed = c.model().latent_width();
+                args::check_disjoint(
+                    "features",
+                    x.as_ptr(),
+                    x.len(),
+                    "out_latent",
+                    out_latent,
+                    needed,
+                )?;
+                // SAFETY: the caller guarantees `out_len` writable values at `out_latent`, and
+                // it overlaps no input (checked).
+                let out = args::output("out_latent", out_latent, out_len, needed)?;
+                Ok(c.network_step(x, out)?)
+            })
+        }
+    })
+}
+
+/// Stage call, no state change: the decoder alone on `latent` (`latent_len` =
+/// `dsnet_model_latent_width()` values), denormalized into the dynamic offsets (3 V values, rest
+/// pose) in `out_offsets`, which holds `out_len` values.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_character_decode(
+    character: *mut dsnet_character,
+    latent: *const f32,
+    latent_len: usize,
+    out_offsets: *mut f32,
+    out_len: usize,
+) -> dsnet_status {
+    guard(|| {
+        // SAFETY: the caller guarantees `latent_len` readable values at `latent`.
+        let z = unsafe { args::input("latent", latent, latent_len) }?;
+        // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
+        unsafe {
+            with_character(character, |c| {
+                let needed = c.vertices().len();
+                args::check_disjoint(
+                    "latent",
+                    z.as_ptr(),
+                    z.len(),
+                    "out_offsets",
+                    out_offsets,
+                    needed,
+                )?;
+                // SAFETY: the caller guarantees `out_len` writable values at `out_offsets`, and
+                // it overlaps no input (checked).
+                let out = args::output("out_offsets", out_offsets, out_len, needed)?;
+                Ok(c.decode(z, out)?)
+            })
+        }
+    })
+}
+
+/// Stage call: the body alone with given dynamic offsets (`offsets_len` = 3 V values, rest pose)
+/// for `pose` (3 J values) and `transl` (3 values); works without dynamics too. Sets the outputs
+/// (read them with the getters) and copies the posed vertices into `out_vertices` as
+/// `dsnet_character_step()` does (NULL with `out_len` 0 skips the copy), but neither the frame
+/// history, the recurrent state nor the frame counter changes.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)] // a C signature: each buffer is (pointer, length)
+pub unsafe extern "C" fn dsnet_character_pose_with_offsets(
+    character: *mut dsnet_character,
+    pose: *const f32,
+    pose_len: usize,
+    transl: *const f32,
+    offsets: *const f32,
+    offsets_len: usize,
+    out_vertices: *mut f32,
+    out_len: usize,
+) -> dsnet_status {
+    guard(|| {
+        // SAFETY: the caller guarantees `pose_len` readable values at `pose`.
+        let pose = unsafe { args::input("pose", pose, pose_len) }?;
+        if transl.is_null() {
+            return Err(Failure::null("transl"));
+        }
+        // SAFETY: the caller guarantees 3 readable values at the non-null `transl`.
+        let transl = unsafe { args::input("transl", transl, 3) }?;
+        // SAFETY: the caller guarantees `offsets_len` readable values at `offsets`.
+        let offsets = unsafe { args::input("offsets", offsets, offsets_len) }?;
+        // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
+        unsafe {
+            with_character(character, |c| {
+                let needed =
+                    if out_vertices.is_null() && out_len == 0 { 0 } else { c.vertices().len() };
+                for (what, input) in [("pose", pose), ("transl", transl), ("offsets", offsets)] {
+                    args::check_disjoint(
+                        what,
+                        input.as_ptr(),
+                        input.len(),
+                        "out_vertices",
+                        out_vertices,
+                        needed,
+                    )?;
+                }
+                // SAFETY: the caller guarantees `out_len` writable values at `out_vertices`, and
+                // it overlaps no input (checked).
+                let out = args::output("out_vertices", out_vertices, out_len, needed)?;
+                let vertices = c.pose_with_offsets(pose, transl, offsets)?;
+                if needed > 0 {
+                    out.copy_from_slice(vertices);
+                }
+                Ok(())
+            })
+        }
+    })
+}
+
 /// Forgets the streaming history: the next step is frame 0 again (with dynamics: the start-up
 /// policy applies again and the recurrent state is zero). Betas and the outputs of the last step
 /// are kept.

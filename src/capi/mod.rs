@@ -23,7 +23,8 @@
 //!
 //! Layout: [`status`] (status codes, last error, the panic boundary), [`args`] (checked conversion of
 //! raw pointers), [`version`], and the handles: [`model`] (`dsnet_model`, shared, immutable) and
-//! [`character`] (`dsnet_character`, per-character streaming state).
+//! [`character`] (`dsnet_character`, per-character streaming state) and [`network`]
+//! (`dsnet_network`, a dynamics file run on given inputs).
 
 // The C names (`dsnet_status`, `dsnet_model`, ...) are the ABI; keep them verbatim in Rust too, so that
 // the Rust source, the header and C code all read the same.
@@ -41,10 +42,13 @@ pub mod model;
 
 pub mod character;
 
+pub mod network;
+
 pub(crate) mod args;
 
 pub use character::dsnet_character;
 pub use model::{dsnet_isa, dsnet_model, dsnet_model_params};
+pub use network::dsnet_network;
 
 pub use status::{
     dsnet_last_error, dsnet_last_error_copy, dsnet_status, dsnet_status_name, dsnet_status_str,

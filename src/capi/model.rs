@@ -44,7 +44,8 @@ impl dsnet_model {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum dsnet_isa {
-    /// The best level the CPU supports (the default).
+    /// The level the environment variable `DSNET_ISA` names (`scalar`, `avx2`, `avx512`, `neon`),
+    /// else the best level the CPU supports (the default).
     Auto = 0,
     /// Portable scalar code, the reference all other levels are tested against.
     Scalar = 1,
@@ -84,7 +85,7 @@ pub extern "C" fn dsnet_model_default_params() -> dsnet_model_params {
 ///
 /// # Safety
 /// A non-null `params` must point to a `dsnet_model_params` whose `struct_size` bytes are readable.
-unsafe fn model_params(params: *const dsnet_model_params) -> CResult<ModelParams> {
+pub(crate) unsafe fn model_params(params: *const dsnet_model_params) -> CResult<ModelParams> {
     if params.is_null() {
         return Ok(ModelParams::default());
     }
@@ -123,7 +124,8 @@ fn store_model(out_model: std::ptr::NonNull<*mut dsnet_model>, model: Model) {
 }
 
 /// Loads a model from the body file at `body_path` (a `*.body.safetensors` file, see docs/FORMAT.md),
-/// or the embedded demo body when `body_path` is NULL. `params` may be NULL for the defaults.
+/// or the embedded demo body when `body_path` is NULL, without dynamics. `params` may be NULL for
+/// the defaults.
 ///
 /// On success stores a new handle in `*out_model` (release it with `dsnet_model_free()`); on failure
 /// `*out_model` is not written. Errors: `DSNET_STATUS_IO` (unreadable file),
@@ -135,13 +137,33 @@ pub unsafe extern "C" fn dsnet_model_load(
     params: *const dsnet_model_params,
     out_model: *mut *mut dsnet_model,
 ) -> dsnet_status {
+    // SAFETY: forwarded from the caller.
+    unsafe { dsnet_model_load_with_dynamics(body_path, std::ptr::null(), params, out_model) }
+}
+
+/// Loads a model from the body file at `body_path` (the embedded demo body when NULL) and the
+/// dynamics file at `dynamics_path` (a `*.dsnet.safetensors` file; NULL: no dynamics). The
+/// dynamics must be made for this body (vertex and joint counts, topology and rest-shape
+/// fingerprints) and take feature input; a raw-input file is run with `dsnet_network_load()`.
+///
+/// Errors as `dsnet_model_load()`, plus `DSNET_STATUS_MISMATCH` (dynamics for another body, or
+/// a raw-input file; the message says which).
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_model_load_with_dynamics(
+    body_path: *const c_char,
+    dynamics_path: *const c_char,
+    params: *const dsnet_model_params,
+    out_model: *mut *mut dsnet_model,
+) -> dsnet_status {
     guard(|| {
         let out = args::out_pointer("out_model", out_model)?;
-        // SAFETY: the caller passes NULL or a NUL-terminated string.
-        let path = unsafe { args::path("body_path", body_path) }?;
+        // SAFETY: the caller passes NULL or NUL-terminated strings.
+        let body = unsafe { args::path("body_path", body_path) }?;
+        // SAFETY: as above.
+        let dynamics = unsafe { args::path("dynamics_path", dynamics_path) }?;
         // SAFETY: the caller passes NULL or a readable dsnet_model_params.
         let params = unsafe { model_params(params) }?;
-        let model = Model::load_body(path, &params)?;
+        let model = Model::load(body, dynamics, &params)?;
         store_model(out, model);
         Ok(())
     })
@@ -170,6 +192,45 @@ pub unsafe extern "C" fn dsnet_model_load_from_memory(
         store_model(out, model);
         Ok(())
     })
+}
+
+/// Loads a model from file bytes in memory: the `body_len` bytes of a body file at `body_bytes`
+/// (NULL with `body_len` 0: the embedded demo body) and the `dynamics_len` bytes of a dynamics file
+/// at `dynamics_bytes` (NULL with `dynamics_len` 0: no dynamics). The bytes are copied; the buffers
+/// may be released after the call. Otherwise as `dsnet_model_load_with_dynamics()`.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_model_load_with_dynamics_from_memory(
+    body_bytes: *const u8,
+    body_len: usize,
+    dynamics_bytes: *const u8,
+    dynamics_len: usize,
+    params: *const dsnet_model_params,
+    out_model: *mut *mut dsnet_model,
+) -> dsnet_status {
+    guard(|| {
+        let out = args::out_pointer("out_model", out_model)?;
+        // SAFETY: the caller guarantees `body_len` readable bytes at a non-null `body_bytes`.
+        let body = unsafe { optional_bytes("body_bytes", body_bytes, body_len) }?;
+        // SAFETY: as above, for the dynamics.
+        let dynamics = unsafe { optional_bytes("dynamics_bytes", dynamics_bytes, dynamics_len) }?;
+        // SAFETY: the caller passes NULL or a readable dsnet_model_params.
+        let params = unsafe { model_params(params) }?;
+        let model = Model::from_bytes(body, dynamics, &params)?;
+        store_model(out, model);
+        Ok(())
+    })
+}
+
+/// `None` for (NULL, 0), the bytes otherwise; NULL with a length is an error.
+///
+/// # Safety
+/// A non-null `ptr` must point to `len` readable bytes.
+unsafe fn optional_bytes<'a>(what: &str, ptr: *const u8, len: usize) -> CResult<Option<&'a [u8]>> {
+    if ptr.is_null() && len == 0 {
+        return Ok(None);
+    }
+    // SAFETY: forwarded from the caller.
+    unsafe { args::input(what, ptr, len) }.map(Some)
 }
 
 /// Releases a model handle. Characters made from it stay valid (they hold their own reference).
@@ -230,6 +291,38 @@ pub unsafe extern "C" fn dsnet_model_num_betas(model: *const dsnet_model) -> usi
 pub unsafe extern "C" fn dsnet_model_num_faces(model: *const dsnet_model) -> usize {
     // SAFETY: the caller passes NULL or a live model handle.
     unsafe { query(model, 0, |m| m.model.num_faces()) }
+}
+
+/// 1 if characters of the model get dynamic offsets (it was loaded with dynamics), else 0 (also
+/// for NULL).
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_model_has_dynamics(model: *const dsnet_model) -> c_int {
+    // SAFETY: the caller passes NULL or a live model handle.
+    unsafe { query(model, 0, |m| c_int::from(m.model.has_dynamics())) }
+}
+
+/// Width of the dynamics model's input features per frame (`dsnet_character_features()`; 0
+/// without dynamics or for NULL).
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_model_feature_width(model: *const dsnet_model) -> usize {
+    // SAFETY: the caller passes NULL or a live model handle.
+    unsafe { query(model, 0, |m| m.model.feature_width()) }
+}
+
+/// Width of the dynamics model's latent per frame (`dsnet_character_network_step()`; 0 without
+/// dynamics or for NULL).
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_model_latent_width(model: *const dsnet_model) -> usize {
+    // SAFETY: the caller passes NULL or a live model handle.
+    unsafe { query(model, 0, |m| m.model.latent_width()) }
+}
+
+/// The frame rate (frames per second) the dynamics model was trained at, at which characters
+/// should be stepped; 0 without dynamics or for NULL.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_model_frame_rate(model: *const dsnet_model) -> f64 {
+    // SAFETY: the caller passes NULL or a live model handle.
+    unsafe { query(model, 0.0, |m| m.model.dynamics().map_or(0.0, |d| d.frame_rate())) }
 }
 
 /// Copies the triangles, 3 F vertex indices (counter-clockwise), into `out_faces`, which holds

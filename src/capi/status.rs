@@ -28,13 +28,14 @@ pub enum dsnet_status {
     NonFinite = 5,
     /// A file could not be read.
     Io = 6,
-    /// A file's bytes are malformed: not safetensors, truncated, or a tensor or metadata entry is
-    /// missing or invalid.
+    /// Bytes are malformed: a file that is not safetensors, is truncated, or has a tensor or
+    /// metadata entry missing or invalid; or a truncated or garbled state blob.
     MalformedFile = 7,
-    /// Two things that must fit together do not (a dynamics file for another body, a state of
-    /// another model).
+    /// Two things that must fit together do not (a dynamics file for another body, a raw-input
+    /// dynamics file given to a model, a state blob of another model).
     Mismatch = 8,
-    /// The request is valid but not supported by this build or machine.
+    /// The request is valid but not supported by this build or machine (a kernel level the CPU
+    /// lacks, a state blob of an unknown version).
     Unsupported = 9,
     /// An internal error (a Rust panic) was caught at the boundary. A handle that was in use is
     /// unusable afterwards: its calls return this status again; free it.
