@@ -65,50 +65,102 @@ fn workdir() -> &'static Path {
         let _ = std::fs::remove_file(&soname);
         std::os::unix::fs::symlink("libdsnet.so", &soname).unwrap();
         write_cases(&dir.join("body_small.cases.bin"));
+        write_research(&dir.join("research_small.bin"));
+        write_keras(&dir.join("keras_small.bin"));
         dir
     })
 }
 
-/// Flattens the golden body_small cases (float64 safetensors) into the simple f32 layout the C
-/// program reads: "DSNC", u32 n V J B, then per case betas pose transl vertices joints.
-fn write_cases(path: &Path) {
-    let bytes = std::fs::read(root().join("tests/fixtures/body_small.cases.safetensors")).unwrap();
-    let st = SafeTensors::deserialize(&bytes).unwrap();
-    let array = |name: &str| {
+/// Arrays of a fixture's cases file, as f32 (from f64 or f32 storage), with their shapes.
+struct Cases(Vec<u8>);
+
+impl Cases {
+    fn open(name: &str) -> Cases {
+        Cases(std::fs::read(root().join("tests/fixtures").join(name)).unwrap())
+    }
+    fn get(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
+        let st = SafeTensors::deserialize(&self.0).unwrap();
         let t = st.tensor(name).unwrap();
-        assert_eq!(t.dtype(), Dtype::F64, "{name}");
-        let values: Vec<f32> = t
-            .data()
-            .chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().unwrap()) as f32)
-            .collect();
+        let values = match t.dtype() {
+            Dtype::F64 => t
+                .data()
+                .chunks_exact(8)
+                .map(|c| f64::from_le_bytes(c.try_into().unwrap()) as f32)
+                .collect(),
+            Dtype::F32 => t
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+                .collect(),
+            d => panic!("{name}: unexpected dtype {d:?}"),
+        };
         (values, t.shape().to_vec())
-    };
-    let (betas, bs) = array("betas");
-    let (poses, ps) = array("poses");
-    let (transl, _) = array("transl");
-    let (vertices, vs) = array("vertices");
-    let (joints, js) = array("joints");
+    }
+}
+
+/// A flattened file: a 4-byte tag, u32 header fields, then f32 arrays.
+fn write_flat(path: &Path, tag: &[u8; 4], header: &[usize], arrays: &[&[f32]]) {
+    let mut out = tag.to_vec();
+    for &x in header {
+        out.extend_from_slice(&u32::try_from(x).unwrap().to_le_bytes());
+    }
+    for a in arrays {
+        for x in *a {
+            out.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    std::fs::write(path, out).unwrap();
+}
+
+/// The golden body_small cases (smplx, float64): "DSNC", u32 n V J B, then per case betas pose
+/// transl vertices joints.
+fn write_cases(path: &Path) {
+    let cases = Cases::open("body_small.cases.safetensors");
+    let (betas, bs) = cases.get("betas");
+    let (poses, ps) = cases.get("poses");
+    let (transl, _) = cases.get("transl");
+    let (vertices, vs) = cases.get("vertices");
+    let (joints, js) = cases.get("joints");
     let (n, b, v, j) = (bs[0], bs[1], vs[1], js[1]);
     assert_eq!(ps[1], 3 * j);
-    let mut out = b"DSNC".to_vec();
-    for x in [n, v, j, b] {
-        out.extend_from_slice(&(x as u32).to_le_bytes());
-    }
+    let mut parts: Vec<&[f32]> = Vec::new();
     for c in 0..n {
-        for part in [
+        parts.extend([
             &betas[c * b..(c + 1) * b],
             &poses[c * 3 * j..(c + 1) * 3 * j],
             &transl[c * 3..(c + 1) * 3],
             &vertices[c * 3 * v..(c + 1) * 3 * v],
             &joints[c * 3 * j..(c + 1) * 3 * j],
-        ] {
-            for x in part {
-                out.extend_from_slice(&x.to_le_bytes());
-            }
-        }
+        ]);
     }
-    std::fs::write(path, out).unwrap();
+    write_flat(path, b"DSNC", &[n, v, j, b], &parts);
+}
+
+/// The research_small sequence (research code + smplx, float64): "DSNR", u32 frames V J B Z first,
+/// then betas, poses, transl, then per reference frame vertices and latents.
+fn write_research(path: &Path) {
+    let cases = Cases::open("research_small.cases.safetensors");
+    let (betas, _) = cases.get("betas");
+    let (poses, ps) = cases.get("poses");
+    let (transl, _) = cases.get("transl");
+    let (vertices, vs) = cases.get("vertices");
+    let (latents, zs) = cases.get("latents");
+    let (frames, j3, refs, v, z) = (ps[0], ps[1], vs[0], vs[1], zs[1]);
+    let first = frames - refs;
+    write_flat(
+        path,
+        b"DSNR",
+        &[frames, v, j3 / 3, betas.len(), z, first],
+        &[&betas, &poses, &transl, &vertices, &latents],
+    );
+}
+
+/// The keras_small sequences (Keras, float32): "DSNK", u32 sequences frames in out, inputs, outputs.
+fn write_keras(path: &Path) {
+    let cases = Cases::open("keras_small.cases.safetensors");
+    let (inputs, is) = cases.get("inputs");
+    let (outputs, os) = cases.get("outputs");
+    write_flat(path, b"DSNK", &[is[0], is[1], is[2], os[2]], &[&inputs, &outputs]);
 }
 
 /// Compiles `source` with `compiler` and `flags` against the header and the library in the workdir.
@@ -163,9 +215,7 @@ fn c_test_program_passes() {
         &["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O1", "-g"],
         "test_dsnet",
     );
-    let body = root().join("tests/fixtures/body_small.body.safetensors");
-    let cases = workdir().join("body_small.cases.bin");
-    let stdout = run(&exe, &[&body, &cases]);
+    let stdout = run(&exe, &[&root().join("tests/fixtures"), workdir()]);
     assert!(stdout.contains(" 0 failed"), "unexpected summary:\n{stdout}");
     let passed: usize = stdout
         .lines()

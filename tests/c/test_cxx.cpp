@@ -32,6 +32,12 @@ int main() {
     if (std::strcmp(dsnet_status_name(status), "DSNET_STATUS_WRONG_LENGTH") != 0) failures++;
     if (std::strstr(dsnet_last_error(), "pose") == nullptr) failures++;
 
+    if (dsnet_model_has_dynamics(model) != 0) failures++;
+    dsnet_network *network = nullptr;
+    if (dsnet_network_load(nullptr, nullptr, &network) != DSNET_STATUS_NULL_POINTER || network != nullptr)
+        failures++;
+    dsnet_network_free(network);
+
     dsnet_character_free(character);
     dsnet_model_free(model);
     std::printf("C++ header test: %s\n", failures == 0 ? "passed" : "FAILED");

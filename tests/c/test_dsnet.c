@@ -2,11 +2,17 @@
  * C test of libdsnet's C API (include/dsnet.h), compiled with the system C compiler against the
  * built shared library and run by tests/capi_c.rs.
  *
- * Usage: test_dsnet BODY_FILE CASES_FILE
- *   BODY_FILE   tests/fixtures/body_small.body.safetensors
- *   CASES_FILE  the golden body_small cases, flattened by tests/capi_c.rs to little-endian f32:
- *               header "DSNC" u32 n V J B, then per case betas[B] pose[3J] transl[3]
- *               vertices[3V] joints[3J] (smplx float64 reference, rounded to f32).
+ * Usage: test_dsnet FIXTURES_DIR DATA_DIR
+ *   FIXTURES_DIR  tests/fixtures: body_small.body.safetensors, research_small.body.safetensors,
+ *                 research_small.dsnet.safetensors, keras_small.dsnet.safetensors
+ *   DATA_DIR      the golden cases, flattened by tests/capi_c.rs to little-endian f32 (the
+ *                 references are float64, rounded to f32; Keras float32):
+ *     body_small.cases.bin  "DSNC" u32 n V J B, then per case betas[B] pose[3J] transl[3]
+ *                           vertices[3V] joints[3J] (smplx)
+ *     research_small.bin    "DSNR" u32 frames V J B Z first, then betas[B] poses[frames*3J]
+ *                           transl[frames*3], then for frames first..: vertices[3V] and latents[Z]
+ *                           (the research code's dynamics followed by smplx)
+ *     keras_small.bin       "DSNK" u32 sequences frames in out, then inputs, outputs (Keras)
  *
  * Prints one line per failed check and a summary; exits 0 only if every check passed.
  */
@@ -203,6 +209,14 @@ static float *case_part(const cases_t *k, uint32_t i, int part) {
     case 3: return base + k->b + 3 * k->j + 3;                       /* vertices */
     default: return base + k->b + 3 * k->j + 3 + 3 * k->v;           /* joints */
     }
+}
+
+static const char *join(const char *dir, const char *name) {
+    static char buf[8][4096];
+    static int next = 0;
+    char *b = buf[next++ % 8];
+    snprintf(b, sizeof buf[0], "%s/%s", dir, name);
+    return b;
 }
 
 static int load_cases(const char *path, cases_t *k) {
@@ -468,34 +482,220 @@ static void test_threads(dsnet_model *m, const cases_t *k) {
     }
 }
 
+/* ---- dynamics (issue 3) -------------------------------------------------------------------- */
+
+typedef struct {
+    uint32_t frames, v, j, b, z, first;
+    float *betas, *poses, *transl, *vertices, *latents;
+    void *bytes;
+} research_t;
+
+static int load_research(const char *path, research_t *r) {
+    size_t len, need;
+    uint32_t h[6];
+    unsigned char *bytes = (unsigned char *)read_file(path, &len);
+    float *f;
+    if (!bytes || len < 28 || memcmp(bytes, "DSNR", 4) != 0) return 0;
+    memcpy(h, bytes + 4, sizeof h);
+    r->frames = h[0], r->v = h[1], r->j = h[2], r->b = h[3], r->z = h[4], r->first = h[5];
+    f = (float *)malloc(len - 28);
+    memcpy(f, bytes + 28, len - 28);
+    free(bytes);
+    r->bytes = f;
+    r->betas = f;
+    r->poses = r->betas + r->b;
+    r->transl = r->poses + (size_t)r->frames * 3 * r->j;
+    r->vertices = r->transl + (size_t)r->frames * 3;
+    r->latents = r->vertices + (size_t)(r->frames - r->first) * 3 * r->v;
+    need = r->b + (size_t)r->frames * (3 * r->j + 3) + (size_t)(r->frames - r->first) * (3 * r->v + r->z);
+    return need * sizeof(float) == len - 28;
+}
+
+static dsnet_status research_step(dsnet_character *c, const research_t *r, uint32_t frame, float *out) {
+    return dsnet_character_step(c, r->poses + (size_t)frame * 3 * r->j, 3 * r->j,
+                                r->transl + (size_t)frame * 3, out, out ? 3 * r->v : 0);
+}
+
+/* Streaming the research sequence reproduces the research code within 1e-5 (m, latents);
+ * a state saved mid-sequence restores into a new character that continues bit-identically. */
+static void test_dynamics(const char *fixtures, const research_t *r) {
+    dsnet_model *m = NULL;
+    dsnet_character *c = NULL, *twin = NULL;
+    size_t v3 = 3 * (size_t)r->v, size = 0, written = 0;
+    float *verts = (float *)malloc(v3 * sizeof(float));
+    float *offsets = (float *)malloc(v3 * sizeof(float));
+    float *replay = (float *)malloc((size_t)r->frames * v3 * sizeof(float));
+    float latent[64], features[256];
+    float worst_v = 0.0f, worst_z = 0.0f;
+    uint8_t *blob;
+    uint32_t f;
+    const uint32_t save_at = 20;
+
+    CHECK_OK(dsnet_model_load_with_dynamics(join(fixtures, "research_small.body.safetensors"),
+                                            join(fixtures, "research_small.dsnet.safetensors"),
+                                            NULL, &m));
+    if (!m) return;
+    CHECK(dsnet_model_has_dynamics(m) == 1);
+    CHECK(dsnet_model_feature_width(m) == 204);
+    CHECK(dsnet_model_latent_width(m) == r->z && r->z <= 64);
+    CHECK(dsnet_model_frame_rate(m) == 60.0);
+    CHECK_OK(dsnet_character_new(m, r->betas, r->b, &c));
+    blob = NULL;
+    for (f = 0; f < r->frames; f++) {
+        CHECK_OK(research_step(c, r, f, verts));
+        CHECK_OK(dsnet_character_get_dynamic_offsets(c, offsets, v3));
+        if (f < r->first) {
+            /* Research start-up: no dynamic offsets, no features yet. */
+            CHECK(all_equal(offsets, 0.0f, v3));
+            CHECK_STATUS(dsnet_character_features(c, features, 204), DSNET_STATUS_INVALID_ARGUMENT, NULL);
+            continue;
+        }
+        CHECK_OK(dsnet_character_get_latent(c, latent, r->z));
+        CHECK_OK(dsnet_character_features(c, features, 204));
+        {
+            float dv = max_abs_diff(verts, r->vertices + (size_t)(f - r->first) * v3, v3);
+            float dz = max_abs_diff(latent, r->latents + (size_t)(f - r->first) * r->z, r->z);
+            if (dv > worst_v) worst_v = dv;
+            if (dz > worst_z) worst_z = dz;
+        }
+        if (f == save_at) {
+            size = dsnet_character_state_size(c);
+            blob = (uint8_t *)malloc(size);
+            CHECK_STATUS(dsnet_character_save_state(c, blob, size - 1, &written),
+                         DSNET_STATUS_BUFFER_TOO_SMALL, "needed");
+            CHECK_OK(dsnet_character_save_state(c, blob, size, &written));
+            CHECK(written == size);
+        }
+        if (f > save_at) memcpy(replay + (size_t)f * v3, verts, v3 * sizeof(float));
+    }
+    printf("research_small through the C API: max vertex error %.3g m, max latent error %.3g\n",
+           (double)worst_v, (double)worst_z);
+    CHECK(worst_v <= 1e-5f);
+    CHECK(worst_z <= 1e-5f);
+
+    /* Restore into a fresh character and continue: bit-identical. */
+    CHECK_OK(dsnet_character_new(m, NULL, 0, &twin));
+    if (blob) {
+        blob[size / 3] ^= 1;
+        CHECK_STATUS(dsnet_character_restore_state(twin, blob, size), DSNET_STATUS_MALFORMED_FILE, "checksum");
+        CHECK(dsnet_character_frame_index(twin) == 0);
+        blob[size / 3] ^= 1;
+        CHECK_STATUS(dsnet_character_restore_state(twin, blob, size - 8), DSNET_STATUS_MALFORMED_FILE, NULL);
+        CHECK_OK(dsnet_character_restore_state(twin, blob, size));
+        CHECK(dsnet_character_frame_index(twin) == save_at + 1);
+        for (f = save_at + 1; f < r->frames; f++) {
+            CHECK_OK(research_step(twin, r, f, verts));
+            CHECK(memcmp(verts, replay + (size_t)f * v3, v3 * sizeof(float)) == 0);
+        }
+    }
+    /* reset: the start-up policy applies again. */
+    CHECK_OK(dsnet_character_reset(twin));
+    CHECK_OK(research_step(twin, r, 0, NULL));
+    CHECK_OK(dsnet_character_get_dynamic_offsets(twin, offsets, v3));
+    CHECK(all_equal(offsets, 0.0f, v3));
+
+    /* A body the dynamics were not made for. */
+    {
+        dsnet_model *bad = NULL;
+        CHECK_STATUS(dsnet_model_load_with_dynamics(NULL, join(fixtures, "research_small.dsnet.safetensors"),
+                                                    NULL, &bad),
+                     DSNET_STATUS_MISMATCH, NULL);
+        CHECK_STATUS(dsnet_model_load_with_dynamics(join(fixtures, "research_small.body.safetensors"),
+                                                    join(fixtures, "keras_small.dsnet.safetensors"), NULL, &bad),
+                     DSNET_STATUS_MISMATCH, "raw");
+        CHECK(bad == NULL);
+    }
+    free(blob);
+    free(verts);
+    free(offsets);
+    free(replay);
+    dsnet_character_free(c);
+    dsnet_character_free(twin);
+    dsnet_model_free(m);
+}
+
+/* The network handle reproduces Keras within 1e-5 over both sequences; step equals run. */
+static void test_network(const char *fixtures, const char *keras_bin) {
+    size_t len, per_in, per_out;
+    uint32_t h[4], s, f;
+    unsigned char *bytes = (unsigned char *)read_file(keras_bin, &len);
+    float *inputs, *outputs, *ys, *y;
+    float worst = 0.0f;
+    dsnet_network *n = NULL;
+    CHECK(bytes != NULL && memcmp(bytes, "DSNK", 4) == 0);
+    if (!bytes) return;
+    memcpy(h, bytes + 4, sizeof h);
+    per_in = (size_t)h[1] * h[2];
+    per_out = (size_t)h[1] * h[3];
+    CHECK(len == 20 + (size_t)h[0] * (per_in + per_out) * sizeof(float));
+    inputs = (float *)malloc(len - 20);
+    memcpy(inputs, bytes + 20, len - 20);
+    free(bytes);
+    outputs = inputs + h[0] * per_in;
+    ys = (float *)malloc(per_out * sizeof(float));
+    y = (float *)malloc(h[3] * sizeof(float));
+
+    CHECK_OK(dsnet_network_load(join(fixtures, "keras_small.dsnet.safetensors"), NULL, &n));
+    if (!n) return;
+    CHECK(dsnet_network_input_width(n) == h[2]);
+    CHECK(dsnet_network_output_width(n) == h[3]);
+    CHECK(dsnet_network_is_raw(n) == 1);
+    for (s = 0; s < h[0]; s++) {
+        float d;
+        CHECK_OK(dsnet_network_reset(n));
+        CHECK_OK(dsnet_network_run(n, inputs + s * per_in, per_in, h[1], ys, per_out));
+        d = max_abs_diff(ys, outputs + s * per_out, per_out);
+        if (d > worst) worst = d;
+        CHECK_OK(dsnet_network_reset(n));
+        for (f = 0; f < h[1]; f++) {
+            CHECK_OK(dsnet_network_step(n, inputs + s * per_in + (size_t)f * h[2], h[2], y, h[3]));
+            CHECK(memcmp(y, ys + (size_t)f * h[3], h[3] * sizeof(float)) == 0);
+        }
+    }
+    printf("keras_small through dsnet_network: max output error %.3g\n", (double)worst);
+    CHECK(worst <= 1e-5f);
+    CHECK_STATUS(dsnet_network_step(n, inputs, h[2] - 1, y, h[3]), DSNET_STATUS_WRONG_LENGTH, NULL);
+    CHECK_STATUS(dsnet_network_run(n, inputs, per_in, h[1], ys, per_out - 1), DSNET_STATUS_BUFFER_TOO_SMALL,
+                 "needed");
+    dsnet_network_free(n);
+    dsnet_network_free(NULL);
+    free(inputs);
+    free(ys);
+    free(y);
+}
+
 int main(int argc, char **argv) {
     dsnet_model *m = NULL, *from_memory = NULL;
     cases_t cases;
+    research_t research;
+    const char *body;
     void *bytes;
     size_t len;
     if (argc != 3) {
-        fprintf(stderr, "usage: %s BODY_FILE CASES_FILE\n", argv[0]);
+        fprintf(stderr, "usage: %s FIXTURES_DIR DATA_DIR\n", argv[0]);
         return 2;
     }
+    body = join(argv[1], "body_small.body.safetensors");
     test_version_and_status();
     test_params();
     test_demo_body();
 
-    if (!load_cases(argv[2], &cases)) {
-        fprintf(stderr, "cannot read cases file %s\n", argv[2]);
+    if (!load_cases(join(argv[2], "body_small.cases.bin"), &cases)) {
+        fprintf(stderr, "cannot read %s\n", join(argv[2], "body_small.cases.bin"));
         return 2;
     }
-    CHECK_OK(dsnet_model_load(argv[1], NULL, &m));
+    CHECK_OK(dsnet_model_load(body, NULL, &m));
     if (m) {
         CHECK(dsnet_model_num_vertices(m) == cases.v);
         CHECK(dsnet_model_num_joints(m) == cases.j);
         CHECK(dsnet_model_num_betas(m) == cases.b);
+        CHECK(dsnet_model_has_dynamics(m) == 0);
         test_parity(m, &cases);
         test_skinning_transforms(m, &cases);
         test_bad_input(m, &cases);
         test_threads(m, &cases);
     }
-    bytes = read_file(argv[1], &len);
+    bytes = read_file(body, &len);
     CHECK(bytes != NULL);
     CHECK_OK(dsnet_model_load_from_memory((const uint8_t *)bytes, len, NULL, &from_memory));
     free(bytes); /* the model copied what it needs */
@@ -503,10 +703,18 @@ int main(int argc, char **argv) {
         CHECK(dsnet_model_num_vertices(from_memory) == cases.v);
         test_parity(from_memory, &cases);
     }
-    test_lifetimes(argv[1], &cases);
+    test_lifetimes(body, &cases);
     dsnet_model_free(m);
     dsnet_model_free(from_memory);
     free(cases.data);
+
+    if (!load_research(join(argv[2], "research_small.bin"), &research)) {
+        fprintf(stderr, "cannot read %s\n", join(argv[2], "research_small.bin"));
+        return 2;
+    }
+    test_dynamics(argv[1], &research);
+    free(research.bytes);
+    test_network(argv[1], join(argv[2], "keras_small.bin"));
 
     printf("C API test: %d passed, %d failed\n", checks - failures, failures);
     return failures == 0 ? 0 : 1;
