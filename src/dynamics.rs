@@ -12,6 +12,8 @@
 //! the body's vertex and joint counts. Batch norms are folded into a neighbouring dense layer of
 //! the network at load where one fits.
 
+pub mod demo;
+
 use crate::body::BodyModel;
 use crate::decoder::{ChebConv, Decoder, DecoderScratch, Stage, Upsample};
 use crate::error::{check_input, Error, Result};

@@ -6,6 +6,7 @@
 //! ([`DecoderScratch`]) are allocated once per character, so [`Decoder::forward`] never allocates.
 
 pub mod cheb_conv;
+pub mod hierarchy;
 pub mod upsample;
 
 pub use cheb_conv::ChebConv;
