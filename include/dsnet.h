@@ -255,6 +255,16 @@ dsnet_status dsnet_model_load_with_dynamics(const char *body_path,
                                             dsnet_model **out_model);
 
 /**
+ * Loads the embedded demo body with the embedded demo dynamics named `dynamics`: `"demo"` (or
+ * `"demo-z8"`, latent 8, the research code's architecture at full size) or `"demo-z100"` (latent
+ * 100); NULL gives the demo body without dynamics (as `dsnet_model_load(NULL, ...)`). Needs no
+ * file. An unknown name is `DSNET_STATUS_INVALID_ARGUMENT`. Otherwise as `dsnet_model_load()`.
+ */
+dsnet_status dsnet_model_load_demo(const char *dynamics,
+                                   const dsnet_model_params *params,
+                                   dsnet_model **out_model);
+
+/**
  * Loads a model from the `body_len` bytes of a body file at `body_bytes` (which must not be NULL;
  * the bytes are copied, the buffer may be released after the call). `params` may be NULL for the
  * defaults. Otherwise as `dsnet_model_load()`.
@@ -626,6 +636,12 @@ size_t dsnet_network_output_width(const dsnet_network *network);
  * feature blocks (it can also drive characters) or `network` is NULL.
  */
 int dsnet_network_is_raw(const dsnet_network *network);
+
+/**
+ * Width of the latent, the network's output before the decoder (equal to the output width for a
+ * file without decoder; 0 if `network` is NULL).
+ */
+size_t dsnet_network_latent_width(const dsnet_network *network);
 
 /**
  * Runs one frame: `input` holds `input_len` = `dsnet_network_input_width()` values; the output

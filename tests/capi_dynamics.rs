@@ -671,3 +671,49 @@ fn network_bad_input_changes_nothing() {
         dsnet_network_free(null_mut());
     }
 }
+
+#[test]
+fn demo_dynamics_by_name() {
+    // SAFETY (all calls): names are NUL-terminated or NULL, out-pointers valid.
+    unsafe {
+        for (name, latent) in [(c"demo", 8), (c"demo-z8", 8), (c"demo-z100", 100)] {
+            let mut m = null_mut();
+            ok(dsnet_model_load_demo(name.as_ptr(), null(), &mut m));
+            let m = Model(m);
+            assert_eq!(dsnet_model_has_dynamics(m.0), 1);
+            assert_eq!(dsnet_model_latent_width(m.0), latent);
+            assert_eq!(dsnet_model_num_vertices(m.0), 6890);
+            let c = new_character(&m, &[]);
+            let mut out = vec![0.0f32; 3 * 6890];
+            for frame in 0..3 {
+                let pose = vec![0.05 * frame as f32; 72];
+                // SAFETY: a live character and buffers with their lengths.
+                ok(dsnet_character_step(
+                    c.0,
+                    pose.as_ptr(),
+                    72,
+                    [0.0f32; 3].as_ptr(),
+                    out.as_mut_ptr(),
+                    out.len(),
+                ));
+            }
+            assert!(out.iter().all(|v| v.is_finite()));
+        }
+        let mut m = null_mut();
+        ok(dsnet_model_load_demo(null(), null(), &mut m));
+        let plain = Model(m);
+        assert_eq!(dsnet_model_has_dynamics(plain.0), 0);
+        let mut untouched = 0x50 as *mut dsnet_model;
+        assert_fails(
+            dsnet_model_load_demo(c"demo-z7".as_ptr(), null(), &mut untouched),
+            dsnet_status::InvalidArgument,
+            "demo-z7",
+        );
+        assert_eq!(untouched, 0x50 as *mut dsnet_model);
+        assert_fails(
+            dsnet_model_load_demo(c"demo".as_ptr(), null(), null_mut()),
+            dsnet_status::NullPointer,
+            "out_model",
+        );
+    }
+}

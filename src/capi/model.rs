@@ -6,6 +6,7 @@ use std::sync::Arc;
 use super::args;
 use super::dsnet_status;
 use super::status::{guard, guard_value, CResult, Failure};
+use crate::dynamics::demo::DemoLatent;
 use crate::kernels::Isa;
 use crate::model::{Model, ModelParams};
 
@@ -164,6 +165,45 @@ pub unsafe extern "C" fn dsnet_model_load_with_dynamics(
         // SAFETY: the caller passes NULL or a readable dsnet_model_params.
         let params = unsafe { model_params(params) }?;
         let model = Model::load(body, dynamics, &params)?;
+        store_model(out, model);
+        Ok(())
+    })
+}
+
+/// Loads the embedded demo body with the embedded demo dynamics named `dynamics`: `"demo"` (or
+/// `"demo-z8"`, latent 8, the research code's architecture at full size) or `"demo-z100"` (latent
+/// 100); NULL gives the demo body without dynamics (as `dsnet_model_load(NULL, ...)`). Needs no
+/// file. An unknown name is `DSNET_STATUS_INVALID_ARGUMENT`. Otherwise as `dsnet_model_load()`.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_model_load_demo(
+    dynamics: *const c_char,
+    params: *const dsnet_model_params,
+    out_model: *mut *mut dsnet_model,
+) -> dsnet_status {
+    guard(|| {
+        let out = args::out_pointer("out_model", out_model)?;
+        let latent = if dynamics.is_null() {
+            None
+        } else {
+            // SAFETY: a non-null `dynamics` is NUL-terminated by the caller's contract.
+            let name = unsafe { CStr::from_ptr(dynamics) };
+            let name = name.to_str().ok().and_then(DemoLatent::from_name).ok_or_else(|| {
+                Failure::invalid(format!(
+                    "dynamics {:?} is not a demo dynamics model (expected \"demo\", \"demo-z8\" or \"demo-z100\")",
+                    name.to_string_lossy()
+                ))
+            })?;
+            Some(name)
+        };
+        // SAFETY: the caller passes NULL or a readable dsnet_model_params.
+        let params = unsafe { model_params(params) }?;
+        let model = match latent {
+            None => Model::load_body(None, &params)?,
+            Some(latent) => {
+                let bytes = crate::dynamics::demo::demo_dynamics_bytes(latent);
+                Model::from_bytes(None, Some(&bytes), &params)?
+            }
+        };
         store_model(out, model);
         Ok(())
     })

@@ -193,6 +193,14 @@ pub unsafe extern "C" fn dsnet_network_is_raw(network: *const dsnet_network) -> 
     unsafe { query(network, 0, |n| std::ffi::c_int::from(n.is_raw())) }
 }
 
+/// Width of the latent, the network's output before the decoder (equal to the output width for a
+/// file without decoder; 0 if `network` is NULL).
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_network_latent_width(network: *const dsnet_network) -> usize {
+    // SAFETY: the caller passes NULL or a live network handle.
+    unsafe { query(network, 0, |n| n.dynamics().latent_width()) }
+}
+
 /// Runs one frame: `input` holds `input_len` = `dsnet_network_input_width()` values; the output
 /// (`dsnet_network_output_width()` values) is written to `out_output`, which holds `out_len`
 /// values. Advances the recurrent state. On failure (`DSNET_STATUS_WRONG_LENGTH`,

@@ -594,6 +594,20 @@ static void test_dynamics(const char *fixtures, const research_t *r) {
     CHECK_OK(dsnet_character_get_dynamic_offsets(twin, offsets, v3));
     CHECK(all_equal(offsets, 0.0f, v3));
 
+    /* The embedded demo dynamics, by name. */
+    {
+        dsnet_model *demo = NULL;
+        dsnet_character *dc = NULL;
+        float pose[72] = {0}, zero[3] = {0, 0, 0};
+        CHECK_OK(dsnet_model_load_demo("demo-z100", NULL, &demo));
+        CHECK(dsnet_model_has_dynamics(demo) == 1 && dsnet_model_latent_width(demo) == 100);
+        CHECK_OK(dsnet_character_new(demo, NULL, 0, &dc));
+        CHECK_OK(dsnet_character_step(dc, pose, 72, zero, NULL, 0));
+        CHECK_STATUS(dsnet_model_load_demo("no-such-demo", NULL, &m), DSNET_STATUS_INVALID_ARGUMENT, "no-such-demo");
+        dsnet_character_free(dc);
+        dsnet_model_free(demo);
+    }
+
     /* A body the dynamics were not made for. */
     {
         dsnet_model *bad = NULL;

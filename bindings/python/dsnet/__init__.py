@@ -8,9 +8,13 @@ the first model is made (from ``$DSNET_LIBRARY``, else the repository's ``target
 
     import dsnet
     model = dsnet.Model()                       # the embedded demo body; or body="x.body.safetensors"
+    model = dsnet.Model(dynamics="demo")        # ... with the embedded demo dynamics (or a file)
     ch = model.character(betas)                 # up to model.num_betas values, the rest zero
     verts = ch.step(pose, transl)               # pose: num_joints * 3 axis-angle values -> (V, 3)
     ch.joints, ch.rest_offsets, ch.skinning_transforms, ch.normals   # of the last step
+    ch.dynamic_offsets                          # the dynamic part of ch.rest_offsets
+    blob = ch.save_state(); ch.restore_state(blob)
+    net = dsnet.Network("raw.dsnet.safetensors"); ys = net.run(xs)   # raw-input files
 
 Every failure the library reports raises :class:`dsnet.Error`, whose ``status`` is the status name
 (e.g. ``"WRONG_LENGTH"``) and whose ``message`` is the library's. Arrays in are any float array-like
@@ -30,7 +34,10 @@ from ._library import Error
 
 __version__ = "0.1.0"
 
-__all__ = ["Error", "Model", "Character", "library_version", "__version__"]
+__all__ = ["Error", "Model", "Character", "Network", "library_version", "DEMO_DYNAMICS", "__version__"]
+
+#: Names of the embedded demo dynamics models (``Model(dynamics=...)`` with ``body=None``).
+DEMO_DYNAMICS = ("demo", "demo-z8", "demo-z100")
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -63,33 +70,74 @@ def library_version() -> str:
     return _library.load().dsnet_version().decode()
 
 
+def _bytes_like(x) -> bool:
+    return isinstance(x, (bytes, bytearray, memoryview))
+
+
+def _read_bytes(source) -> bytes:
+    """The bytes of a bytes-like object or of the file a path names."""
+    if _bytes_like(source):
+        return bytes(source)
+    with open(os.fspath(source), "rb") as f:
+        return f.read()
+
+
+def _params(lib, isa: str):
+    from . import _library
+
+    if isa not in _library.ISA:
+        raise ValueError(f"isa must be one of {sorted(_library.ISA)}, not {isa!r}")
+    params = lib.dsnet_model_default_params()
+    params.isa = _library.ISA[isa]
+    return params
+
+
 class Model:
-    """A loaded body model (immutable, shareable between threads and characters).
+    """A loaded body model and optional dynamics (immutable, shareable between threads and
+    characters).
 
     Args:
         body: path of a ``*.body.safetensors`` file, or its bytes, or ``None`` for the embedded
             demo body.
-        isa: kernel level, ``"auto"`` (default), ``"scalar"``, ``"avx2"``, ``"avx512"`` or ``"neon"``.
+        dynamics: ``None`` (plain SMPL), path of a ``*.dsnet.safetensors`` file made for the body
+            (or its bytes), or ``"demo"`` / ``"demo-z100"``: the embedded demo dynamics (with the
+            demo body, ``body=None``).
+        isa: kernel level, ``"auto"`` (default: ``$DSNET_ISA``, else the best the CPU has),
+            ``"scalar"``, ``"avx2"``, ``"avx512"`` or ``"neon"``.
     """
 
-    def __init__(self, body: Union[None, PathLike, bytes, bytearray, memoryview] = None, *, isa: str = "auto"):
+    def __init__(self, body=None, dynamics=None, *, isa: str = "auto"):
         from . import _library
 
         self._handle = None
         lib = _library.load()
         self._lib = lib
-        params = lib.dsnet_model_default_params()
-        if isa not in _library.ISA:
-            raise ValueError(f"isa must be one of {sorted(_library.ISA)}, not {isa!r}")
-        params.isa = _library.ISA[isa]
+        params = _params(lib, isa)
         handle = ctypes.c_void_p()
-        if isinstance(body, (bytes, bytearray, memoryview)):
+        if isinstance(dynamics, str) and dynamics in DEMO_DYNAMICS:
+            if body is not None:
+                raise Error(
+                    "INVALID_ARGUMENT",
+                    f"the demo dynamics {dynamics!r} fit the embedded demo body only: pass body=None",
+                    2,
+                )
+            status = lib.dsnet_model_load_demo(dynamics.encode(), params, ctypes.byref(handle))
+        elif _bytes_like(body) or _bytes_like(dynamics):
             np = _np()
-            data = np.frombuffer(bytes(body), dtype=np.uint8)
-            status = lib.dsnet_model_load_from_memory(_ptr(data, ctypes.c_uint8), data.size, params, ctypes.byref(handle))
+            b = None if body is None else np.frombuffer(_read_bytes(body), dtype=np.uint8)
+            d = None if dynamics is None else np.frombuffer(_read_bytes(dynamics), dtype=np.uint8)
+            status = lib.dsnet_model_load_with_dynamics_from_memory(
+                None if b is None else _ptr(b, ctypes.c_uint8),
+                0 if b is None else b.size,
+                None if d is None else _ptr(d, ctypes.c_uint8),
+                0 if d is None else d.size,
+                params,
+                ctypes.byref(handle),
+            )
         else:
             path = None if body is None else os.fsencode(os.fspath(body))
-            status = lib.dsnet_model_load(path, params, ctypes.byref(handle))
+            dyn = None if dynamics is None else os.fsencode(os.fspath(dynamics))
+            status = lib.dsnet_model_load_with_dynamics(path, dyn, params, ctypes.byref(handle))
         _library.check(lib, status)
         self._handle = handle
         self.num_vertices: int = lib.dsnet_model_num_vertices(handle)
@@ -100,6 +148,14 @@ class Model:
         """Number of shape coefficients a character takes (betas, then expression coefficients)."""
         self.num_faces: int = lib.dsnet_model_num_faces(handle)
         """Number of triangles F."""
+        self.has_dynamics: bool = bool(lib.dsnet_model_has_dynamics(handle))
+        """True when characters get dynamic offsets."""
+        self.feature_width: int = lib.dsnet_model_feature_width(handle)
+        """Width of the dynamics' input features per frame (0 without dynamics)."""
+        self.latent_width: int = lib.dsnet_model_latent_width(handle)
+        """Width of the dynamics' latent per frame (0 without dynamics)."""
+        self.frame_rate: float = lib.dsnet_model_frame_rate(handle)
+        """Frames per second the dynamics were trained at (0 without dynamics)."""
 
     @property
     def faces(self):
@@ -155,7 +211,10 @@ class Model:
         self.close()
 
     def __repr__(self) -> str:
-        return f"dsnet.Model(num_vertices={self.num_vertices}, num_joints={self.num_joints}, num_betas={self.num_betas})"
+        return (
+            f"dsnet.Model(num_vertices={self.num_vertices}, num_joints={self.num_joints}, "
+            f"num_betas={self.num_betas}, has_dynamics={self.has_dynamics})"
+        )
 
 
 class Character:
@@ -253,6 +312,70 @@ class Character:
         return self._get("dsnet_character_get_normals", (self._v, 3))
 
     @property
+    def dynamic_offsets(self):
+        """Dynamic offsets of the last step, ``(V, 3)`` float32 (rest pose; zero without dynamics
+        and in start-up frames). ``rest_offsets`` = pose correctives + these."""
+        return self._get("dsnet_character_get_dynamic_offsets", (self._v, 3))
+
+    @property
+    def latent(self):
+        """The latent of the last dynamics step, ``(latent_width,)`` float32 (empty without
+        dynamics)."""
+        return self._get("dsnet_character_get_latent", (self._model.latent_width,))
+
+    def save_state(self) -> bytes:
+        """The whole streaming state as a versioned blob (betas, frame counter, history, recurrent
+        state, last outputs), for :meth:`restore_state` on any character of the same model."""
+        np = _np()
+        with self._lock:
+            if self._handle is None:
+                raise Error("INVALID_ARGUMENT", "character is closed", 2)
+            size = self._lib.dsnet_character_state_size(self._handle)
+        out = np.empty(size, dtype=np.uint8)
+        self._call("dsnet_character_save_state", _ptr(out, ctypes.c_uint8), out.size, None)
+        return out.tobytes()
+
+    def restore_state(self, blob) -> None:
+        """Restores a blob of :meth:`save_state` (of a character of the same model); a blob of
+        another model, an unknown version, or garbled bytes raise and change nothing."""
+        np = _np()
+        b = np.frombuffer(bytes(blob), dtype=np.uint8)
+        self._call("dsnet_character_restore_state", _ptr(b, ctypes.c_uint8), b.size)
+
+    def features(self):
+        """Stage call, no state change: the input features of the newest frame,
+        ``(feature_width,)`` float32. Raises during start-up and without dynamics."""
+        return self._get("dsnet_character_features", (self._model.feature_width,))
+
+    def network_step(self, features):
+        """Stage call that advances the recurrent state: the network on ``features``
+        (``feature_width`` values); returns the latent ``(latent_width,)`` float32."""
+        x = _f32(features, "features")
+        out = _np().empty(self._model.latent_width, dtype=_np().float32)
+        self._call("dsnet_character_network_step", _ptr(x), x.size, _ptr(out), out.size)
+        return out
+
+    def decode(self, latent):
+        """Stage call, no state change: the decoder on ``latent``; returns the dynamic offsets
+        ``(V, 3)`` float32."""
+        z = _f32(latent, "latent")
+        out = _np().empty((self._v, 3), dtype=_np().float32)
+        self._call("dsnet_character_decode", _ptr(z), z.size, _ptr(out), out.size)
+        return out
+
+    def pose_with_offsets(self, pose, transl, offsets):
+        """Stage call: the body alone with given dynamic offsets ``(V, 3)``; sets the outputs but
+        not the history, recurrent state or frame count. Returns the vertices ``(V, 3)``."""
+        p = _f32(pose, "pose")
+        t = _f32(transl, "transl")
+        o = _f32(offsets, "offsets")
+        if t.size != 3:
+            raise Error("WRONG_LENGTH", f"transl: expected 3 values, got {t.size}", 3)
+        out = _np().empty((self._v, 3), dtype=_np().float32)
+        self._call("dsnet_character_pose_with_offsets", _ptr(p), p.size, _ptr(t), _ptr(o), o.size, _ptr(out), out.size)
+        return out
+
+    @property
     def frame_index(self) -> int:
         """Number of steps since the character was made or last reset."""
         with self._lock:
@@ -296,3 +419,115 @@ class Character:
 
     def __repr__(self) -> str:
         return f"dsnet.Character(num_vertices={self._v}, frame_index={self.frame_index})"
+
+
+class Network:
+    """A dynamics file run on given input vectors, one frame at a time, with its recurrent state
+    carried: for raw-input files (``{"kind": "raw"}``), e.g. a trained sequence network checked on
+    its own. Used by one thread at a time (calls are serialized by a lock).
+
+    Args:
+        source: path of a ``*.dsnet.safetensors`` file, or its bytes.
+        isa: kernel level, as for :class:`Model`.
+    """
+
+    def __init__(self, source, *, isa: str = "auto", _handle=None, _lib=None):
+        from . import _library
+
+        self._lock = threading.Lock()
+        self._handle = None
+        lib = _lib or _library.load()
+        self._lib = lib
+        if _handle is None:
+            params = _params(lib, isa)
+            _handle = ctypes.c_void_p()
+            if _bytes_like(source):
+                np = _np()
+                b = np.frombuffer(bytes(source), dtype=np.uint8)
+                status = lib.dsnet_network_load_from_memory(_ptr(b, ctypes.c_uint8), b.size, params, ctypes.byref(_handle))
+            else:
+                status = lib.dsnet_network_load(os.fsencode(os.fspath(source)), params, ctypes.byref(_handle))
+            _library.check(lib, status)
+        self._handle = _handle
+        self.input_width: int = lib.dsnet_network_input_width(_handle)
+        """Width of one frame's input."""
+        self.output_width: int = lib.dsnet_network_output_width(_handle)
+        """Width of one frame's output (after the decoder and denormalization, if any)."""
+        self.is_raw: bool = bool(lib.dsnet_network_is_raw(_handle))
+        """True for raw-input files."""
+        self.latent_width: int = lib.dsnet_network_latent_width(_handle)
+        """Width of the latent (the network's output before the decoder)."""
+
+    def _call(self, name: str, *args) -> None:
+        from . import _library
+
+        with self._lock:
+            if self._handle is None:
+                raise Error("INVALID_ARGUMENT", "network is closed", 2)
+            _library.check(self._lib, getattr(self._lib, name)(self._handle, *args))
+
+    def step(self, x):
+        """One frame: ``x`` holds ``input_width`` values; returns ``(output_width,)`` float32.
+        Advances the recurrent state."""
+        a = _f32(x, "input")
+        out = _np().empty(self.output_width, dtype=_np().float32)
+        self._call("dsnet_network_step", _ptr(a), a.size, _ptr(out), out.size)
+        return out
+
+    def run(self, xs):
+        """Several frames: ``xs`` is ``(frames, input_width)``; returns ``(frames, output_width)``
+        float32. Continues from the current state: call :meth:`reset` first for a new sequence.
+        Every frame is checked before the first runs."""
+        np = _np()
+        a = np.asarray(xs, dtype=np.float32)
+        frames = a.shape[0] if a.ndim >= 2 else (a.size // self.input_width if self.input_width else 0)
+        a = _f32(a, "inputs")
+        out = np.empty((frames, self.output_width), dtype=np.float32)
+        self._call("dsnet_network_run", _ptr(a), a.size, frames, _ptr(out), out.size)
+        return out
+
+    @property
+    def latent(self):
+        """The latent of the last frame (the network's output before the decoder), float32."""
+        out = _np().empty(self.latent_width, dtype=_np().float32)
+        self._call("dsnet_network_get_latent", _ptr(out), out.size)
+        return out
+
+    def reset(self) -> None:
+        """Clears the recurrent state: the next step starts a new sequence."""
+        self._call("dsnet_network_reset")
+
+    def copy(self) -> "Network":
+        """An independent copy, recurrent state included."""
+        from . import _library
+
+        handle = ctypes.c_void_p()
+        with self._lock:
+            if self._handle is None:
+                raise Error("INVALID_ARGUMENT", "network is closed", 2)
+            _library.check(self._lib, self._lib.dsnet_network_clone(self._handle, ctypes.byref(handle)))
+        return Network(None, _handle=handle, _lib=self._lib)
+
+    __copy__ = copy
+
+    def close(self) -> None:
+        """Releases the network now."""
+        with self._lock:
+            handle, self._handle = self._handle, None
+        if handle is not None and handle.value is not None:
+            self._lib.dsnet_network_free(handle)
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: the library may be gone
+            pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"dsnet.Network(input_width={self.input_width}, output_width={self.output_width}, is_raw={self.is_raw})"

@@ -15,7 +15,7 @@ import ctypes
 import os
 import sys
 import threading
-from ctypes import POINTER, c_char, c_char_p, c_float, c_int, c_int32, c_size_t, c_uint8, c_uint32, c_uint64, c_void_p
+from ctypes import POINTER, c_char, c_char_p, c_double, c_float, c_int, c_int32, c_size_t, c_uint8, c_uint32, c_uint64, c_void_p
 from pathlib import Path
 from typing import List, Optional
 
@@ -104,6 +104,16 @@ _SIGNATURES = {
     "dsnet_model_default_params": (ModelParams, []),
     "dsnet_model_load": (_status, [c_char_p, POINTER(ModelParams), POINTER(_handle)]),
     "dsnet_model_load_from_memory": (_status, [POINTER(c_uint8), c_size_t, POINTER(ModelParams), POINTER(_handle)]),
+    "dsnet_model_load_with_dynamics": (_status, [c_char_p, c_char_p, POINTER(ModelParams), POINTER(_handle)]),
+    "dsnet_model_load_with_dynamics_from_memory": (
+        _status,
+        [POINTER(c_uint8), c_size_t, POINTER(c_uint8), c_size_t, POINTER(ModelParams), POINTER(_handle)],
+    ),
+    "dsnet_model_load_demo": (_status, [c_char_p, POINTER(ModelParams), POINTER(_handle)]),
+    "dsnet_model_has_dynamics": (c_int, [_handle]),
+    "dsnet_model_feature_width": (c_size_t, [_handle]),
+    "dsnet_model_latent_width": (c_size_t, [_handle]),
+    "dsnet_model_frame_rate": (c_double, [_handle]),
     "dsnet_model_free": (None, [_handle]),
     "dsnet_model_num_vertices": (c_size_t, [_handle]),
     "dsnet_model_num_joints": (c_size_t, [_handle]),
@@ -125,8 +135,32 @@ _SIGNATURES = {
     "dsnet_character_get_shaped_template": (_status, [_handle, _f32p, c_size_t]),
     "dsnet_character_get_skinning_transforms": (_status, [_handle, _f32p, c_size_t]),
     "dsnet_character_get_normals": (_status, [_handle, _f32p, c_size_t]),
+    "dsnet_character_get_dynamic_offsets": (_status, [_handle, _f32p, c_size_t]),
+    "dsnet_character_get_latent": (_status, [_handle, _f32p, c_size_t]),
+    "dsnet_character_state_size": (c_size_t, [_handle]),
+    "dsnet_character_save_state": (_status, [_handle, POINTER(c_uint8), c_size_t, POINTER(c_size_t)]),
+    "dsnet_character_restore_state": (_status, [_handle, POINTER(c_uint8), c_size_t]),
+    "dsnet_character_features": (_status, [_handle, _f32p, c_size_t]),
+    "dsnet_character_network_step": (_status, [_handle, _f32p, c_size_t, _f32p, c_size_t]),
+    "dsnet_character_decode": (_status, [_handle, _f32p, c_size_t, _f32p, c_size_t]),
+    "dsnet_character_pose_with_offsets": (
+        _status,
+        [_handle, _f32p, c_size_t, _f32p, _f32p, c_size_t, _f32p, c_size_t],
+    ),
     "dsnet_character_reset": (_status, [_handle]),
     "dsnet_character_frame_index": (c_uint64, [_handle]),
+    "dsnet_network_load": (_status, [c_char_p, POINTER(ModelParams), POINTER(_handle)]),
+    "dsnet_network_load_from_memory": (_status, [POINTER(c_uint8), c_size_t, POINTER(ModelParams), POINTER(_handle)]),
+    "dsnet_network_clone": (_status, [_handle, POINTER(_handle)]),
+    "dsnet_network_free": (None, [_handle]),
+    "dsnet_network_input_width": (c_size_t, [_handle]),
+    "dsnet_network_output_width": (c_size_t, [_handle]),
+    "dsnet_network_is_raw": (c_int, [_handle]),
+    "dsnet_network_latent_width": (c_size_t, [_handle]),
+    "dsnet_network_step": (_status, [_handle, _f32p, c_size_t, _f32p, c_size_t]),
+    "dsnet_network_run": (_status, [_handle, _f32p, c_size_t, c_size_t, _f32p, c_size_t]),
+    "dsnet_network_get_latent": (_status, [_handle, _f32p, c_size_t]),
+    "dsnet_network_reset": (_status, [_handle]),
 }
 
 _lock = threading.Lock()

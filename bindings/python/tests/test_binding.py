@@ -311,3 +311,194 @@ def test_model_shared_by_threads(body_small, cases):
     for t in threads:
         t.join()
     assert errors == []
+
+
+# --- dynamics (issue 3) ------------------------------------------------------------------------
+
+RESEARCH_BODY = FIXTURES / "research_small.body.safetensors"
+RESEARCH_DYNAMICS = FIXTURES / "research_small.dsnet.safetensors"
+
+
+@pytest.fixture(scope="module")
+def research():
+    return dsnet.Model(body=RESEARCH_BODY, dynamics=RESEARCH_DYNAMICS)
+
+
+@pytest.fixture(scope="module")
+def research_cases():
+    return load_file(str(FIXTURES / "research_small.cases.safetensors"))
+
+
+@needs_library
+def test_research_parity_streamed(research, research_cases):
+    """Frames 0..39 streamed one at a time reproduce the research code from frame 2 on (1e-5 m
+    on vertices and offsets, 1e-5 on latents); frames 0 and 1 give no dynamic offsets."""
+    k = research_cases
+    assert research.has_dynamics and (research.feature_width, research.latent_width) == (204, 8)
+    assert research.frame_rate == 60.0
+    plain = dsnet.Model(body=RESEARCH_BODY)
+    ch, smpl = research.character(k["betas"]), plain.character(k["betas"])
+    worst = {"vertices": 0.0, "offsets": 0.0, "latents": 0.0}
+    for f in range(40):
+        verts = ch.step(k["poses"][f], k["transl"][f])
+        smpl.step(k["poses"][f], k["transl"][f])
+        if f < 2:
+            assert not ch.dynamic_offsets.any()
+            np.testing.assert_array_equal(verts, smpl.vertices)
+            continue
+        i = f - 2
+        worst["vertices"] = max(worst["vertices"], float(np.abs(verts - k["vertices"][i]).max()))
+        worst["offsets"] = max(worst["offsets"], float(np.abs(ch.dynamic_offsets - k["offsets"][i]).max()))
+        worst["latents"] = max(worst["latents"], float(np.abs(ch.latent - k["latents"][i]).max()))
+        # rest offsets = pose correctives (the plain model's) + dynamic offsets
+        np.testing.assert_allclose(ch.rest_offsets, smpl.rest_offsets + ch.dynamic_offsets, atol=1e-6)
+    for name, value in worst.items():
+        assert value <= 1e-5, (name, value)
+
+
+@needs_library
+def test_state_save_restore_is_bit_identical(research, research_cases):
+    k = research_cases
+    a = research.character(k["betas"])
+    for f in range(15):
+        a.step(k["poses"][f], k["transl"][f])
+    blob = a.save_state()
+    assert isinstance(blob, bytes) and blob[:4] == b"DSNS"
+    b = research.character()
+    b.restore_state(blob)
+    assert b.frame_index == 15
+    for f in range(15, 40):
+        np.testing.assert_array_equal(a.step(k["poses"][f], k["transl"][f]), b.step(k["poses"][f], k["transl"][f]))
+    # Rewind a to frame 15 and replay.
+    a.restore_state(blob)
+    c = research.character()
+    c.restore_state(blob)
+    np.testing.assert_array_equal(a.step(k["poses"][15], k["transl"][15]), c.step(k["poses"][15], k["transl"][15]))
+
+
+@needs_library
+def test_bad_blobs_raise_and_change_nothing(research, research_cases):
+    k = research_cases
+    ch = research.character(k["betas"])
+    for f in range(4):
+        ch.step(k["poses"][f], k["transl"][f])
+    blob = bytearray(ch.save_state())
+    target = research.character([0.3])
+    before = target.vertices
+    _raises("MALFORMED_FILE", target.restore_state, bytes(blob[:-1]))
+    blob[len(blob) // 2] ^= 0x10
+    _raises("MALFORMED_FILE", target.restore_state, bytes(blob), match="checksum")
+    _raises("MALFORMED_FILE", target.restore_state, b"")
+    other = dsnet.Model(body=RESEARCH_BODY).character()
+    _raises("MISMATCH", target.restore_state, other.save_state())
+    assert target.frame_index == 0
+    np.testing.assert_array_equal(target.vertices, before)
+
+
+@needs_library
+def test_stage_calls_reproduce_a_step(research, research_cases):
+    k = research_cases
+    streamed, staged = research.character(k["betas"]), research.character(k["betas"])
+    for f in range(3):
+        streamed.step(k["poses"][f], k["transl"][f])
+    for f in range(2):
+        staged.step(k["poses"][f], k["transl"][f])
+    with pytest.raises(dsnet.Error):
+        staged.features()  # research start-up: frame 2's features are not complete yet
+    features = streamed.features()
+    assert features.shape == (204,)
+    latent = staged.network_step(features)
+    np.testing.assert_array_equal(latent, streamed.latent)
+    offsets = staged.decode(latent)
+    np.testing.assert_array_equal(offsets, streamed.dynamic_offsets)
+    verts = staged.pose_with_offsets(k["poses"][2], k["transl"][2], offsets)
+    np.testing.assert_array_equal(verts, streamed.vertices)
+    _raises("WRONG_LENGTH", staged.network_step, features[:-1])
+    _raises("WRONG_LENGTH", staged.pose_with_offsets, k["poses"][2], k["transl"][2], offsets[:-1])
+    _raises("INVALID_ARGUMENT", dsnet.Model(body=RESEARCH_BODY).character().features, match="no dynamics")
+
+
+@needs_library
+def test_dynamics_loading_variants_and_refusals(research_cases, tmp_path):
+    k = research_cases
+    from_bytes = dsnet.Model(body=RESEARCH_BODY.read_bytes(), dynamics=RESEARCH_DYNAMICS.read_bytes())
+    mixed = dsnet.Model(body=str(RESEARCH_BODY), dynamics=RESEARCH_DYNAMICS.read_bytes())
+    files = dsnet.Model(body=RESEARCH_BODY, dynamics=RESEARCH_DYNAMICS)
+    outs = []
+    for m in (from_bytes, mixed, files):
+        ch = m.character(k["betas"])
+        for f in range(5):
+            v = ch.step(k["poses"][f], k["transl"][f])
+        outs.append(v)
+    np.testing.assert_array_equal(outs[0], outs[2])
+    np.testing.assert_array_equal(outs[1], outs[2])
+    _raises("MISMATCH", dsnet.Model, None, RESEARCH_DYNAMICS, match="572")  # the demo body: other counts
+    _raises("MISMATCH", dsnet.Model, RESEARCH_BODY, FIXTURES / "keras_small.dsnet.safetensors", match="raw")
+    _raises("IO", dsnet.Model, RESEARCH_BODY, tmp_path / "none.dsnet.safetensors")
+    _raises("INVALID_ARGUMENT", dsnet.Model, RESEARCH_BODY, "demo", match="body=None")
+
+
+@needs_library
+@pytest.mark.parametrize("name,latent", [("demo", 8), ("demo-z8", 8), ("demo-z100", 100)])
+def test_demo_dynamics(name, latent):
+    """The embedded demo dynamics: research architecture at full size on the demo body; offsets
+    centimetre-sized and bounded over a long motion."""
+    m = dsnet.Model(dynamics=name)
+    assert m.has_dynamics and m.num_vertices == 6890 and m.latent_width == latent
+    ch = m.character()
+    rng = np.random.default_rng(0)
+    base = rng.normal(0.0, 0.3, 72)
+    largest = 0.0
+    for f in range(120):
+        pose = base * np.sin(0.1 * f)
+        ch.step(pose, [0.01 * f, 0.0, 0.0])
+        largest = max(largest, float(np.abs(ch.dynamic_offsets).max()))
+    assert 1e-3 < largest < 0.2, largest  # mm to dm: centimetre-sized, bounded
+    blob = ch.save_state()
+    twin = m.character()
+    twin.restore_state(blob)
+    np.testing.assert_array_equal(ch.step(base, [0, 0, 0]), twin.step(base, [0, 0, 0]))
+
+
+# --- the network handle ------------------------------------------------------------------------
+
+
+@needs_library
+@pytest.mark.parametrize("name", ["keras_small", "keras_gru_small", "torch_gru_small"])
+def test_network_parity(name):
+    """Raw-input exports reproduce Keras / PyTorch within 1e-5 over both sequences."""
+    cases = load_file(str(FIXTURES / f"{name}.cases.safetensors"))
+    net = dsnet.Network(FIXTURES / f"{name}.dsnet.safetensors")
+    assert net.is_raw and net.input_width == cases["inputs"].shape[2]
+    assert net.output_width == cases["outputs"].shape[2]
+    for s in range(cases["inputs"].shape[0]):
+        net.reset()
+        ys = net.run(cases["inputs"][s])
+        assert ys.shape == cases["outputs"][s].shape and ys.dtype == np.float32
+        assert float(np.abs(ys - cases["outputs"][s]).max()) <= 1e-5
+        net.reset()
+        for f in range(3):
+            np.testing.assert_array_equal(net.step(cases["inputs"][s][f]), ys[f])
+
+
+@needs_library
+def test_network_state_and_errors():
+    cases = load_file(str(FIXTURES / "keras_small.cases.safetensors"))
+    xs = cases["inputs"][0]
+    net = dsnet.Network((FIXTURES / "keras_small.dsnet.safetensors").read_bytes())
+    net.run(xs[:10])
+    twin = copy.copy(net)
+    np.testing.assert_array_equal(net.run(xs[10:]), twin.run(xs[10:]))  # run continues the state
+    assert net.latent.shape == (net.latent_width,)
+    bad = xs[:2].copy()
+    bad[1, 3] = np.nan
+    before = twin.step(xs[0])
+    twin2 = copy.copy(net)
+    _raises("NON_FINITE", net.run, bad)
+    _raises("WRONG_LENGTH", net.step, xs[0][:-1])
+    np.testing.assert_array_equal(net.step(xs[0]), twin2.step(xs[0]))  # nothing ran
+    assert before.shape == (100,)
+    _raises("IO", dsnet.Network, "/nonexistent.dsnet.safetensors")
+    _raises("MALFORMED_FILE", dsnet.Network, b"\x00" * 16)
+    net.close()
+    _raises("INVALID_ARGUMENT", net.step, xs[0], match="closed")
