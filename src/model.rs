@@ -4,6 +4,7 @@
 
 use crate::body::fingerprint::{fnv1a, FNV_OFFSET};
 use crate::body::BodyModel;
+use crate::dynamics::demo::DemoLatent;
 use crate::dynamics::{DynamicsModel, DynamicsState};
 use crate::error::{check_finite, Error, Result};
 use crate::kernels::{Isa, Kernels};
@@ -173,6 +174,16 @@ impl Model {
         let identity = model_identity(&body, DynamicsOrigin::None);
         let kernels = Kernels::select(None).unwrap_or_else(|_| Kernels::detect());
         Model { body, dynamics: None, kernels, identity }
+    }
+
+    /// The embedded demo body with the embedded demo dynamics
+    /// ([`crate::dynamics::demo::demo_dynamics`], latent 8 or 100). Its identity is that of the
+    /// demo dynamics file's bytes ([`crate::dynamics::demo::demo_dynamics_bytes`]), so it equals
+    /// the identity of `Model::from_bytes(None, Some(&bytes), ..)` with those bytes.
+    pub fn demo_with_dynamics(latent: DemoLatent, params: &ModelParams) -> Result<Model> {
+        let bytes = crate::dynamics::demo::demo_dynamics_bytes(latent);
+        let dynamics = crate::dynamics::demo::demo_dynamics(latent)?;
+        Model::build(crate::body::demo::demo_body(), Some(dynamics), Some(&bytes), params)
     }
 
     /// Loads a model: the body file at `body` (the embedded demo body when `None`) and, when
