@@ -344,6 +344,14 @@ macro_rules! simd_kernels {
             while j0 < m {
                 let width = (2 * L).min(m - j0);
                 let mut i = 0;
+                // Enough independent accumulators to hide the FMA latency: 8 rows x 1 vector
+                // (e.g. 16 -> 3 or 16 -> 16 at 16 lanes) or 4 rows x 2 vectors.
+                if width <= L {
+                    while i + 8 <= n {
+                        matmul_block::<8>(x, i, k, w, m, j0, width, y);
+                        i += 8;
+                    }
+                }
                 while i + 4 <= n {
                     matmul_block::<4>(x, i, k, w, m, j0, width, y);
                     i += 4;
@@ -372,9 +380,16 @@ macro_rules! simd_kernels {
         ) {
             let (n0, n1) = (width.min(L), width.saturating_sub(L));
             let (xp, wp, yp) = (x.as_ptr(), w.as_ptr(), y.as_mut_ptr());
+            // A chunk narrower than a vector (e.g. 16 -> 3) accumulates from zero and is added
+            // to `y` through a stack buffer: masked loads/stores of `y` rows that share a vector
+            // width with the previous rows' pending stores would stall store forwarding.
+            let narrow = n0 < L;
             let mut acc0 = [zero(); R];
             let mut acc1 = [zero(); R];
             for r in 0..R {
+                if narrow {
+                    break;
+                }
                 let yr = yp.add((i + r) * m + j0);
                 acc0[r] = ld(yr, n0);
                 if n1 > 0 {
@@ -396,6 +411,17 @@ macro_rules! simd_kernels {
                         acc0[r] = fma(splat(*xp.add((i + r) * k + p)), w0, acc0[r]);
                     }
                 }
+            }
+            if narrow {
+                let mut buf = [0.0f32; L];
+                for (r, a) in acc0.iter().enumerate() {
+                    store(buf.as_mut_ptr(), *a);
+                    let yr = &mut y[(i + r) * m + j0..(i + r) * m + j0 + n0];
+                    for (yj, b) in yr.iter_mut().zip(&buf) {
+                        *yj += b;
+                    }
+                }
+                return;
             }
             for r in 0..R {
                 let yr = yp.add((i + r) * m + j0);
