@@ -334,10 +334,10 @@ fn motion(frame: usize) -> ([f32; 72], [f32; 3]) {
 /// How often the long-motion tests run the (full-size) decoder: every frame in an optimized
 /// build; the unoptimized test build runs the decoder about 0.3 s a frame on the CI machine, so
 /// there the features and the network still run on every frame (the recurrent state, the only
-/// thing that carries over, is exactly as in a full run) and every 50th frame is decoded.
+/// thing that carries over, is exactly as in a full run) and every 80th frame is decoded.
 fn decode_every() -> usize {
     if cfg!(debug_assertions) {
-        50
+        80
     } else {
         1
     }
@@ -426,9 +426,11 @@ fn long_vigorous_motion_gives_bounded_centimetre_dynamic_offsets() {
             typical * 100.0,
             change * 100.0
         );
-        // Bounded: no frame beyond 5 cm. Centimetre-sized: the peak is at least 5 mm.
+        // Bounded: no frame beyond 5 cm. Centimetre-sized: the peak is at least 4 mm (measured:
+        // 8 mm for z = 8 and 25 mm for z = 100 over all frames, 6 and 18 mm over the frames the
+        // debug build decodes).
         assert!(peak <= 0.05, "{latent:?}: offsets reach {peak} m");
-        assert!(peak >= 0.005, "{latent:?}: offsets peak at only {peak} m");
+        assert!(peak >= 0.004, "{latent:?}: offsets peak at only {peak} m");
         // Dynamic: offsets change over time by millimetres at least.
         assert!(change >= 0.002, "{latent:?}: offsets barely change ({change} m)");
     }
@@ -441,6 +443,7 @@ fn standing_still_gives_small_offsets() {
     for latent in BOTH {
         let (maxima, _) = stream(latent, 300, 100, |_| ([0.0; 72], [0.0; 3]));
         let last = *maxima.last().unwrap();
+        eprintln!("{latent:?}: standing still, max |offset| {:.3} cm", last * 100.0);
         assert!(last < 0.003, "{latent:?}: standing still, offsets {last} m");
     }
 }

@@ -17,9 +17,10 @@
 //! - **Up-sampling** `U_l` `[V_l, V_{l+1}]` has exactly 3 entries per row, summing to 1: the
 //!   three coarse vertices nearest (Euclidean) to the fine vertex among its cluster's coarse
 //!   graph neighbourhood (2 rings, widened until it has 4 candidates), weighted by a modified
-//!   Shepard rule `w_i = 1/(d_i + eps) - 1/(d_4 + eps)` (`d_4` the fourth candidate's distance),
-//!   which goes to zero as the third and fourth candidates swap, so the interpolation is
-//!   continuous; a fine vertex that is itself a sample gets (almost) all weight on itself. The
+//!   Shepard rule `w_i = 1/(d_i² + eps²) - 1/(d_4² + eps²)` (`d_4` the fourth candidate's
+//!   distance, `eps` 1e-6 of the mean coarse edge length), which goes to zero as the third and
+//!   fourth candidates swap, so the interpolation is continuous; a fine vertex that is itself a
+//!   sample gets all weight but about 1e-6 on itself. The
 //!   coarse graph's neighbourhood rather than plain nearest neighbours keeps an arm's vertices
 //!   from being interpolated from the torso next to it.
 //! - **Laplacians** follow the research code: unweighted adjacency without self loops,
@@ -341,11 +342,12 @@ fn upsample_matrix(fine: &MeshLevel, coarse: &MeshLevel) -> Csr {
         ranked.clear();
         ranked.extend(candidates.iter().map(|&u| (distance(p, coarse.positions[u as usize]), u)));
         ranked.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        let cutoff = ranked.get(3).map_or(0.0, |&(d, _)| 1.0 / (d + eps));
-        let first = 1.0 / (ranked[0].0 + eps);
+        let shepard = |d: f64| 1.0 / (d * d + eps * eps);
+        let cutoff = ranked.get(3).map_or(0.0, |&(d, _)| shepard(d));
+        let first = shepard(ranked[0].0);
         let mut row: [(u32, f64); 3] = [(0, 0.0); 3];
         for (slot, &(d, u)) in row.iter_mut().zip(&ranked) {
-            *slot = (u, (1.0 / (d + eps) - cutoff).max(1e-6 * first));
+            *slot = (u, (shepard(d) - cutoff).max(1e-6 * first));
         }
         let total: f64 = row.iter().map(|r| r.1).sum();
         row.sort_unstable_by_key(|r| r.0);

@@ -65,7 +65,7 @@ pub const ROOT_DIVISOR: f64 = 60.0;
 /// `d / 60` and `2 d / 3600` (d in metres per frame), angular acceleration (rad/s²), pose (rad).
 pub const INPUT_SCALES: [f32; 5] = [2.0, 3e-4, 1e-5, 40.0, 0.5];
 /// Typical size (metres) of `output.std`: sets the offsets' scale.
-pub const OUTPUT_SCALE: f32 = 0.02;
+pub const OUTPUT_SCALE: f32 = 0.025;
 
 /// Latent width of a demo dynamics model.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -229,6 +229,24 @@ fn cheb_json(v: usize, i: usize, o: usize, bias: bool, activation: &str) -> Stri
     )
 }
 
+/// Chebyshev coefficients of the low-pass response `((1 - λ)/2)²` (1 for the smoothest signals,
+/// λ = -1 under `L~ = -D^-1/2 A D^-1/2`; 0 for the roughest, λ = 1).
+pub const LOW_PASS: [f32; 3] = [0.375, -0.5, 0.125];
+
+/// Seeded ChebConv weights `[K, in, out]`: a random channel mixing `M` (`std`) times the
+/// [`LOW_PASS`] response, plus 5 % independent noise on every `W_k`, so that the hidden layers
+/// smooth over the mesh instead of amplifying the up-sampling's roughness as fully random
+/// filters do.
+fn low_pass_cheb(rng: &mut Rng, cin: usize, cout: usize, std: f64) -> Vec<f32> {
+    let mixing = rng.normals(cin * cout, std);
+    let mut w = rng.normals(ORDER * cin * cout, 0.05 * std);
+    for (k, wk) in w.chunks_exact_mut(cin * cout).enumerate() {
+        let c = LOW_PASS.get(k).copied().unwrap_or(0.0);
+        wk.iter_mut().zip(&mixing).for_each(|(x, m)| *x += c * m);
+    }
+    w
+}
+
 /// A smooth seeded field on the full mesh: normal values on level `level`, up-sampled to level 0.
 fn smooth_field(h: &MeshHierarchy, level: usize, channels: usize, rng: &mut Rng) -> Vec<f32> {
     let mut x = rng.normals(h.levels[level].num_vertices() * channels, 1.0);
@@ -328,14 +346,14 @@ impl DemoParts {
             ));
             let out = FILTERS[level];
             let v = LEVEL_SIZES[level];
-            let std = (2.0 / (ORDER * channels) as f64).sqrt();
+            let std = (2.0 / channels as f64).sqrt();
             decoder.push((
                 cheb_json(v, channels, out, true, "relu"),
                 vec![
                     (
                         "weight",
                         vec![ORDER, channels, out],
-                        rng.normals(ORDER * channels * out, std),
+                        low_pass_cheb(&mut rng, channels, out, std),
                     ),
                     ("bias", vec![out], rng.normals(out, 0.05)),
                 ],
