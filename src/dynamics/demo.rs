@@ -28,8 +28,15 @@
 //!   half a millimetre), so that offsets come from motion, as with a trained model.
 //!
 //! Weights are drawn from splitmix64 with Box-Muller normals (seed [`DEMO_DYNAMICS_SEED`]),
-//! scaled like the usual initializations (1/fan-in variance, He for relu layers). The LSTM
-//! keeps the latent bounded whatever the motion, so the offsets stay bounded too.
+//! scaled like the usual initializations (1/fan-in variance, He for relu layers). The hidden
+//! ChebConvs are low-pass ([`LOW_PASS`] times a random channel mixing, plus 5 % noise), so the
+//! offsets vary smoothly over the body; the last one is fully random, like its operator. The
+//! LSTM's outputs are bounded whatever the motion, so the latent and the offsets are too.
+//!
+//! Measured (release, scalar kernels, this crate's tests): building the hierarchy takes about
+//! 17 ms, the whole model (hierarchy, weights, calibration, two loads) about 35-40 ms; over
+//! 2000 frames of a vigorous motion the largest |offset| is 0.8 cm (z = 8) and 2.5 cm (z = 100),
+//! standing still about 1.5 mm.
 
 use crate::body::demo::demo_body;
 use crate::body::BodyModel;
