@@ -355,7 +355,7 @@ impl Network {
     /// Returns `n`.
     pub fn run(&mut self, xs: &[f32], ys: &mut [f32]) -> Result<usize> {
         let (wi, wo) = (self.input_width(), self.output_width());
-        if xs.len() % wi != 0 {
+        if !xs.len().is_multiple_of(wi) {
             return Err(Error::InvalidArgument(format!(
                 "network inputs: {} values is not a whole number of frames of {wi}",
                 xs.len()

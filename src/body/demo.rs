@@ -260,7 +260,7 @@ fn joint_regressor(pos: &[f64]) -> Csr {
             chosen.sort_unstable();
         }
         let w = 1.0 / chosen.len() as f32;
-        values.extend(std::iter::repeat(w).take(chosen.len()));
+        values.extend(std::iter::repeat_n(w, chosen.len()));
         indices.extend(chosen);
         indptr.push(indices.len() as u32);
     }

@@ -143,7 +143,7 @@ impl BodyModel {
     /// [`SKINNING_SUM_TOLERANCE`]). The error names the tensor or key and the problem.
     pub fn validate(&self) -> Result<()> {
         let t = &self.template;
-        if t.is_empty() || t.len() % 3 != 0 {
+        if t.is_empty() || !t.len().is_multiple_of(3) {
             return Err(Error::tensor(
                 "template",
                 format!("has {} values, expected a non-empty [V, 3]", t.len()),

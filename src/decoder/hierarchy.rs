@@ -70,7 +70,7 @@ impl MeshHierarchy {
     /// mesh's graph must be connected. Errors name the problem; nothing panics on bad input.
     pub fn build(positions: &[f32], triangles: &[[u32; 3]], sizes: &[usize]) -> Result<Self> {
         let bad = |m: String| Err(Error::InvalidArgument(format!("mesh hierarchy: {m}")));
-        if positions.len() % 3 != 0 {
+        if !positions.len().is_multiple_of(3) {
             return bad(format!("{} position values are not a multiple of 3", positions.len()));
         }
         let n = positions.len() / 3;

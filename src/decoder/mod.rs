@@ -118,7 +118,7 @@ impl Decoder {
                     (width, Some(*c), 1)
                 }
                 Stage::Upsample(u) => {
-                    if width % u.from() != 0 {
+                    if !width.is_multiple_of(u.from()) {
                         return mismatch(format!("up-samples from {} vertices", u.from()));
                     }
                     let c = width / u.from();

@@ -287,12 +287,11 @@ impl DemoParts {
         body_json.push('}');
 
         let j3 = 3 * FEATURE_JOINTS;
-        let input_std: Vec<f32> = std::iter::repeat(INPUT_SCALES[0])
-            .take(j3)
+        let input_std: Vec<f32> = std::iter::repeat_n(INPUT_SCALES[0], j3)
             .chain([INPUT_SCALES[1]; 3])
             .chain([INPUT_SCALES[2]; 3])
-            .chain(std::iter::repeat(INPUT_SCALES[3]).take(j3))
-            .chain(std::iter::repeat(INPUT_SCALES[4]).take(j3))
+            .chain(std::iter::repeat_n(INPUT_SCALES[3], j3))
+            .chain(std::iter::repeat_n(INPUT_SCALES[4], j3))
             .collect();
 
         // Network: two LSTMs (1/fan-in variance, forget-gate bias 1) and the dense head.

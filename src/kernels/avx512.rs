@@ -3,8 +3,6 @@
 //! fewer instructions and masked tails rather than FLOPs over AVX2.
 //!
 //! Only reachable through [`super::Kernels`] after runtime detection of the three features.
-// AVX-512 intrinsics are stable since Rust 1.89; the crate's declared MSRV is older (lead asked to bump).
-#![allow(clippy::incompatible_msrv)]
 
 use core::arch::x86_64::*;
 use half::{bf16, f16};
