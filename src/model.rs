@@ -7,7 +7,7 @@ use crate::body::BodyModel;
 use crate::dynamics::demo::DemoLatent;
 use crate::dynamics::{DynamicsModel, DynamicsState};
 use crate::error::{check_finite, Error, Result};
-use crate::kernels::{Isa, Kernels};
+use crate::kernels::{DecoderCompute, Isa, Kernels, WeightStorage};
 use std::path::Path;
 use std::sync::Arc;
 
@@ -17,6 +17,17 @@ use std::sync::Arc;
 pub struct ModelParams {
     /// The instruction-set level of the kernels; `None` picks the best one available.
     pub isa: Option<Isa>,
+    /// In-memory storage of the pose blend shapes (the memory-bound part of SMPL);
+    /// [`WeightStorage::AsStored`] keeps the file's dtype.
+    pub pose_blend_shapes: WeightStorage,
+    /// In-memory storage of the dense layers' weight matrices (network and decoder);
+    /// [`WeightStorage::AsStored`] keeps the file's dtype.
+    pub dense_weights: WeightStorage,
+    /// Arithmetic of the Chebyshev convolutions (the compute-bound part of the decoder).
+    pub decoder_compute: DecoderCompute,
+    /// Worker threads for batch steps: 0 or 1 runs a batch on the calling thread; more starts
+    /// that many persistent workers once, at load.
+    pub threads: usize,
 }
 
 /// A body model, optionally with a dynamics model fitted to it, ready for characters:

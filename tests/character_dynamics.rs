@@ -516,7 +516,7 @@ fn a_blob_restores_on_another_kernel_level() {
             Model::load(
                 Some(&fixture_path("research_small.body.safetensors")),
                 Some(&fixture_path("research_small.dsnet.safetensors")),
-                &ModelParams { isa: Some(isa) },
+                &ModelParams { isa: Some(isa), ..Default::default() },
             )
             .unwrap(),
         )

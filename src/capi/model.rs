@@ -113,7 +113,7 @@ pub(crate) unsafe fn model_params(params: *const dsnet_model_params) -> CResult<
             return Err(Failure::invalid(format!("params.isa is {other}, not a dsnet_isa value")))
         }
     };
-    Ok(ModelParams { isa })
+    Ok(ModelParams { isa, ..Default::default() })
 }
 
 /// Stores a new model handle in `*out_model`.

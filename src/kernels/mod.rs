@@ -68,6 +68,32 @@ impl Weights {
     }
 }
 
+/// How a weight tensor is kept in memory after load. 16-bit storage halves the bytes a
+/// memory-bound product reads; arithmetic stays f32.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum WeightStorage {
+    /// Keep the dtype the file stores.
+    #[default]
+    AsStored,
+    /// 32-bit floats.
+    F32,
+    /// IEEE half precision (rounded to nearest even at load).
+    F16,
+    /// bfloat16 (rounded to nearest even at load).
+    Bf16,
+}
+
+/// Arithmetic of a compute-bound stage.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum DecoderCompute {
+    /// f32 activations and weights.
+    #[default]
+    F32,
+    /// bf16 activations and weights with f32 accumulation (opt-in; `avx512_bf16` dot products
+    /// where the CPU has them).
+    Bf16,
+}
+
 /// A sparse matrix in compressed-row form (row `r` holds entries `indptr[r]..indptr[r + 1]`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Csr {
