@@ -1,0 +1,178 @@
+//! The whole per-frame pipeline and each of its stages, one character on one thread, at every
+//! kernel level this host runs:
+//!
+//! - `demo_z8/*` and `demo_z100/*`: the embedded demo model at full size (the research
+//!   architecture on the 6890-vertex demo body, latent 8 and 100). Stages: `features` (the 204
+//!   research features of the newest frame), `network_step` (LSTM 204 -> 16 x 2, dense 16 -> z),
+//!   `decoder` (dense z -> 27 x 32, four up-samplings and Chebyshev convolutions, the last
+//!   Chebyshev convolution and the denormalization, on a fixed latent), `body_with_offsets` (SMPL
+//!   with given dynamic offsets: pose blend shapes, transform chain, LBS), and `step`, the whole
+//!   frame as an engine calls it.
+//! - `smpl/step`: the demo body without dynamics (SMPL alone).
+//!
+//! The motion is a walk with every joint moving (all 207 pose-feature entries are non-zero, so
+//! every pose blend shape row counts) and the root travelling forward, so the features change
+//! each frame as in real use.
+//!
+//! Benchmark ids are `group/stage/variant`; the variant names the kernel level (and, as they
+//! land, the other load parameters: see [`variants`]).
+//!
+//! Run: `cargo bench --bench pipeline` (filter, e.g. `cargo bench --bench pipeline -- demo_z8/step`).
+
+use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
+use dsnet::character::Character;
+use dsnet::dynamics::demo::DemoLatent;
+use dsnet::kernels::Isa;
+use dsnet::model::{Model, ModelParams};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Shape coefficients of the benchmarked character (any non-trivial shape).
+const BETAS: [f32; 4] = [0.5, -0.2, 0.1, 0.3];
+/// Frames of one walk cycle (1 s at 60 frames per second).
+const CYCLE: usize = 60;
+
+/// Modest measurement times: the whole set must run in a few minutes on 2 shared cores.
+fn config() -> Criterion {
+    Criterion::default()
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(3))
+        .sample_size(30)
+}
+
+/// One way of loading the model: a label for the benchmark id and the load parameters.
+///
+/// Every load-time dimension of the benchmarks is a loop in [`variants`]: today the kernel
+/// level; weight precision, the bf16 decoder compute mode and the thread count become further
+/// loops there (with their names appended to the label) when `ModelParams` grows those fields.
+struct Variant {
+    label: String,
+    params: ModelParams,
+}
+
+/// Every kernel level this host supports (scalar always), in `Isa::ALL` order.
+fn variants() -> Vec<Variant> {
+    Isa::ALL
+        .into_iter()
+        .filter(|isa| isa.is_available())
+        .map(|isa| Variant {
+            label: isa.name().to_string(),
+            params: ModelParams { isa: Some(isa), ..Default::default() },
+        })
+        .collect()
+}
+
+/// A walk: one cycle of [`CYCLE`] frames of poses (every joint swings, each with its own
+/// amplitude and phase, periodic so the cycle repeats smoothly) and a root moving forward at
+/// 1.2 m/s with a small vertical bob.
+struct Walk {
+    poses: Vec<Vec<f32>>,
+    frame: usize,
+}
+
+impl Walk {
+    fn new(num_joints: usize) -> Walk {
+        let poses = (0..CYCLE)
+            .map(|t| {
+                let phase = std::f32::consts::TAU * t as f32 / CYCLE as f32;
+                (0..3 * num_joints)
+                    .map(|i| {
+                        let amplitude =
+                            if i < 3 { 0.08 } else { 0.15 + 0.25 * ((i % 7) as f32 / 6.0) };
+                        amplitude * (phase + 0.9 * i as f32).sin()
+                            + 0.05 * (2.0 * phase + 0.4 * i as f32).cos()
+                    })
+                    .collect()
+            })
+            .collect();
+        Walk { poses, frame: 0 }
+    }
+
+    /// Advances one frame and returns its pose and translation.
+    fn next(&mut self) -> (&[f32], [f32; 3]) {
+        self.frame += 1;
+        let t = self.frame;
+        let phase = std::f32::consts::TAU * (t % CYCLE) as f32 / CYCLE as f32;
+        // Forward 0.02 m per frame; wraps every 1000 frames (10 m) to keep f32 precision.
+        let transl = [0.0, 0.03 * (2.0 * phase).sin(), 0.02 * (t % 1000) as f32];
+        (&self.poses[t % CYCLE], transl)
+    }
+}
+
+/// The demo model with dynamics (latent 8 or 100): every stage and the full step.
+fn bench_demo(c: &mut Criterion, latent: DemoLatent) {
+    let mut g = c.benchmark_group(format!("demo_z{}", latent.width()));
+    for v in variants() {
+        let model = Arc::new(Model::demo_with_dynamics(latent, &v.params).unwrap());
+        assert_eq!(model.num_vertices(), 6890);
+        let mut ch = Character::new(Arc::clone(&model), &BETAS).unwrap();
+        let mut walk = Walk::new(model.num_joints());
+        // Past the start-up frames, so the history is complete and the network has run.
+        for _ in 0..2 * CYCLE {
+            let (pose, transl) = walk.next();
+            ch.step(pose, &transl).unwrap();
+        }
+        let mut x = vec![0.0; model.feature_width()];
+        let mut z = vec![0.0; model.latent_width()];
+        let mut offsets = vec![0.0; 3 * model.num_vertices()];
+        ch.features(&mut x).unwrap();
+        z.copy_from_slice(ch.latent());
+
+        g.bench_function(BenchmarkId::new("features", &v.label), |b| {
+            b.iter(|| ch.features(black_box(&mut x)).unwrap())
+        });
+        // Advances the recurrent state each iteration; the LSTM keeps it bounded.
+        let mut z_out = vec![0.0; z.len()];
+        g.bench_function(BenchmarkId::new("network_step", &v.label), |b| {
+            b.iter(|| ch.network_step(black_box(&x), &mut z_out).unwrap())
+        });
+        g.bench_function(BenchmarkId::new("decoder", &v.label), |b| {
+            b.iter(|| ch.decode(black_box(&z), &mut offsets).unwrap())
+        });
+        g.bench_function(BenchmarkId::new("body_with_offsets", &v.label), |b| {
+            b.iter(|| {
+                let (pose, transl) = walk.next();
+                black_box(ch.pose_with_offsets(pose, &transl, &offsets).unwrap()[0]);
+            })
+        });
+        g.bench_function(BenchmarkId::new("step", &v.label), |b| {
+            b.iter(|| {
+                let (pose, transl) = walk.next();
+                black_box(ch.step(black_box(pose), &transl).unwrap()[0]);
+            })
+        });
+    }
+    g.finish();
+}
+
+fn demo_z8(c: &mut Criterion) {
+    bench_demo(c, DemoLatent::Z8);
+}
+
+fn demo_z100(c: &mut Criterion) {
+    bench_demo(c, DemoLatent::Z100);
+}
+
+/// SMPL alone: the demo body without dynamics, a full step of the walk.
+fn smpl(c: &mut Criterion) {
+    let mut g = c.benchmark_group("smpl");
+    for v in variants() {
+        let model = Arc::new(Model::from_body(dsnet::body::demo::demo_body(), &v.params).unwrap());
+        let mut ch = Character::new(Arc::clone(&model), &BETAS).unwrap();
+        let mut walk = Walk::new(model.num_joints());
+        g.bench_function(BenchmarkId::new("step", &v.label), |b| {
+            b.iter(|| {
+                let (pose, transl) = walk.next();
+                black_box(ch.step(black_box(pose), &transl).unwrap()[0]);
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group! {
+    name = pipeline;
+    config = config();
+    targets = demo_z8, demo_z100, smpl
+}
+criterion_main!(pipeline);
