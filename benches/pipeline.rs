@@ -14,15 +14,16 @@
 //! every pose blend shape row counts) and the root travelling forward, so the features change
 //! each frame as in real use.
 //!
-//! Benchmark ids are `group/stage/variant`; the variant names the kernel level (and, as they
-//! land, the other load parameters: see [`variants`]).
+//! Benchmark ids are `group/stage/variant`; the variant names the kernel level and, once the
+//! reduced-precision modes are wired into loading, the precision (see [`PRECISIONS`]). Batches
+//! (8 and 64 characters on 1 and 2 threads) get their own group when the batch step lands.
 //!
 //! Run: `cargo bench --bench pipeline` (filter, e.g. `cargo bench --bench pipeline -- demo_z8/step`).
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
 use dsnet::character::Character;
 use dsnet::dynamics::demo::DemoLatent;
-use dsnet::kernels::Isa;
+use dsnet::kernels::{DecoderCompute, Isa, WeightStorage};
 use dsnet::model::{Model, ModelParams};
 use std::sync::Arc;
 use std::time::Duration;
@@ -41,23 +42,48 @@ fn config() -> Criterion {
 }
 
 /// One way of loading the model: a label for the benchmark id and the load parameters.
-///
-/// Every load-time dimension of the benchmarks is a loop in [`variants`]: today the kernel
-/// level; weight precision, the bf16 decoder compute mode and the thread count become further
-/// loops there (with their names appended to the label) when `ModelParams` grows those fields.
 struct Variant {
     label: String,
     params: ModelParams,
 }
 
-/// Every kernel level this host supports (scalar always), in `Isa::ALL` order.
+/// A precision mode: a label suffix (empty for the f32 default, so its ids stay
+/// `group/stage/level`) and the load parameters it sets.
+struct Precision {
+    suffix: &'static str,
+    pose_blend_shapes: WeightStorage,
+    dense_weights: WeightStorage,
+    decoder_compute: DecoderCompute,
+}
+
+/// The precision modes benchmarked. Only f32 while the loaders do not yet honour the other
+/// settings of `ModelParams` (benchmarking them now would time f32 under another name); as they
+/// land, add e.g. `-f16pbs` (16-bit pose blend shapes) and `-f16pbs-bf16dec` (plus the bf16
+/// decoder compute mode) here.
+const PRECISIONS: &[Precision] = &[Precision {
+    suffix: "",
+    pose_blend_shapes: WeightStorage::AsStored,
+    dense_weights: WeightStorage::AsStored,
+    decoder_compute: DecoderCompute::F32,
+}];
+
+/// Every kernel level this host supports (scalar always, `Isa::ALL` order) times every
+/// precision mode of [`PRECISIONS`]; one thread.
 fn variants() -> Vec<Variant> {
-    Isa::ALL
-        .into_iter()
-        .filter(|isa| isa.is_available())
-        .map(|isa| Variant {
-            label: isa.name().to_string(),
-            params: ModelParams { isa: Some(isa), ..Default::default() },
+    let levels = Isa::ALL.into_iter().filter(|isa| isa.is_available());
+    levels
+        .flat_map(|isa| {
+            PRECISIONS.iter().map(move |p| Variant {
+                label: format!("{}{}", isa.name(), p.suffix),
+                params: ModelParams {
+                    isa: Some(isa),
+                    pose_blend_shapes: p.pose_blend_shapes,
+                    dense_weights: p.dense_weights,
+                    decoder_compute: p.decoder_compute,
+                    // threads: the default (the calling thread); fields added later default too.
+                    ..Default::default()
+                },
+            })
         })
         .collect()
 }
