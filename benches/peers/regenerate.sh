@@ -1,0 +1,18 @@
+#!/bin/sh
+# Regenerates docs/PERFORMANCE.md in one go: release library, criterion benches (pipeline and
+# network), then one run of the peers script, which writes the doc from its own timings and the
+# criterion medians under target/criterion.
+#   benches/peers/regenerate.sh                     # Python from PYTHON, else the self-installing venv
+#   PYTHON=/tmp/peers-venv/bin/python benches/peers/regenerate.sh
+# Extra arguments go to run_peers.py (e.g. --frames 1000). Keep the machine otherwise idle.
+set -eu
+here=$(cd "$(dirname "$0")" && pwd)
+repo=$(cd "$here/../.." && pwd)
+cd "$repo"
+cargo build --release --lib
+cargo bench --bench pipeline --bench network
+if [ -n "${PYTHON:-}" ]; then
+    "$PYTHON" "$here/run_peers.py" --write-doc docs/PERFORMANCE.md "$@"
+else
+    "$here/run_peers.sh" --write-doc docs/PERFORMANCE.md "$@"
+fi
