@@ -40,6 +40,20 @@
 #define DSNET_VERSION_NUMBER 100
 
 /**
+ * Arithmetic of the decoder's Chebyshev convolutions, for `dsnet_model_params.decoder_compute`.
+ */
+typedef enum {
+    /**
+     * 32-bit activations and weights (the default).
+     */
+    DSNET_DECODER_COMPUTE_F32 = 0,
+    /**
+     * bfloat16 activations and weights with 32-bit accumulation (opt-in, faster, less precise).
+     */
+    DSNET_DECODER_COMPUTE_BF16 = 1,
+} dsnet_decoder_compute;
+
+/**
  * Kernel instruction-set levels, for `dsnet_model_params.isa`.
  */
 typedef enum {
@@ -124,6 +138,30 @@ typedef enum {
 } dsnet_status;
 
 /**
+ * How a large weight tensor is kept in memory after load, for `dsnet_model_params.pose_blend_shapes`
+ * and `dsnet_model_params.dense_weights`. 16-bit storage halves the bytes a memory-bound product
+ * reads; arithmetic stays 32-bit.
+ */
+typedef enum {
+    /**
+     * Keep the dtype the file stores (the default).
+     */
+    DSNET_WEIGHT_STORAGE_AS_STORED = 0,
+    /**
+     * 32-bit floats.
+     */
+    DSNET_WEIGHT_STORAGE_F32 = 1,
+    /**
+     * IEEE half precision (rounded to nearest even at load).
+     */
+    DSNET_WEIGHT_STORAGE_F16 = 2,
+    /**
+     * bfloat16 (rounded to nearest even at load).
+     */
+    DSNET_WEIGHT_STORAGE_BF16 = 3,
+} dsnet_weight_storage;
+
+/**
  * One character: a shape, the outputs of its last step and (with dynamics) its frame history.
  * Use a character from one thread at a time (it may move between threads); different characters
  * may be stepped concurrently, also when they share a model.
@@ -155,21 +193,54 @@ typedef struct dsnet_model dsnet_model;
 typedef struct dsnet_network dsnet_network;
 
 /**
- * Options for loading a model. Get the defaults from `dsnet_model_default_params()`, then change
- * fields: the struct may grow in later versions (new fields at the end), and `struct_size` tells the
- * library which version the caller was compiled against.
+ * Options for loading a model (and a network). Get the defaults from
+ * `dsnet_model_default_params()`, then change fields.
+ *
+ * The struct grows in later versions, new fields at the end; `struct_size` says which version the
+ * caller was compiled against. The library accepts any `struct_size` from that of the first version
+ * (`struct_size` and `isa` only) up to its own `sizeof(dsnet_model_params)`: fields beyond the
+ * caller's size take their defaults. A larger `struct_size` (a caller compiled against a newer
+ * header) is accepted only if every byte beyond this library's struct is zero, that is, if the
+ * caller left the newer fields at their defaults; otherwise the load fails with
+ * `DSNET_STATUS_INVALID_ARGUMENT` naming the size.
  */
 typedef struct {
     /**
-     * `sizeof(dsnet_model_params)`, as set by `dsnet_model_default_params()`; any other value is
-     * `DSNET_STATUS_INVALID_ARGUMENT`.
+     * `sizeof(dsnet_model_params)` of the header the caller was compiled with, as set by
+     * `dsnet_model_default_params()`.
      */
     size_t struct_size;
     /**
      * The kernel level, a `dsnet_isa` value (`DSNET_ISA_AUTO` by default). A level this build or
-     * CPU does not offer is `DSNET_STATUS_UNSUPPORTED` at load.
+     * CPU does not offer is `DSNET_STATUS_UNSUPPORTED` at load. [First version.]
      */
     int isa;
+    /**
+     * Ignored: the padding of the first version, which callers of that version may not have
+     * cleared. Set to 0.
+     */
+    int reserved0;
+    /**
+     * Storage of the pose blend shapes (the memory-bound part of SMPL), a `dsnet_weight_storage`
+     * value (`DSNET_WEIGHT_STORAGE_AS_STORED` by default). [Since 0.1.]
+     */
+    int pose_blend_shapes;
+    /**
+     * Storage of the dense layers' weight matrices (network and decoder), a
+     * `dsnet_weight_storage` value (`DSNET_WEIGHT_STORAGE_AS_STORED` by default). [Since 0.1.]
+     */
+    int dense_weights;
+    /**
+     * Arithmetic of the decoder's Chebyshev convolutions, a `dsnet_decoder_compute` value
+     * (`DSNET_DECODER_COMPUTE_F32` by default). [Since 0.1.]
+     */
+    int decoder_compute;
+    /**
+     * Worker threads for batch steps (`dsnet_model_step_batch()`): 0 or 1 runs a batch on the
+     * calling thread; more starts that many persistent workers once, at load (0 by default).
+     * [Since 0.1.]
+     */
+    uint32_t threads;
 } dsnet_model_params;
 
 #ifdef __cplusplus
@@ -363,6 +434,22 @@ const char *dsnet_model_joint_name(const dsnet_model *model, size_t joint);
  * `"avx512"`, `"neon"`), or NULL if `model` is NULL.
  */
 const char *dsnet_model_isa(const dsnet_model *model);
+
+/**
+ * How the model holds its pose blend shapes in memory: `DSNET_WEIGHT_STORAGE_F32`, `_F16` or
+ * `_BF16` (the file's dtype, or the one `params.pose_blend_shapes` asked for; never `_AS_STORED`).
+ * `DSNET_WEIGHT_STORAGE_AS_STORED` for NULL.
+ */
+dsnet_weight_storage dsnet_model_pose_blend_shapes_storage(const dsnet_model *model);
+
+/**
+ * Copies the parameters `model` was loaded with into `*out_params`, whose `struct_size` the
+ * caller sets first (as `dsnet_model_default_params()` does): the fields that fit in
+ * `out_params->struct_size` bytes are written, `struct_size` itself is left as it is. `isa` is the
+ * kernel level the model runs at (never `DSNET_ISA_AUTO`); the other fields are as requested at
+ * load (`dsnet_model_pose_blend_shapes_storage()` tells what the weights are held as).
+ */
+dsnet_status dsnet_model_get_params(const dsnet_model *model, dsnet_model_params *out_params);
 
 /**
  * Makes a character of `model` with the shape coefficients `betas[0..num_betas]`, at most

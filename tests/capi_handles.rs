@@ -194,7 +194,7 @@ fn params_are_versioned_by_struct_size() {
     assert_eq!(defaults.struct_size, std::mem::size_of::<dsnet_model_params>());
     assert_eq!(defaults.isa, dsnet_isa::Auto as i32);
     let mut m = null_mut();
-    for bad_size in [0, 8, defaults.struct_size + 8] {
+    for bad_size in [0, 8] {
         let p = dsnet_model_params { struct_size: bad_size, ..defaults };
         // SAFETY: a valid params struct and out-pointer.
         let s = unsafe { dsnet_model_load(null(), &p, &mut m) };

@@ -47,7 +47,9 @@ pub mod network;
 pub(crate) mod args;
 
 pub use character::dsnet_character;
-pub use model::{dsnet_isa, dsnet_model, dsnet_model_params};
+pub use model::{
+    dsnet_decoder_compute, dsnet_isa, dsnet_model, dsnet_model_params, dsnet_weight_storage,
+};
 pub use network::dsnet_network;
 
 pub use status::{

@@ -7,7 +7,7 @@ use super::args;
 use super::dsnet_status;
 use super::status::{guard, guard_value, CResult, Failure};
 use crate::dynamics::demo::DemoLatent;
-use crate::kernels::Isa;
+use crate::kernels::{DecoderCompute, Isa, WeightStorage};
 use crate::model::{Model, ModelParams};
 
 /// A loaded model: a body model (and, later, its dynamics). Immutable after loading, so one model
@@ -18,6 +18,8 @@ use crate::model::{Model, ModelParams};
 /// freed while characters made from it live: it is released with the last of them.
 pub struct dsnet_model {
     pub(crate) model: Arc<Model>,
+    /// The parameters the model was loaded with, for `dsnet_model_get_params()`.
+    params: ModelParams,
     /// NUL-terminated joint names, for `dsnet_model_joint_name()`.
     joint_names: Vec<CString>,
 }
@@ -29,15 +31,15 @@ const _: () = {
 };
 
 impl dsnet_model {
-    /// A handle of `model`.
-    pub(crate) fn new(model: Model) -> dsnet_model {
+    /// A handle of `model`, loaded with `params`.
+    pub(crate) fn new(model: Model, params: ModelParams) -> dsnet_model {
         let joint_names = model
             .body()
             .joint_names
             .iter()
             .map(|n| CString::new(n.replace('\0', "?")).unwrap_or_default())
             .collect();
-        dsnet_model { model: Arc::new(model), joint_names }
+        dsnet_model { model: Arc::new(model), params, joint_names }
     }
 }
 
@@ -58,19 +60,82 @@ pub enum dsnet_isa {
     Neon = 4,
 }
 
-/// Options for loading a model. Get the defaults from `dsnet_model_default_params()`, then change
-/// fields: the struct may grow in later versions (new fields at the end), and `struct_size` tells the
-/// library which version the caller was compiled against.
+/// How a large weight tensor is kept in memory after load, for `dsnet_model_params.pose_blend_shapes`
+/// and `dsnet_model_params.dense_weights`. 16-bit storage halves the bytes a memory-bound product
+/// reads; arithmetic stays 32-bit.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum dsnet_weight_storage {
+    /// Keep the dtype the file stores (the default).
+    AsStored = 0,
+    /// 32-bit floats.
+    F32 = 1,
+    /// IEEE half precision (rounded to nearest even at load).
+    F16 = 2,
+    /// bfloat16 (rounded to nearest even at load).
+    Bf16 = 3,
+}
+
+/// Arithmetic of the decoder's Chebyshev convolutions, for `dsnet_model_params.decoder_compute`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum dsnet_decoder_compute {
+    /// 32-bit activations and weights (the default).
+    F32 = 0,
+    /// bfloat16 activations and weights with 32-bit accumulation (opt-in, faster, less precise).
+    Bf16 = 1,
+}
+
+/// Options for loading a model (and a network). Get the defaults from
+/// `dsnet_model_default_params()`, then change fields.
+///
+/// The struct grows in later versions, new fields at the end; `struct_size` says which version the
+/// caller was compiled against. The library accepts any `struct_size` from that of the first version
+/// (`struct_size` and `isa` only) up to its own `sizeof(dsnet_model_params)`: fields beyond the
+/// caller's size take their defaults. A larger `struct_size` (a caller compiled against a newer
+/// header) is accepted only if every byte beyond this library's struct is zero, that is, if the
+/// caller left the newer fields at their defaults; otherwise the load fails with
+/// `DSNET_STATUS_INVALID_ARGUMENT` naming the size.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct dsnet_model_params {
-    /// `sizeof(dsnet_model_params)`, as set by `dsnet_model_default_params()`; any other value is
-    /// `DSNET_STATUS_INVALID_ARGUMENT`.
+    /// `sizeof(dsnet_model_params)` of the header the caller was compiled with, as set by
+    /// `dsnet_model_default_params()`.
     pub struct_size: usize,
     /// The kernel level, a `dsnet_isa` value (`DSNET_ISA_AUTO` by default). A level this build or
-    /// CPU does not offer is `DSNET_STATUS_UNSUPPORTED` at load.
+    /// CPU does not offer is `DSNET_STATUS_UNSUPPORTED` at load. [struct v1]
     pub isa: c_int,
+    /// Ignored: the padding of the first version, which callers of that version may not have
+    /// cleared. Set to 0.
+    pub reserved0: c_int,
+    /// Storage of the pose blend shapes (the memory-bound part of SMPL), a `dsnet_weight_storage`
+    /// value (`DSNET_WEIGHT_STORAGE_AS_STORED` by default). [struct v2]
+    pub pose_blend_shapes: c_int,
+    /// Storage of the dense layers' weight matrices (network and decoder), a
+    /// `dsnet_weight_storage` value (`DSNET_WEIGHT_STORAGE_AS_STORED` by default). [struct v2]
+    pub dense_weights: c_int,
+    /// Arithmetic of the decoder's Chebyshev convolutions, a `dsnet_decoder_compute` value
+    /// (`DSNET_DECODER_COMPUTE_F32` by default). [struct v2]
+    pub decoder_compute: c_int,
+    /// Worker threads for batch steps (`dsnet_model_step_batch()`): 0 or 1 runs a batch on the
+    /// calling thread; more starts that many persistent workers once, at load (0 by default).
+    /// [struct v2]
+    pub threads: u32,
 }
+
+/// The first published `dsnet_model_params` (`struct_size`, `isa`), whose size is the smallest
+/// `struct_size` accepted.
+#[repr(C)]
+struct ParamsFirstVersion {
+    struct_size: usize,
+    isa: c_int,
+}
+
+/// The smallest `struct_size` accepted: `sizeof` of the first published version.
+pub const PARAMS_MIN_SIZE: usize = std::mem::size_of::<ParamsFirstVersion>();
+
+/// The largest `struct_size` considered at all (a larger one is surely not a size).
+const PARAMS_MAX_SIZE: usize = 4096;
 
 /// The default model parameters, with `struct_size` set.
 #[no_mangle]
@@ -78,32 +143,18 @@ pub extern "C" fn dsnet_model_default_params() -> dsnet_model_params {
     let defaults = dsnet_model_params {
         struct_size: std::mem::size_of::<dsnet_model_params>(),
         isa: dsnet_isa::Auto as c_int,
+        reserved0: 0,
+        pose_blend_shapes: dsnet_weight_storage::AsStored as c_int,
+        dense_weights: dsnet_weight_storage::AsStored as c_int,
+        decoder_compute: dsnet_decoder_compute::F32 as c_int,
+        threads: 0,
     };
     guard_value(defaults, || defaults)
 }
 
-/// Reads and checks the caller's parameters (NULL: the defaults).
-///
-/// # Safety
-/// A non-null `params` must point to a `dsnet_model_params` whose `struct_size` bytes are readable.
-pub(crate) unsafe fn model_params(params: *const dsnet_model_params) -> CResult<ModelParams> {
-    if params.is_null() {
-        return Ok(ModelParams::default());
-    }
-    args::pointer("params", params)?;
-    // Read the leading size alone first: a caller of another version may have a struct of another size.
-    // SAFETY: non-null and aligned (checked); the caller guarantees the struct's first field is readable.
-    let struct_size = unsafe { std::ptr::addr_of!((*params).struct_size).read() };
-    let expected = std::mem::size_of::<dsnet_model_params>();
-    if struct_size != expected {
-        return Err(Failure::invalid(format!(
-            "params.struct_size is {struct_size}, expected {expected} (sizeof(dsnet_model_params) of \
-             this library; initialize params with dsnet_model_default_params())"
-        )));
-    }
-    // SAFETY: as above, and the caller's struct has this library's size, so all of it is readable.
-    let p = unsafe { params.read() };
-    let isa = match p.isa {
+/// The `dsnet_isa` value `code`.
+fn isa_from_code(code: c_int) -> CResult<Option<Isa>> {
+    Ok(match code {
         0 => None,
         1 => Some(Isa::Scalar),
         2 => Some(Isa::Avx2),
@@ -112,13 +163,164 @@ pub(crate) unsafe fn model_params(params: *const dsnet_model_params) -> CResult<
         other => {
             return Err(Failure::invalid(format!("params.isa is {other}, not a dsnet_isa value")))
         }
-    };
-    Ok(ModelParams { isa, ..Default::default() })
+    })
+}
+
+/// The `dsnet_isa` value of `isa`.
+pub(crate) fn isa_code(isa: Option<Isa>) -> dsnet_isa {
+    match isa {
+        None => dsnet_isa::Auto,
+        Some(Isa::Scalar) => dsnet_isa::Scalar,
+        Some(Isa::Avx2) => dsnet_isa::Avx2,
+        Some(Isa::Avx512) => dsnet_isa::Avx512,
+        Some(Isa::Neon) => dsnet_isa::Neon,
+    }
+}
+
+/// The `dsnet_weight_storage` value `code` of the field `what`.
+fn storage_from_code(what: &str, code: c_int) -> CResult<WeightStorage> {
+    Ok(match code {
+        0 => WeightStorage::AsStored,
+        1 => WeightStorage::F32,
+        2 => WeightStorage::F16,
+        3 => WeightStorage::Bf16,
+        other => {
+            return Err(Failure::invalid(format!(
+                "params.{what} is {other}, not a dsnet_weight_storage value"
+            )))
+        }
+    })
+}
+
+/// The `dsnet_weight_storage` value of `storage`.
+pub(crate) fn storage_code(storage: WeightStorage) -> dsnet_weight_storage {
+    match storage {
+        WeightStorage::AsStored => dsnet_weight_storage::AsStored,
+        WeightStorage::F32 => dsnet_weight_storage::F32,
+        WeightStorage::F16 => dsnet_weight_storage::F16,
+        WeightStorage::Bf16 => dsnet_weight_storage::Bf16,
+    }
+}
+
+/// The `dsnet_decoder_compute` value `code`.
+fn compute_from_code(code: c_int) -> CResult<DecoderCompute> {
+    Ok(match code {
+        0 => DecoderCompute::F32,
+        1 => DecoderCompute::Bf16,
+        other => {
+            return Err(Failure::invalid(format!(
+                "params.decoder_compute is {other}, not a dsnet_decoder_compute value"
+            )))
+        }
+    })
+}
+
+/// The `dsnet_decoder_compute` value of `compute`.
+pub(crate) fn compute_code(compute: DecoderCompute) -> dsnet_decoder_compute {
+    match compute {
+        DecoderCompute::F32 => dsnet_decoder_compute::F32,
+        DecoderCompute::Bf16 => dsnet_decoder_compute::Bf16,
+    }
+}
+
+/// The C view of `params` (with this library's `struct_size`).
+pub(crate) fn c_params(params: &ModelParams) -> dsnet_model_params {
+    dsnet_model_params {
+        isa: isa_code(params.isa) as c_int,
+        pose_blend_shapes: storage_code(params.pose_blend_shapes) as c_int,
+        dense_weights: storage_code(params.dense_weights) as c_int,
+        decoder_compute: compute_code(params.decoder_compute) as c_int,
+        threads: u32::try_from(params.threads).unwrap_or(u32::MAX),
+        ..dsnet_model_default_params()
+    }
+}
+
+/// Reads and checks the caller's parameters (NULL: the defaults), following the growth rules of
+/// `dsnet_model_params`: fields past the caller's `struct_size` take their defaults, and bytes past
+/// this library's struct must be zero.
+///
+/// # Safety
+/// A non-null `params` must point to a `dsnet_model_params` whose `struct_size` bytes are readable.
+pub(crate) unsafe fn model_params(params: *const dsnet_model_params) -> CResult<ModelParams> {
+    if params.is_null() {
+        return Ok(ModelParams::default());
+    }
+    args::pointer("params", params)?;
+    // Read the leading size alone first: a caller of another version has a struct of another size.
+    // SAFETY: non-null and aligned (checked); every version's struct starts with this field.
+    let struct_size = unsafe { std::ptr::addr_of!((*params).struct_size).read() };
+    let ours = std::mem::size_of::<dsnet_model_params>();
+    let sizes = format!(
+        "from {PARAMS_MIN_SIZE} (the first version) to {ours} (this library's \
+         sizeof(dsnet_model_params)); initialize params with dsnet_model_default_params()"
+    );
+    if !(PARAMS_MIN_SIZE..=PARAMS_MAX_SIZE).contains(&struct_size) {
+        return Err(Failure::invalid(format!(
+            "params.struct_size is {struct_size}: not a dsnet_model_params size (accepted: {sizes}, \
+             or larger with the newer fields zero)"
+        )));
+    }
+    // The caller's bytes, as many as it announced (at most PARAMS_MAX_SIZE).
+    // SAFETY: non-null and aligned; the caller guarantees `struct_size` readable bytes.
+    let bytes = unsafe { std::slice::from_raw_parts(params.cast::<u8>(), struct_size) };
+    if let Some(extra) = bytes.get(ours..) {
+        if let Some(at) = extra.iter().position(|&b| b != 0) {
+            return Err(Failure::invalid(format!(
+                "params.struct_size is {struct_size}, larger than this library's \
+                 sizeof(dsnet_model_params) {ours}, and byte {} is not zero: the caller sets fields \
+                 of a newer version this library does not know (it accepts {sizes})",
+                ours + at
+            )));
+        }
+    }
+    // Our struct, with the fields the caller's struct holds wholly copied over the defaults.
+    let mut p = dsnet_model_default_params();
+    let n = struct_size.min(ours);
+    {
+        // SAFETY: `p` is a plain repr(C) struct of integers, every bit pattern of which is valid;
+        // the slice covers its `ours` bytes and is dropped before `p` is read.
+        let dst =
+            unsafe { std::slice::from_raw_parts_mut(std::ptr::addr_of_mut!(p).cast::<u8>(), ours) };
+        dst[..n].copy_from_slice(&bytes[..n]);
+    }
+    // A field cut by the caller's size takes its default, and so must be whole or absent.
+    macro_rules! field {
+        ($name:ident) => {{
+            let start = std::mem::offset_of!(dsnet_model_params, $name);
+            let end = start + std::mem::size_of_val(&p.$name);
+            if n <= start {
+                dsnet_model_default_params().$name
+            } else if n < end {
+                return Err(Failure::invalid(format!(
+                    "params.struct_size is {struct_size}: it ends inside field {} (bytes \
+                     {start}..{end}); accepted: {sizes}",
+                    stringify!($name)
+                )));
+            } else {
+                p.$name
+            }
+        }};
+    }
+    let isa = isa_from_code(field!(isa))?;
+    let pose_blend_shapes = storage_from_code("pose_blend_shapes", field!(pose_blend_shapes))?;
+    let dense_weights = storage_from_code("dense_weights", field!(dense_weights))?;
+    let decoder_compute = compute_from_code(field!(decoder_compute))?;
+    let threads = field!(threads) as usize;
+    // `..Default::default()`: fields the C struct does not (yet) carry keep their defaults.
+    #[allow(clippy::needless_update)]
+    Ok(ModelParams {
+        isa,
+        pose_blend_shapes,
+        dense_weights,
+        decoder_compute,
+        threads,
+        ..Default::default()
+    })
 }
 
 /// Stores a new model handle in `*out_model`.
-fn store_model(out_model: std::ptr::NonNull<*mut dsnet_model>, model: Model) {
-    let handle = Box::into_raw(Box::new(dsnet_model::new(model)));
+fn store_model(out_model: std::ptr::NonNull<*mut dsnet_model>, model: Model, params: ModelParams) {
+    let handle = Box::into_raw(Box::new(dsnet_model::new(model, params)));
     // SAFETY: `out_model` was checked non-null and aligned by `args::out_pointer`, and the caller
     // guarantees it is writable.
     unsafe { out_model.as_ptr().write(handle) };
@@ -165,7 +367,7 @@ pub unsafe extern "C" fn dsnet_model_load_with_dynamics(
         // SAFETY: the caller passes NULL or a readable dsnet_model_params.
         let params = unsafe { model_params(params) }?;
         let model = Model::load(body, dynamics, &params)?;
-        store_model(out, model);
+        store_model(out, model, params);
         Ok(())
     })
 }
@@ -204,7 +406,7 @@ pub unsafe extern "C" fn dsnet_model_load_demo(
                 Model::from_bytes(None, Some(&bytes), &params)?
             }
         };
-        store_model(out, model);
+        store_model(out, model, params);
         Ok(())
     })
 }
@@ -229,7 +431,7 @@ pub unsafe extern "C" fn dsnet_model_load_from_memory(
         // SAFETY: the caller passes NULL or a readable dsnet_model_params.
         let params = unsafe { model_params(params) }?;
         let model = Model::from_body_bytes(bytes, &params)?;
-        store_model(out, model);
+        store_model(out, model, params);
         Ok(())
     })
 }
@@ -256,7 +458,7 @@ pub unsafe extern "C" fn dsnet_model_load_with_dynamics_from_memory(
         // SAFETY: the caller passes NULL or a readable dsnet_model_params.
         let params = unsafe { model_params(params) }?;
         let model = Model::from_bytes(body, dynamics, &params)?;
-        store_model(out, model);
+        store_model(out, model, params);
         Ok(())
     })
 }
@@ -436,4 +638,85 @@ fn isa_name(isa: Isa) -> &'static CStr {
 pub unsafe extern "C" fn dsnet_model_isa(model: *const dsnet_model) -> *const c_char {
     // SAFETY: the caller passes NULL or a live model handle.
     unsafe { query(model, std::ptr::null(), |m| isa_name(m.model.kernels().isa()).as_ptr()) }
+}
+
+/// The `dsnet_weight_storage` value of weights held as `w` (never `AS_STORED`).
+fn held_as(w: &crate::kernels::Weights) -> dsnet_weight_storage {
+    match w {
+        crate::kernels::Weights::F32(_) => dsnet_weight_storage::F32,
+        crate::kernels::Weights::F16(_) => dsnet_weight_storage::F16,
+        crate::kernels::Weights::Bf16(_) => dsnet_weight_storage::Bf16,
+    }
+}
+
+/// How the model holds its pose blend shapes in memory: `DSNET_WEIGHT_STORAGE_F32`, `_F16` or
+/// `_BF16` (the file's dtype, or the one `params.pose_blend_shapes` asked for; never `_AS_STORED`).
+/// `DSNET_WEIGHT_STORAGE_AS_STORED` for NULL.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_model_pose_blend_shapes_storage(
+    model: *const dsnet_model,
+) -> dsnet_weight_storage {
+    // SAFETY: the caller passes NULL or a live model handle.
+    unsafe { query(model, dsnet_weight_storage::AsStored, |m| held_as(&m.model.body().pose_dirs)) }
+}
+
+/// Copies the parameters `model` was loaded with into `*out_params`, whose `struct_size` the
+/// caller sets first (as `dsnet_model_default_params()` does): the fields that fit in
+/// `out_params->struct_size` bytes are written, `struct_size` itself is left as it is. `isa` is the
+/// kernel level the model runs at (never `DSNET_ISA_AUTO`); the other fields are as requested at
+/// load (`dsnet_model_pose_blend_shapes_storage()` tells what the weights are held as).
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_model_get_params(
+    model: *const dsnet_model,
+    out_params: *mut dsnet_model_params,
+) -> dsnet_status {
+    guard(|| {
+        // SAFETY: the caller passes NULL or a live model handle.
+        let m = unsafe { args::handle("model", model) }?;
+        args::pointer("out_params", out_params.cast_const())?;
+        // SAFETY: non-null and aligned (checked); every version's struct starts with this field.
+        let size = unsafe { std::ptr::addr_of!((*out_params).struct_size).read() };
+        if size < PARAMS_MIN_SIZE {
+            return Err(Failure::invalid(format!(
+                "out_params->struct_size is {size}, less than {PARAMS_MIN_SIZE} (the first \
+                 version's size); set it with dsnet_model_default_params()"
+            )));
+        }
+        let mut p = c_params(&m.params);
+        p.isa = isa_code(Some(m.model.kernels().isa())) as c_int;
+        let ours = std::mem::size_of::<dsnet_model_params>();
+        // Whole fields only, after struct_size: a partly covered field is left alone.
+        let mut n = size.min(ours);
+        for end in [
+            std::mem::offset_of!(dsnet_model_params, isa) + std::mem::size_of::<c_int>(),
+            std::mem::offset_of!(dsnet_model_params, reserved0) + std::mem::size_of::<c_int>(),
+            std::mem::offset_of!(dsnet_model_params, pose_blend_shapes)
+                + std::mem::size_of::<c_int>(),
+            std::mem::offset_of!(dsnet_model_params, dense_weights) + std::mem::size_of::<c_int>(),
+            std::mem::offset_of!(dsnet_model_params, decoder_compute)
+                + std::mem::size_of::<c_int>(),
+            ours,
+        ]
+        .into_iter()
+        .rev()
+        {
+            if end <= n {
+                n = end;
+                break;
+            }
+        }
+        let start = std::mem::size_of::<usize>();
+        if n > start {
+            // SAFETY: `p` is a local repr(C) struct of `ours >= n` bytes; the caller guarantees
+            // `size >= n` writable bytes at `out_params`; the two do not overlap.
+            unsafe {
+                std::ptr::copy_nonoverlapping(
+                    std::ptr::addr_of!(p).cast::<u8>().add(start),
+                    out_params.cast::<u8>().add(start),
+                    n - start,
+                )
+            };
+        }
+        Ok(())
+    })
 }

@@ -123,21 +123,98 @@ static void test_version_and_status(void) {
     CHECK(strcmp(dsnet_last_error(), "out_model is NULL") == 0);
 }
 
+/* dsnet_model_params as a caller compiled against the first header has it. */
+typedef struct {
+    size_t struct_size;
+    int isa;
+} params_v1;
+
+/* dsnet_model_params as a caller compiled against a newer header might have it. */
+typedef struct {
+    dsnet_model_params known;
+    int future_field;
+    int future_field2;
+    size_t future_field3;
+} params_newer;
+
 static void test_params(void) {
-    dsnet_model_params p = dsnet_model_default_params();
+    dsnet_model_params p = dsnet_model_default_params(), got;
+    params_v1 v1;
+    params_newer newer;
     dsnet_model *m = NULL;
     CHECK(p.struct_size == sizeof(dsnet_model_params));
     CHECK(p.isa == DSNET_ISA_AUTO);
-    p.struct_size = sizeof(dsnet_model_params) + 8;
-    CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "struct_size");
+    CHECK(p.pose_blend_shapes == DSNET_WEIGHT_STORAGE_AS_STORED);
+    CHECK(p.dense_weights == DSNET_WEIGHT_STORAGE_AS_STORED);
+    CHECK(p.decoder_compute == DSNET_DECODER_COMPUTE_F32);
+    CHECK(p.threads == 0);
+    /* Stable enumerator values. */
+    CHECK(DSNET_WEIGHT_STORAGE_F32 == 1 && DSNET_WEIGHT_STORAGE_F16 == 2 && DSNET_WEIGHT_STORAGE_BF16 == 3);
+    CHECK(DSNET_DECODER_COMPUTE_BF16 == 1 && DSNET_ISA_SCALAR == 1 && DSNET_ISA_AVX512 == 3);
+
+    p.struct_size = 4;
+    CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "struct_size is 4");
     CHECK(m == NULL);
+    p = dsnet_model_default_params();
+    p.struct_size = sizeof(dsnet_model_params) - 2; /* cuts the last field */
+    CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "ends inside field threads");
     p = dsnet_model_default_params();
     p.isa = 99;
     CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "isa");
+    p = dsnet_model_default_params();
+    p.pose_blend_shapes = 9;
+    CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "pose_blend_shapes is 9");
+    p = dsnet_model_default_params();
+    p.decoder_compute = -3;
+    CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "decoder_compute is -3");
+
+    /* Every option set: the model reports what it was given. */
+    p = dsnet_model_default_params();
     p.isa = DSNET_ISA_SCALAR;
+    p.pose_blend_shapes = DSNET_WEIGHT_STORAGE_F32;
+    p.dense_weights = DSNET_WEIGHT_STORAGE_BF16;
+    p.decoder_compute = DSNET_DECODER_COMPUTE_BF16;
+    p.threads = 2;
     CHECK_OK(dsnet_model_load(NULL, &p, &m));
     CHECK(m != NULL && strcmp(dsnet_model_isa(m), "scalar") == 0);
+    CHECK(dsnet_model_pose_blend_shapes_storage(m) == DSNET_WEIGHT_STORAGE_F32);
+    got = dsnet_model_default_params();
+    CHECK_OK(dsnet_model_get_params(m, &got));
+    CHECK(got.struct_size == sizeof got && got.isa == DSNET_ISA_SCALAR);
+    CHECK(got.dense_weights == DSNET_WEIGHT_STORAGE_BF16 && got.decoder_compute == DSNET_DECODER_COMPUTE_BF16);
+    CHECK(got.threads == 2 && got.pose_blend_shapes == DSNET_WEIGHT_STORAGE_F32);
     dsnet_model_free(m);
+    m = NULL;
+
+    /* An older caller: the first struct; the new fields take their defaults. */
+    memset(&v1, 0x55, sizeof v1); /* its padding is garbage */
+    v1.struct_size = sizeof v1;
+    v1.isa = DSNET_ISA_SCALAR;
+    CHECK_OK(dsnet_model_load(NULL, (const dsnet_model_params *)(const void *)&v1, &m));
+    got = dsnet_model_default_params();
+    CHECK_OK(dsnet_model_get_params(m, &got));
+    CHECK(got.isa == DSNET_ISA_SCALAR && got.threads == 0 && got.decoder_compute == DSNET_DECODER_COMPUTE_F32);
+    /* ... and reading them back into the old struct writes only what it holds. */
+    memset(&v1, 0, sizeof v1);
+    v1.struct_size = sizeof v1;
+    CHECK_OK(dsnet_model_get_params(m, (dsnet_model_params *)(void *)&v1));
+    CHECK(v1.struct_size == sizeof v1 && v1.isa == DSNET_ISA_SCALAR);
+    dsnet_model_free(m);
+    m = NULL;
+
+    /* A newer caller: accepted while the fields this library does not know are zero. */
+    memset(&newer, 0, sizeof newer);
+    newer.known = dsnet_model_default_params();
+    newer.known.struct_size = sizeof newer;
+    newer.known.isa = DSNET_ISA_SCALAR;
+    CHECK_OK(dsnet_model_load(NULL, &newer.known, &m));
+    CHECK(m != NULL && strcmp(dsnet_model_isa(m), "scalar") == 0);
+    dsnet_model_free(m);
+    m = NULL;
+    newer.future_field2 = 1;
+    CHECK_STATUS(dsnet_model_load(NULL, &newer.known, &m), DSNET_STATUS_INVALID_ARGUMENT, "is not zero");
+    CHECK(m == NULL);
+    CHECK(strstr(dsnet_last_error(), "struct_size is") != NULL);
 }
 
 static void test_demo_body(void) {

@@ -82,14 +82,40 @@ def _read_bytes(source) -> bytes:
         return f.read()
 
 
-def _params(lib, isa: str):
+def _choice(table: dict, value, what: str) -> int:
+    """The C enumerator ``table[value]``, or ValueError naming ``what`` and the choices."""
+    key = value.lower() if isinstance(value, str) else value
+    if key not in table:
+        raise ValueError(f"{what} must be one of {sorted(table)}, not {value!r}")
+    return table[key]
+
+
+def _params(
+    lib,
+    isa: str = "auto",
+    pose_blend_shapes: str = "as_stored",
+    dense_weights: str = "as_stored",
+    decoder_compute: str = "f32",
+    threads: int = 0,
+):
     from . import _library
 
-    if isa not in _library.ISA:
-        raise ValueError(f"isa must be one of {sorted(_library.ISA)}, not {isa!r}")
     params = lib.dsnet_model_default_params()
-    params.isa = _library.ISA[isa]
+    params.isa = _choice(_library.ISA, isa, "isa")
+    params.pose_blend_shapes = _choice(_library.WEIGHT_STORAGE, pose_blend_shapes, "pose_blend_shapes")
+    params.dense_weights = _choice(_library.WEIGHT_STORAGE, dense_weights, "dense_weights")
+    params.decoder_compute = _choice(_library.DECODER_COMPUTE, decoder_compute, "decoder_compute")
+    if isinstance(threads, bool) or not isinstance(threads, int) or not 0 <= threads < 2**32:
+        raise ValueError(f"threads must be an int from 0 to 2**32 - 1, not {threads!r}")
+    params.threads = threads
     return params
+
+
+def _name_of(table: dict, code: int) -> str:
+    for name, value in table.items():
+        if value == code:
+            return name
+    return f"unknown({code})"
 
 
 class Model:
@@ -104,15 +130,35 @@ class Model:
             demo body, ``body=None``).
         isa: kernel level, ``"auto"`` (default: ``$DSNET_ISA``, else the best the CPU has),
             ``"scalar"``, ``"avx2"``, ``"avx512"`` or ``"neon"``.
+        pose_blend_shapes: in-memory storage of the pose blend shapes, ``"as_stored"`` (default:
+            the file's dtype), ``"f32"``, ``"f16"`` or ``"bf16"`` (16-bit halves the bytes the
+            memory-bound product reads; arithmetic stays f32).
+        dense_weights: in-memory storage of the dynamics' dense weight matrices, as above.
+        decoder_compute: arithmetic of the decoder's Chebyshev convolutions, ``"f32"`` (default)
+            or ``"bf16"`` (bf16 activations and weights, f32 accumulation; faster, less precise).
+        threads: worker threads for :meth:`step_batch` (0 or 1: the calling thread; default 0).
+
+    :attr:`params` reports the options the model was loaded with (``isa`` resolved to the level in
+    use) and :attr:`pose_blend_shapes_storage` what the pose blend shapes are held as.
     """
 
-    def __init__(self, body=None, dynamics=None, *, isa: str = "auto"):
+    def __init__(
+        self,
+        body=None,
+        dynamics=None,
+        *,
+        isa: str = "auto",
+        pose_blend_shapes: str = "as_stored",
+        dense_weights: str = "as_stored",
+        decoder_compute: str = "f32",
+        threads: int = 0,
+    ):
         from . import _library
 
         self._handle = None
         lib = _library.load()
         self._lib = lib
-        params = _params(lib, isa)
+        params = _params(lib, isa, pose_blend_shapes, dense_weights, decoder_compute, threads)
         handle = ctypes.c_void_p()
         if isinstance(dynamics, str) and dynamics in DEMO_DYNAMICS:
             if body is not None:
@@ -186,6 +232,30 @@ class Model:
     def isa(self) -> str:
         """The kernel level the model runs at (``"scalar"``, ``"avx2"``, ...)."""
         return self._lib.dsnet_model_isa(self._handle).decode()
+
+    @property
+    def params(self) -> dict:
+        """The options the model was loaded with: ``isa`` (the level in use, never ``"auto"``),
+        ``pose_blend_shapes``, ``dense_weights``, ``decoder_compute`` (as requested) and
+        ``threads``."""
+        from . import _library
+
+        p = self._lib.dsnet_model_default_params()
+        _library.check(self._lib, self._lib.dsnet_model_get_params(self._handle, ctypes.byref(p)))
+        return {
+            "isa": _name_of(_library.ISA, p.isa),
+            "pose_blend_shapes": _name_of(_library.WEIGHT_STORAGE, p.pose_blend_shapes),
+            "dense_weights": _name_of(_library.WEIGHT_STORAGE, p.dense_weights),
+            "decoder_compute": _name_of(_library.DECODER_COMPUTE, p.decoder_compute),
+            "threads": p.threads,
+        }
+
+    @property
+    def pose_blend_shapes_storage(self) -> str:
+        """What the pose blend shapes are held as in memory: ``"f32"``, ``"f16"`` or ``"bf16"``."""
+        from . import _library
+
+        return _name_of(_library.WEIGHT_STORAGE, self._lib.dsnet_model_pose_blend_shapes_storage(self._handle))
 
     def character(self, betas=None) -> "Character":
         """A new character of this model with shape coefficients ``betas`` (up to
@@ -429,9 +499,10 @@ class Network:
     Args:
         source: path of a ``*.dsnet.safetensors`` file, or its bytes.
         isa: kernel level, as for :class:`Model`.
+        dense_weights: storage of the dense weight matrices, as for :class:`Model`.
     """
 
-    def __init__(self, source, *, isa: str = "auto", _handle=None, _lib=None):
+    def __init__(self, source, *, isa: str = "auto", dense_weights: str = "as_stored", _handle=None, _lib=None):
         from . import _library
 
         self._lock = threading.Lock()
@@ -439,7 +510,7 @@ class Network:
         lib = _lib or _library.load()
         self._lib = lib
         if _handle is None:
-            params = _params(lib, isa)
+            params = _params(lib, isa, dense_weights=dense_weights)
             _handle = ctypes.c_void_p()
             if _bytes_like(source):
                 np = _np()

@@ -83,11 +83,25 @@ def library_path() -> Path:
 class ModelParams(ctypes.Structure):
     """``dsnet_model_params``."""
 
-    _fields_ = [("struct_size", c_size_t), ("isa", c_int)]
+    _fields_ = [
+        ("struct_size", c_size_t),
+        ("isa", c_int),
+        ("reserved0", c_int),
+        ("pose_blend_shapes", c_int),
+        ("dense_weights", c_int),
+        ("decoder_compute", c_int),
+        ("threads", c_uint32),
+    ]
 
 
 #: ``dsnet_isa`` values by name.
 ISA = {"auto": 0, "scalar": 1, "avx2": 2, "avx512": 3, "neon": 4}
+
+#: ``dsnet_weight_storage`` values by name (``"as_stored"``: the file's dtype).
+WEIGHT_STORAGE = {"as_stored": 0, "f32": 1, "f16": 2, "bf16": 3}
+
+#: ``dsnet_decoder_compute`` values by name.
+DECODER_COMPUTE = {"f32": 0, "bf16": 1}
 
 _f32p = POINTER(c_float)
 _handle = c_void_p
@@ -123,6 +137,8 @@ _SIGNATURES = {
     "dsnet_model_joint_parents": (_status, [_handle, POINTER(c_int32), c_size_t]),
     "dsnet_model_joint_name": (c_char_p, [_handle, c_size_t]),
     "dsnet_model_isa": (c_char_p, [_handle]),
+    "dsnet_model_pose_blend_shapes_storage": (c_int, [_handle]),
+    "dsnet_model_get_params": (_status, [_handle, POINTER(ModelParams)]),
     "dsnet_character_new": (_status, [_handle, _f32p, c_size_t, POINTER(_handle)]),
     "dsnet_character_clone": (_status, [_handle, POINTER(_handle)]),
     "dsnet_character_free": (None, [_handle]),

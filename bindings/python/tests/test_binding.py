@@ -502,3 +502,24 @@ def test_network_state_and_errors():
     _raises("MALFORMED_FILE", dsnet.Network, b"\x00" * 16)
     net.close()
     _raises("INVALID_ARGUMENT", net.step, xs[0], match="closed")
+
+
+@needs_library
+def test_speed_options_reach_the_model():
+    m = dsnet.Model(isa="scalar", pose_blend_shapes="f32", dense_weights="bf16", decoder_compute="bf16", threads=2)
+    assert m.params == {
+        "isa": "scalar",
+        "pose_blend_shapes": "f32",
+        "dense_weights": "bf16",
+        "decoder_compute": "bf16",
+        "threads": 2,
+    }
+    assert m.pose_blend_shapes_storage == "f32"
+    # Defaults: isa resolves to the level in use.
+    d = dsnet.Model(body=BODY)
+    assert d.params["isa"] == d.isa != "auto"
+    assert (d.params["pose_blend_shapes"], d.params["decoder_compute"], d.params["threads"]) == ("as_stored", "f32", 0)
+    assert d.pose_blend_shapes_storage == "f32"  # the fixture stores f32
+    for kwargs in ({"pose_blend_shapes": "f8"}, {"dense_weights": 3}, {"decoder_compute": "f16"}, {"threads": -1}, {"threads": 1.5}):
+        with pytest.raises(ValueError, match=next(iter(kwargs))):
+            dsnet.Model(**kwargs)
