@@ -212,7 +212,7 @@ typedef struct {
     size_t struct_size;
     /**
      * The kernel level, a `dsnet_isa` value (`DSNET_ISA_AUTO` by default). A level this build or
-     * CPU does not offer is `DSNET_STATUS_UNSUPPORTED` at load. [First version.]
+     * CPU does not offer is `DSNET_STATUS_UNSUPPORTED` at load. [struct v1]
      */
     int isa;
     /**
@@ -222,23 +222,23 @@ typedef struct {
     int reserved0;
     /**
      * Storage of the pose blend shapes (the memory-bound part of SMPL), a `dsnet_weight_storage`
-     * value (`DSNET_WEIGHT_STORAGE_AS_STORED` by default). [Since 0.1.]
+     * value (`DSNET_WEIGHT_STORAGE_AS_STORED` by default). [struct v2]
      */
     int pose_blend_shapes;
     /**
      * Storage of the dense layers' weight matrices (network and decoder), a
-     * `dsnet_weight_storage` value (`DSNET_WEIGHT_STORAGE_AS_STORED` by default). [Since 0.1.]
+     * `dsnet_weight_storage` value (`DSNET_WEIGHT_STORAGE_AS_STORED` by default). [struct v2]
      */
     int dense_weights;
     /**
      * Arithmetic of the decoder's Chebyshev convolutions, a `dsnet_decoder_compute` value
-     * (`DSNET_DECODER_COMPUTE_F32` by default). [Since 0.1.]
+     * (`DSNET_DECODER_COMPUTE_F32` by default). [struct v2]
      */
     int decoder_compute;
     /**
      * Worker threads for batch steps (`dsnet_model_step_batch()`): 0 or 1 runs a batch on the
      * calling thread; more starts that many persistent workers once, at load (0 by default).
-     * [Since 0.1.]
+     * [struct v2]
      */
     uint32_t threads;
 } dsnet_model_params;
