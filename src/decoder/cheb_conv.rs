@@ -1,4 +1,19 @@
 //! Chebyshev graph convolution of order K with its own scaled Laplacian operator.
+//!
+//! At construction the layer analyses its operator and picks how to evaluate the series
+//! (see docs/KERNELS.md, "Chebyshev convolution"):
+//!
+//! - **structure**: vertices the operator leaves isolated (an empty row and never referenced as
+//!   a column) have `T_1 = 0` and `T_k = -T_{k-2}`, so there the layer is the per-vertex linear
+//!   map `x W_eff` with `W_eff = W_0 - W_2 + W_4 - ...`; the graph recurrence runs only on the
+//!   connected sub-graph (the research checkpoint's last layer: 27 of 6890 vertices). This is
+//!   proved from the operator's pattern, not taken from a flag;
+//! - **side**: with fewer output than input channels the series is evaluated by Clenshaw's
+//!   recurrence on the output side, `b_k = x W_k + 2 L b_{k+1} - b_{k+2}`,
+//!   `y = x W_0 + L b_1 - b_2`, so the sparse products run on the narrower signal.
+//!
+//! [`ChebConv::forward_reference`] keeps the plain recurrence on the whole operator as the
+//! reference the fast paths are tested against.
 
 use super::upsample::check_csr;
 use crate::error::{check_finite, Error, Result};
@@ -18,10 +33,100 @@ pub struct ChebConv {
     bias: Option<Vec<f32>>,
     activation: Activation,
     laplacian: Csr,
+    /// Boxed: keeps `Stage` small.
+    plan: Box<Plan>,
+}
+
+/// How the series is evaluated, derived from the operator and the shapes at construction.
+#[derive(Clone, Debug, PartialEq)]
+struct Plan {
+    /// The connected sub-graph when the operator leaves some vertices isolated.
+    split: Option<Split>,
+    /// The operator the recurrence runs on: `L~` itself, or `L~` restricted to the sub-graph.
+    operator: Csr,
+    /// Clenshaw's recurrence on the output side (fewer outputs than inputs).
+    clenshaw: bool,
+}
+
+/// The vertices a recurrence is needed for, and the per-vertex map for all others.
+#[derive(Clone, Debug, PartialEq)]
+struct Split {
+    /// Sub-graph vertices (non-empty row or referenced as a column), ascending.
+    active: Vec<u32>,
+    /// Runs `[start, end)` of isolated vertices, ascending.
+    isolated: Vec<(usize, usize)>,
+    /// `W_eff = W_0 - W_2 + W_4 - ...` `[in, out]`.
+    w_eff: Vec<f32>,
+}
+
+impl Plan {
+    fn new(laplacian: &Csr, inputs: usize, outputs: usize, order: usize, weight: &[f32]) -> Plan {
+        let v = laplacian.rows;
+        let mut touched = vec![false; v];
+        for r in 0..v {
+            let (cols, _) = laplacian.row(r);
+            if !cols.is_empty() {
+                touched[r] = true;
+            }
+            for &c in cols {
+                touched[c as usize] = true;
+            }
+        }
+        let active: Vec<u32> = (0..v as u32).filter(|&r| touched[r as usize]).collect();
+        let clenshaw = outputs < inputs;
+        // Splitting pays only when it removes vertices (and an order-1 layer has no recurrence).
+        if active.len() == v || order == 1 {
+            return Plan { split: None, operator: laplacian.clone(), clenshaw };
+        }
+        let mut isolated = Vec::new();
+        let mut r = 0;
+        while r < v {
+            if touched[r] {
+                r += 1;
+                continue;
+            }
+            let start = r;
+            while r < v && !touched[r] {
+                r += 1;
+            }
+            isolated.push((start, r));
+        }
+        // Renumber the sub-graph: position of each active vertex.
+        let mut position = vec![u32::MAX; v];
+        for (i, &a) in active.iter().enumerate() {
+            position[a as usize] = i as u32;
+        }
+        let mut indptr = Vec::with_capacity(active.len() + 1);
+        let (mut indices, mut values) = (Vec::new(), Vec::new());
+        indptr.push(0u32);
+        for &a in &active {
+            let (cols, vals) = laplacian.row(a as usize);
+            indices.extend(cols.iter().map(|&c| position[c as usize]));
+            values.extend_from_slice(vals);
+            indptr.push(indices.len() as u32);
+        }
+        let operator = Csr { rows: active.len(), cols: active.len(), indptr, indices, values };
+        // T_0 = x, T_1 = 0, T_k = -T_{k-2}: the even orders alternate in sign.
+        let block = inputs * outputs;
+        let mut w_eff = vec![0.0f32; block];
+        for k in (0..order).step_by(2) {
+            let sign = if k % 4 == 0 { 1.0 } else { -1.0 };
+            for (e, w) in w_eff.iter_mut().zip(&weight[k * block..(k + 1) * block]) {
+                *e += sign * w;
+            }
+        }
+        Plan { split: Some(Split { active, isolated, w_eff }), operator, clenshaw }
+    }
+
+    /// Vertices the recurrence runs on.
+    fn recurrence_vertices(&self) -> usize {
+        self.operator.rows
+    }
 }
 
 impl ChebConv {
-    /// Checks the sizes (weight `K * in * out`, bias `out`, operator `[V, V]`) and finiteness.
+    /// Checks the sizes (weight `K * in * out`, bias `out`, operator `[V, V]`) and finiteness,
+    /// and analyses the operator (isolated vertices, evaluation side).
     /// 16-bit weights are widened to f32 by the caller (the weights are small).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
@@ -39,7 +144,10 @@ impl ChebConv {
                 "cheb_conv on {vertices} vertices {inputs} -> {outputs} of order {order}: all must be positive"
             )));
         }
-        let need = order * inputs * outputs;
+        let need = order
+            .checked_mul(inputs)
+            .and_then(|n| n.checked_mul(outputs))
+            .ok_or_else(|| Error::tensor("weight", "cheb_conv weight shape overflows"))?;
         if weight.len() != need {
             return Err(Error::tensor(
                 "weight",
@@ -60,7 +168,8 @@ impl ChebConv {
             check_finite("cheb_conv bias", b)?;
         }
         check_csr("laplacian", &laplacian, vertices, vertices)?;
-        Ok(ChebConv { vertices, inputs, outputs, order, weight, bias, activation, laplacian })
+        let plan = Box::new(Plan::new(&laplacian, inputs, outputs, order, &weight));
+        Ok(ChebConv { vertices, inputs, outputs, order, weight, bias, activation, laplacian, plan })
     }
 
     /// Vertex count V.
@@ -83,24 +192,94 @@ impl ChebConv {
     pub fn laplacian(&self) -> &Csr {
         &self.laplacian
     }
-    /// Scratch length [`ChebConv::forward`] needs: three `T` buffers of `V * in`.
+    /// Number of vertices the graph recurrence runs on: V, or the size of the connected
+    /// sub-graph when the operator leaves the other vertices isolated (then a per-vertex linear
+    /// map covers them).
+    pub fn recurrence_vertices(&self) -> usize {
+        self.plan.recurrence_vertices()
+    }
+    /// True when the series is evaluated by Clenshaw's recurrence on the output side (chosen
+    /// when there are fewer output than input channels).
+    pub fn uses_clenshaw(&self) -> bool {
+        self.plan.clenshaw
+    }
+
+    /// Scratch length [`ChebConv::forward`] needs: three recurrence buffers (of the narrower
+    /// side under Clenshaw), plus gathered input and output when the layer is split.
     pub fn scratch_len(&self) -> usize {
+        let a = self.plan.recurrence_vertices();
+        let side = if self.plan.clenshaw { self.outputs } else { self.inputs };
+        let gather = if self.plan.split.is_some() { a * (self.inputs + self.outputs) } else { 0 };
+        3 * a * side + gather
+    }
+
+    /// Scratch length [`ChebConv::forward_reference`] needs: three `T` buffers of `V * in`.
+    pub fn reference_scratch_len(&self) -> usize {
         3 * self.vertices * self.inputs
     }
 
     /// `y [V, out] = act(sum_k T_k W_k + b)` for `x` `[V, in]`, with `scratch` holding at least
-    /// [`ChebConv::scratch_len`] values.
+    /// [`ChebConv::scratch_len`] values; uses the evaluation chosen at construction.
     ///
     /// # Panics
     /// If a slice has the wrong length.
     pub fn forward(&self, kernels: &Kernels, x: &[f32], scratch: &mut [f32], y: &mut [f32]) {
         let (v, cin, cout) = (self.vertices, self.inputs, self.outputs);
-        let n = v * cin;
-        assert!(x.len() == n && y.len() == v * cout && scratch.len() >= 3 * n);
+        assert!(x.len() == v * cin && y.len() == v * cout && scratch.len() >= self.scratch_len());
+        match &self.plan.split {
+            None => self.series(kernels, x, &mut scratch[..self.scratch_len()], y),
+            Some(split) => {
+                let a = split.active.len();
+                let (xs, rest) = scratch.split_at_mut(a * cin);
+                let (ys, rest) = rest.split_at_mut(a * cout);
+                for (dst, &src) in xs.chunks_exact_mut(cin).zip(&split.active) {
+                    let s = src as usize * cin;
+                    dst.copy_from_slice(&x[s..s + cin]);
+                }
+                self.series(kernels, xs, rest, ys);
+                for (src, &dst) in ys.chunks_exact(cout).zip(&split.active) {
+                    let d = dst as usize * cout;
+                    y[d..d + cout].copy_from_slice(src);
+                }
+                for &(s, e) in &split.isolated {
+                    let yr = &mut y[s * cout..e * cout];
+                    self.init_bias(yr);
+                    kernels.matmul_acc(&x[s * cin..e * cin], e - s, cin, &split.w_eff, cout, yr);
+                }
+            }
+        }
+        self.activation.apply(y);
+    }
+
+    /// Fills `y` (`[n, out]`) with the bias (zero without one).
+    fn init_bias(&self, y: &mut [f32]) {
         match &self.bias {
-            Some(b) => y.chunks_exact_mut(cout).for_each(|row| row.copy_from_slice(b)),
+            Some(b) => y.chunks_exact_mut(self.outputs).for_each(|row| row.copy_from_slice(b)),
             None => y.fill(0.0),
         }
+    }
+
+    /// The series (bias included, activation not) on the plan's operator.
+    fn series(&self, kernels: &Kernels, x: &[f32], scratch: &mut [f32], y: &mut [f32]) {
+        if self.plan.clenshaw {
+            self.clenshaw(kernels, &self.plan.operator, x, scratch, y);
+        } else {
+            self.recurrence(kernels, &self.plan.operator, x, scratch, y);
+        }
+    }
+
+    /// Input side: `T_k = 2 L T_{k-1} - T_{k-2}`, `y += T_k W_k`.
+    fn recurrence(
+        &self,
+        kernels: &Kernels,
+        op: &Csr,
+        x: &[f32],
+        scratch: &mut [f32],
+        y: &mut [f32],
+    ) {
+        let (v, cin, cout) = (op.rows, self.inputs, self.outputs);
+        let n = v * cin;
+        self.init_bias(y);
         let block = cin * cout;
         // T_0 = x.
         kernels.matmul_acc(x, v, cin, &self.weight[..block], cout, y);
@@ -112,19 +291,85 @@ impl ChebConv {
             // T_1 = L~ T_0.
             {
                 let [s0, s1, _] = &mut slots;
-                kernels.csr_matmat(&self.laplacian, s0, cin, s1);
+                kernels.csr_matmat(op, s0, cin, s1);
             }
             kernels.matmul_acc(slots[1], v, cin, &self.weight[block..2 * block], cout, y);
             for k in 2..self.order {
                 // Slots hold T_{k-2}, T_{k-1}; T_k goes into the slot of T_{k-3}.
                 let (cur, prev1, prev2) = pick(&mut slots, k % 3, (k - 1) % 3, (k - 2) % 3);
-                kernels.csr_matmat(&self.laplacian, prev1, cin, cur);
+                kernels.csr_matmat(op, prev1, cin, cur);
                 for (c, p) in cur.iter_mut().zip(prev2.iter()) {
                     *c = 2.0 * *c - p;
                 }
                 kernels.matmul_acc(cur, v, cin, &self.weight[k * block..(k + 1) * block], cout, y);
             }
         }
+    }
+
+    /// Output side (Clenshaw): `b_k = x W_k + 2 L b_{k+1} - b_{k+2}` for `k = K-1 .. 1`,
+    /// `y = x W_0 + L b_1 - b_2` (+ bias).
+    fn clenshaw(&self, kernels: &Kernels, op: &Csr, x: &[f32], scratch: &mut [f32], y: &mut [f32]) {
+        let (v, cin, cout) = (op.rows, self.inputs, self.outputs);
+        let n = v * cout;
+        let block = cin * cout;
+        let w = |k: usize| &self.weight[k * block..(k + 1) * block];
+        let (s0, rest) = scratch[..3 * n].split_at_mut(n);
+        let (s1, s2) = rest.split_at_mut(n);
+        let mut slots: [&mut [f32]; 3] = [s0, s1, s2];
+        let kk = self.order;
+        // b_k lives in slot k % 3; b_K = b_{K+1} = 0 are implicit.
+        for k in (1..kk).rev() {
+            let (cur, next1, next2) = pick(&mut slots, k % 3, (k + 1) % 3, (k + 2) % 3);
+            if k + 1 < kk {
+                kernels.csr_matmat(op, next1, cout, cur);
+                if k + 2 < kk {
+                    for (c, p) in cur.iter_mut().zip(next2.iter()) {
+                        *c = 2.0 * *c - p;
+                    }
+                } else {
+                    cur.iter_mut().for_each(|c| *c *= 2.0);
+                }
+            } else {
+                cur.fill(0.0);
+            }
+            kernels.matmul_acc(x, v, cin, w(k), cout, cur);
+        }
+        if kk > 1 {
+            let (_, b1, b2) = pick(&mut slots, 0, 1, 2);
+            kernels.csr_matmat(op, b1, cout, y);
+            if kk > 2 {
+                for (o, p) in y.iter_mut().zip(b2.iter()) {
+                    *o -= p;
+                }
+            }
+            if let Some(b) = &self.bias {
+                for row in y.chunks_exact_mut(cout) {
+                    row.iter_mut().zip(b).for_each(|(o, b)| *o += b);
+                }
+            }
+        } else {
+            self.init_bias(y);
+        }
+        kernels.matmul_acc(x, v, cin, w(0), cout, y);
+    }
+
+    /// The plain recurrence on the whole operator, input side, no structural shortcut: the
+    /// reference [`ChebConv::forward`] is tested against. `scratch` holds at least
+    /// [`ChebConv::reference_scratch_len`] values.
+    ///
+    /// # Panics
+    /// If a slice has the wrong length.
+    pub fn forward_reference(
+        &self,
+        kernels: &Kernels,
+        x: &[f32],
+        scratch: &mut [f32],
+        y: &mut [f32],
+    ) {
+        let (v, cin, cout) = (self.vertices, self.inputs, self.outputs);
+        assert!(x.len() == v * cin && y.len() == v * cout);
+        assert!(scratch.len() >= self.reference_scratch_len());
+        self.recurrence(kernels, &self.laplacian, x, scratch, y);
         self.activation.apply(y);
     }
 }
@@ -240,6 +485,75 @@ mod tests {
             for i in 0..v * cout {
                 let e = expected[i] + [0.1f32, -0.2, 0.3][i % cout] as f64;
                 assert!((y[i] as f64 - e).abs() < 1e-5, "order {order} value {i}: {} vs {e}", y[i]);
+            }
+        }
+    }
+
+    /// A ring on `n` of `v` vertices (`first` ..), `-1/2` off-diagonal, the rest isolated.
+    fn ring_in(v: usize, first: usize, n: usize) -> (Csr, Vec<f64>) {
+        let mut dense = vec![0.0f64; v * v];
+        for i in 0..n {
+            let (a, b) = (first + i, first + (i + 1) % n);
+            dense[a * v + b] = -0.5;
+            dense[b * v + a] = -0.5;
+        }
+        let mut indptr = vec![0u32];
+        let (mut indices, mut values) = (vec![], vec![]);
+        for i in 0..v {
+            for j in 0..v {
+                if dense[i * v + j] != 0.0 {
+                    indices.push(j as u32);
+                    values.push(dense[i * v + j] as f32);
+                }
+            }
+            indptr.push(indices.len() as u32);
+        }
+        (Csr { rows: v, cols: v, indptr, indices, values }, dense)
+    }
+
+    #[test]
+    fn structure_and_clenshaw_match_the_dense_reference() {
+        // 11 vertices, a 4-ring on 3..7, the others isolated (two runs): the split path; and
+        // both sides (cin < cout: recurrence, cin > cout: Clenshaw).
+        let v = 11;
+        let (l, dense) = ring_in(v, 3, 4);
+        for (cin, cout) in [(2, 3), (3, 2), (4, 1)] {
+            for order in 1..=6 {
+                let w: Vec<f32> =
+                    (0..order * cin * cout).map(|i| ((i * 7 % 11) as f32 - 5.0) * 0.1).collect();
+                let x: Vec<f32> = (0..v * cin).map(|i| ((i * 5 % 7) as f32 - 3.0) * 0.3).collect();
+                let bias: Vec<f32> = (0..cout).map(|i| 0.1 * i as f32 - 0.2).collect();
+                let conv = ChebConv::new(
+                    v,
+                    cin,
+                    cout,
+                    order,
+                    w.clone(),
+                    Some(bias.clone()),
+                    Activation::Linear,
+                    l.clone(),
+                )
+                .unwrap();
+                assert_eq!(conv.uses_clenshaw(), cout < cin);
+                assert_eq!(conv.recurrence_vertices(), if order > 1 { 4 } else { v });
+                let mut scratch = vec![0.0; conv.scratch_len()];
+                let mut y = vec![0.0; v * cout];
+                conv.forward(&Kernels::scalar(), &x, &mut scratch, &mut y);
+                let mut scratch = vec![0.0; conv.reference_scratch_len()];
+                let mut y_ref = vec![0.0; v * cout];
+                conv.forward_reference(&Kernels::scalar(), &x, &mut scratch, &mut y_ref);
+                let wide = |s: &[f32]| s.iter().map(|&a| a as f64).collect::<Vec<_>>();
+                let expected = reference(&dense, v, &wide(&x), cin, &wide(&w), cout, order);
+                for i in 0..v * cout {
+                    let e = expected[i] + bias[i % cout] as f64;
+                    // f32 sums of at most ~30 terms of size <= 3: well inside 1e-5.
+                    assert!(
+                        (y[i] as f64 - e).abs() < 1e-5,
+                        "{cin}->{cout} K={order} {i}: {} vs {e}",
+                        y[i]
+                    );
+                    assert!((y_ref[i] as f64 - e).abs() < 1e-5, "reference {i}");
+                }
             }
         }
     }

@@ -1,0 +1,71 @@
+//! Timing of the full-size demo decoder, per stage and whole (`Character::decode`), at every
+//! kernel level the host has. Not a pass/fail test (timings are never asserted): run it with
+//!
+//! ```text
+//! cargo test --release --test decoder_timing -- --ignored --nocapture
+//! ```
+//!
+//! Medians of many repetitions on one thread; see docs/KERNELS.md for recorded numbers.
+
+use dsnet::character::Character;
+use dsnet::decoder::Stage;
+use dsnet::dynamics::demo::DemoLatent;
+use dsnet::kernels::{DecoderCompute, Isa, Kernels};
+use dsnet::model::{Model, ModelParams};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Median wall time of `f` in microseconds over `reps` calls (after a warm-up).
+fn median_us(reps: usize, mut f: impl FnMut()) -> f64 {
+    for _ in 0..reps.div_ceil(10) {
+        f();
+    }
+    let mut t: Vec<f64> = (0..reps)
+        .map(|_| {
+            let s = Instant::now();
+            f();
+            s.elapsed().as_secs_f64() * 1e6
+        })
+        .collect();
+    t.sort_by(|a, b| a.total_cmp(b));
+    t[t.len() / 2]
+}
+
+#[test]
+#[ignore = "timing report, run explicitly with --release --ignored --nocapture"]
+fn demo_decoder_timing() {
+    let computes = [DecoderCompute::F32, DecoderCompute::Bf16];
+    for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
+        for compute in computes {
+            let params =
+                ModelParams { isa: Some(isa), decoder_compute: compute, ..Default::default() };
+            let model = match Model::demo_with_dynamics(DemoLatent::Z8, &params) {
+                Ok(m) => Arc::new(m),
+                Err(e) => {
+                    println!("{isa} {compute:?}: not available ({e})");
+                    continue;
+                }
+            };
+            let kernels = Kernels::for_isa(isa).unwrap();
+            let mut ch = Character::new(model.clone(), &[0.0; 10]).unwrap();
+            let latent: Vec<f32> = (0..8).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.2).collect();
+            let mut out = vec![0.0; 3 * 6890];
+            let whole = median_us(400, || ch.decode(&latent, &mut out).unwrap());
+            let mut line = format!("{isa:>6} {compute:?}: decode {whole:8.1} us |");
+            let dec = model.dynamics().unwrap().decoder().unwrap();
+            for stage in dec.stages() {
+                if let Stage::ChebConv(c) = stage {
+                    let x: Vec<f32> = (0..c.vertices() * c.inputs())
+                        .map(|i| ((i * 7919 % 1013) as f32 / 1013.0) - 0.5)
+                        .collect();
+                    let mut y = vec![0.0; c.vertices() * c.outputs()];
+                    let mut scratch = vec![0.0; c.scratch_len()];
+                    let t = median_us(200, || c.forward(&kernels, &x, &mut scratch, &mut y));
+                    line +=
+                        &format!(" cheb {}x{}->{} {t:.1} |", c.vertices(), c.inputs(), c.outputs());
+                }
+            }
+            println!("{line}");
+        }
+    }
+}
