@@ -251,3 +251,31 @@ fn library_has_versioned_soname() {
     let expected = format!("[libdsnet.so.{}]", env!("CARGO_PKG_VERSION_MAJOR"));
     assert!(text.contains(&expected), "SONAME {expected} missing:\n{text}");
 }
+
+/// The C program of docs/C_API.md ("A complete example", between the `example:begin` and
+/// `example:end` markers), so the guide's example keeps compiling against the header and working.
+fn doc_example_source() -> String {
+    let doc = std::fs::read_to_string(root().join("docs/C_API.md")).expect("read docs/C_API.md");
+    let begin = doc.find("<!-- example:begin -->").expect("docs/C_API.md lacks example:begin");
+    let end = doc.find("<!-- example:end -->").expect("docs/C_API.md lacks example:end");
+    let block = &doc[begin..end];
+    let code = block.split_once("```c\n").expect("a ```c block after example:begin").1;
+    code.rsplit_once("```").expect("the block's closing fence").0.to_owned()
+}
+
+#[test]
+fn doc_example_compiles_and_runs() {
+    let source = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("c_api_doc_example.c");
+    std::fs::write(&source, doc_example_source()).unwrap();
+    let exe = compile(
+        "CC",
+        "cc",
+        source.to_str().unwrap(),
+        &["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O1"],
+        "c_api_doc_example",
+    );
+    let stdout = run(&exe, &[]);
+    assert!(stdout.contains("dynamics 1 at 60 fps"), "{stdout}");
+    assert!(stdout.contains("refused: pose"), "{stdout}");
+    assert!(stdout.contains("replay after restore is identical"), "{stdout}");
+}
