@@ -4,40 +4,11 @@
 /// (`[V, 3]`): the sum of the (unnormalized, so area-weighted) face normals of the triangles
 /// around the vertex, normalized. A vertex in no triangle, or whose normals cancel, gets zero.
 ///
-/// Triangles are counter-clockwise, so normals point outwards; indices must be `< V`.
+/// Triangles are counter-clockwise, so normals point outwards; indices must be `< V`. This is
+/// the scalar reference ([`crate::kernels::scalar::vertex_normals`]);
+/// [`crate::kernels::Kernels::vertex_normals`] is the SIMD version (bit-identical).
 pub fn vertex_normals(positions: &[f32], triangles: &[[u32; 3]], out: &mut [f32]) {
-    assert_eq!(positions.len(), out.len());
-    out.fill(0.0);
-    let p = |i: u32| {
-        let i = i as usize * 3;
-        [positions[i], positions[i + 1], positions[i + 2]]
-    };
-    for t in triangles {
-        let (a, b, c) = (p(t[0]), p(t[1]), p(t[2]));
-        let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-        let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-        let n = [
-            e1[1] * e2[2] - e1[2] * e2[1],
-            e1[2] * e2[0] - e1[0] * e2[2],
-            e1[0] * e2[1] - e1[1] * e2[0],
-        ];
-        for &i in t {
-            let o = &mut out[i as usize * 3..i as usize * 3 + 3];
-            for k in 0..3 {
-                o[k] += n[k];
-            }
-        }
-    }
-    for o in out.chunks_exact_mut(3) {
-        let len = (o[0] * o[0] + o[1] * o[1] + o[2] * o[2]).sqrt();
-        if len > 0.0 && len.is_finite() {
-            for x in o.iter_mut() {
-                *x /= len;
-            }
-        } else {
-            o.fill(0.0);
-        }
-    }
+    crate::kernels::scalar::vertex_normals(positions, triangles, out)
 }
 
 #[cfg(test)]

@@ -50,27 +50,10 @@ pub fn transform_chain(
     }
 }
 
-/// Sparse linear blend skinning (scalar reference): for each vertex `v`,
-/// `out_v = (sum_k w_vk A_{j_vk}) [rest_v; 1] + transl`, with `transforms` the J skinning
-/// transforms as row-major 3x4 f32 (`[J * 12]`), `rest` and `out` `[V, 3]`.
+/// Sparse linear blend skinning (scalar reference, [`crate::kernels::scalar::lbs`]): for each
+/// vertex `v`, `out_v = (sum_k w_vk A_{j_vk}) [rest_v; 1] + transl`, with `transforms` the J
+/// skinning transforms as row-major 3x4 f32 (`[J * 12]`), `rest` and `out` `[V, 3]`. The step
+/// uses [`crate::kernels::Kernels::lbs`], the SIMD version of the same.
 pub fn lbs(skinning: &Csr, transforms: &[f32], rest: &[f32], transl: [f32; 3], out: &mut [f32]) {
-    assert!(rest.len() == skinning.rows * 3 && out.len() == rest.len());
-    assert!(transforms.len() == skinning.cols * 12);
-    for (v, (p, o)) in rest.chunks_exact(3).zip(out.chunks_exact_mut(3)).enumerate() {
-        let (joints, weights) = skinning.row(v);
-        let mut m = [0.0f32; 12];
-        for (&j, &w) in joints.iter().zip(weights) {
-            let a = &transforms[j as usize * 12..j as usize * 12 + 12];
-            for k in 0..12 {
-                m[k] += w * a[k];
-            }
-        }
-        for i in 0..3 {
-            o[i] = m[4 * i] * p[0]
-                + m[4 * i + 1] * p[1]
-                + m[4 * i + 2] * p[2]
-                + m[4 * i + 3]
-                + transl[i];
-        }
-    }
+    crate::kernels::scalar::lbs(skinning, transforms, rest, transl, out)
 }

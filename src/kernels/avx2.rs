@@ -122,6 +122,22 @@ unsafe fn blend_lt(a: V, b: V, t: V, f: V) -> V {
     _mm256_blendv_ps(f, t, _mm256_cmp_ps::<_CMP_LT_OQ>(a, b))
 }
 
+/// `o[0..3] = M [p; 1] + t` for the row-major 3x4 `M` in `m[0]` (rows 0, 1) and lanes 0..4 of
+/// `m[1]` (row 2) (LBS): products with `[px, py, pz, 1]`, two horizontal adds, an unpack.
+/// Reads `p[0..3]`, writes `o[0..3]` only (masked).
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline]
+unsafe fn affine_point(m: &[V; AFFINE_VECS], p: *const f32, t: &[f32; 3], o: *mut f32) {
+    let m3 = _mm256_castsi256_si128(mask(3));
+    let q = _mm_blend_ps::<0b1000>(_mm_maskload_ps(p, m3), _mm_set1_ps(1.0));
+    let pq = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(q), q);
+    let h = _mm256_hadd_ps(_mm256_mul_ps(m[0], pq), _mm256_mul_ps(m[1], pq));
+    let h = _mm256_hadd_ps(h, h);
+    // Lane 0: row 0, lane 1: row 2 (low half); lane 4: row 1 (high half).
+    let rows = _mm_unpacklo_ps(_mm256_castps256_ps128(h), _mm256_extractf128_ps::<1>(h));
+    _mm_maskstore_ps(o, m3, _mm_add_ps(rows, _mm_maskload_ps(t.as_ptr(), m3)));
+}
+
 /// A weight element type widened to f32 lanes.
 trait Elem: Copy {
     /// 8 values at `p`.

@@ -119,6 +119,21 @@ unsafe fn blend_lt(a: V, b: V, t: V, f: V) -> V {
     _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_LT_OQ>(a, b), f, t)
 }
 
+/// `o[0..3] = M [p; 1] + t` for the row-major 3x4 `M` in lanes 0..12 of `m[0]` (LBS): the
+/// products with `[px, py, pz, 1]` in each 128-bit lane, two in-lane shuffles sum each row,
+/// a compress gathers the three sums. Reads `p[0..3]`, writes `o[0..3]` only (masked).
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn affine_point(m: &[V; AFFINE_VECS], p: *const f32, t: &[f32; 3], o: *mut f32) {
+    let q = _mm_mask_mov_ps(_mm_maskz_loadu_ps(0b0111, p), 0b1000, _mm_set1_ps(1.0));
+    let prod = _mm512_mul_ps(m[0], _mm512_broadcast_f32x4(q));
+    let s = _mm512_add_ps(prod, _mm512_permute_ps::<0b10_11_00_01>(prod));
+    let s = _mm512_add_ps(s, _mm512_permute_ps::<0b01_00_11_10>(s));
+    let rows = _mm512_castps512_ps128(_mm512_maskz_compress_ps(0x0111, s));
+    let tv = _mm_maskz_loadu_ps(0b0111, t.as_ptr());
+    _mm_mask_storeu_ps(o, 0b0111, _mm_add_ps(rows, tv));
+}
+
 /// A weight element type widened to f32 lanes.
 trait Elem: Copy {
     /// 16 values at `p`.

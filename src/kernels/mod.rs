@@ -66,6 +66,33 @@ impl Weights {
     pub fn to_f32_vec(&self) -> Vec<f32> {
         (0..self.len()).map(|i| self.get(i)).collect()
     }
+    /// The same values in `storage`: [`WeightStorage::AsStored`] keeps this dtype (a copy);
+    /// F32 widens exactly; F16 and Bf16 round each value (widened to f32 first, which is exact)
+    /// to nearest even with the `half` crate. A value beyond the 16-bit range becomes infinite
+    /// (IEEE rounding), so callers check the result for finiteness.
+    pub fn to_storage(&self, storage: WeightStorage) -> Weights {
+        match (storage, self) {
+            (WeightStorage::AsStored, _)
+            | (WeightStorage::F32, Weights::F32(_))
+            | (WeightStorage::F16, Weights::F16(_))
+            | (WeightStorage::Bf16, Weights::Bf16(_)) => self.clone(),
+            (WeightStorage::F32, _) => Weights::F32(self.to_f32_vec()),
+            (WeightStorage::F16, _) => {
+                Weights::F16((0..self.len()).map(|i| f16::from_f32(self.get(i))).collect())
+            }
+            (WeightStorage::Bf16, _) => {
+                Weights::Bf16((0..self.len()).map(|i| bf16::from_f32(self.get(i))).collect())
+            }
+        }
+    }
+    /// Bytes the values occupy (4 per f32 value, 2 per 16-bit value).
+    pub fn size_bytes(&self) -> usize {
+        match self {
+            Weights::F32(v) => 4 * v.len(),
+            Weights::F16(v) => 2 * v.len(),
+            Weights::Bf16(v) => 2 * v.len(),
+        }
+    }
 }
 
 /// How a weight tensor is kept in memory after load. 16-bit storage halves the bytes a
@@ -404,6 +431,40 @@ impl Kernels {
     #[inline]
     pub fn tanh(&self, v: &mut [f32]) {
         dispatch!(self, tanh_slice(v))
+    }
+
+    /// Sparse linear blend skinning (the SMPL skinning step): for each vertex `v`,
+    /// `out_v = (sum_k w_vk A_{j_vk}) [rest_v; 1] + transl` with `transforms` the J skinning
+    /// transforms as row-major 3x4 (`[J * 12]`), `rest` and `out` `[V, 3]` and `skinning`
+    /// `[V, J]`; every stored weight counts, any number per vertex. SIMD levels blend the 12
+    /// values of a transform in vectors (fused multiply-adds), so they differ from the scalar
+    /// reference by rounding only.
+    ///
+    /// # Panics
+    /// If a length does not match or a joint index is out of range.
+    #[inline]
+    pub fn lbs(
+        &self,
+        skinning: &Csr,
+        transforms: &[f32],
+        rest: &[f32],
+        transl: [f32; 3],
+        out: &mut [f32],
+    ) {
+        dispatch!(self, lbs(skinning, transforms, rest, transl, out))
+    }
+
+    /// Area-weighted unit vertex normals of `positions` (`[V, 3]`) into `out` (`[V, 3]`):
+    /// triangle cross products `(b - a) x (c - a)` summed at their vertices in triangle order,
+    /// then normalized (zero for a vertex in no triangle or whose normals cancel). Every level
+    /// runs the scalar loop for now (vector variants measured slower, see docs/KERNELS.md), so
+    /// results are bit-identical across levels.
+    ///
+    /// # Panics
+    /// If the lengths differ or are not a multiple of 3, or a triangle index is `>= V`.
+    #[inline]
+    pub fn vertex_normals(&self, positions: &[f32], triangles: &[[u32; 3]], out: &mut [f32]) {
+        dispatch!(self, vertex_normals(positions, triangles, out))
     }
 }
 

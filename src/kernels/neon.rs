@@ -115,6 +115,17 @@ unsafe fn blend_lt(a: V, b: V, t: V, f: V) -> V {
     vbslq_f32(vcltq_f32(a, b), t, f)
 }
 
+/// `o[0..3] = M [p; 1] + t` for the row-major 3x4 `M`, one row per vector of `m` (LBS).
+#[target_feature(enable = "neon")]
+#[inline]
+unsafe fn affine_point(m: &[V; AFFINE_VECS], p: *const f32, t: &[f32; 3], o: *mut f32) {
+    let q = [*p, *p.add(1), *p.add(2), 1.0];
+    let qv = vld1q_f32(q.as_ptr());
+    for (i, row) in m.iter().enumerate() {
+        *o.add(i) = vaddvq_f32(vmulq_f32(*row, qv)) + t[i];
+    }
+}
+
 /// A weight element type widened to f32 lanes.
 trait Elem: Copy {
     /// 4 values at `p`.

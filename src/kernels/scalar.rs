@@ -199,3 +199,76 @@ mod recurrent_cell_tests {
         assert!((sigmoid(0.0) - 0.5).abs() < 1e-7);
     }
 }
+
+/// Sparse linear blend skinning: for each vertex `v`, `out_v = (sum_k w_vk A_{j_vk}) [rest_v; 1]
+/// + transl`, with `transforms` the J skinning transforms as row-major 3x4 (`[J * 12]`), `rest` and
+/// `out` `[V, 3]`, `skinning` `[V, J]` (every stored weight is used, any number per vertex).
+pub fn lbs(skinning: &Csr, transforms: &[f32], rest: &[f32], transl: [f32; 3], out: &mut [f32]) {
+    assert!(rest.len() == skinning.rows * 3 && out.len() == rest.len(), "lbs: rest or out length");
+    assert!(transforms.len() == skinning.cols * 12, "lbs: transforms length");
+    for (v, (p, o)) in rest.chunks_exact(3).zip(out.chunks_exact_mut(3)).enumerate() {
+        let (joints, weights) = skinning.row(v);
+        let mut m = [0.0f32; 12];
+        for (&j, &w) in joints.iter().zip(weights) {
+            let a = &transforms[j as usize * 12..j as usize * 12 + 12];
+            for k in 0..12 {
+                m[k] += w * a[k];
+            }
+        }
+        for i in 0..3 {
+            o[i] = m[4 * i] * p[0]
+                + m[4 * i + 1] * p[1]
+                + m[4 * i + 2] * p[2]
+                + m[4 * i + 3]
+                + transl[i];
+        }
+    }
+}
+
+/// Area-weighted unit vertex normals of `positions` (`[V, 3]`) into `out` (`[V, 3]`): each
+/// triangle's unnormalized normal `(b - a) x (c - a)` (its length is twice the area) is added to
+/// its three vertices in triangle order, then every vertex normal is normalized; a vertex in no
+/// triangle, or whose normals cancel, gets zero.
+///
+/// # Panics
+/// If the lengths differ, are not a multiple of 3, or a triangle index is `>= V`.
+pub fn vertex_normals(positions: &[f32], triangles: &[[u32; 3]], out: &mut [f32]) {
+    assert!(positions.len() == out.len() && positions.len().is_multiple_of(3), "normals: lengths");
+    out.fill(0.0);
+    let p = |i: u32| {
+        let i = i as usize * 3;
+        [positions[i], positions[i + 1], positions[i + 2]]
+    };
+    for t in triangles {
+        let (a, b, c) = (p(t[0]), p(t[1]), p(t[2]));
+        let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+        let n = [
+            e1[1] * e2[2] - e1[2] * e2[1],
+            e1[2] * e2[0] - e1[0] * e2[2],
+            e1[0] * e2[1] - e1[1] * e2[0],
+        ];
+        for &i in t {
+            let o = &mut out[i as usize * 3..i as usize * 3 + 3];
+            for k in 0..3 {
+                o[k] += n[k];
+            }
+        }
+    }
+    for o in out.chunks_exact_mut(3) {
+        normalize3(o);
+    }
+}
+
+/// Scales `o` (3 values) to unit length; zero when its length is zero or not finite.
+#[inline]
+pub fn normalize3(o: &mut [f32]) {
+    let len = (o[0] * o[0] + o[1] * o[1] + o[2] * o[2]).sqrt();
+    if len > 0.0 && len.is_finite() {
+        for x in o.iter_mut() {
+            *x /= len;
+        }
+    } else {
+        o.fill(0.0);
+    }
+}

@@ -499,5 +499,50 @@ macro_rules! simd_kernels {
                 j += cnt;
             }
         }
+
+        /// Vectors holding one 3x4 transform (12 values): 1 at 16 lanes, 2 at 8, 3 at 4.
+        const AFFINE_VECS: usize = 12_usize.div_ceil(L);
+
+        /// Sparse linear blend skinning: per vertex, the weighted sum of its joints' 3x4
+        /// transforms (every stored weight, any count) in [`AFFINE_VECS`] vectors, then applied
+        /// to the rest point in registers by the level's `affine_point`, plus `transl`.
+        #[target_feature(enable = $feat)]
+        pub unsafe fn lbs(
+            skinning: &Csr,
+            transforms: &[f32],
+            rest: &[f32],
+            transl: [f32; 3],
+            out: &mut [f32],
+        ) {
+            check_dims("lbs rest", rest.len(), skinning.rows, 3);
+            assert!(out.len() == rest.len(), "lbs: out length");
+            check_dims("lbs transforms", transforms.len(), skinning.cols, 12);
+            for (v, (p, o)) in rest.chunks_exact(3).zip(out.chunks_exact_mut(3)).enumerate() {
+                let (joints, weights) = skinning.row(v);
+                let mut acc = [zero(); AFFINE_VECS];
+                for (&j, &w) in joints.iter().zip(weights) {
+                    let j = j as usize * 12;
+                    // Checked: a joint index out of range panics instead of reading past the end.
+                    let a = transforms[j..j + 12].as_ptr();
+                    let wv = splat(w);
+                    for (q, acc) in acc.iter_mut().enumerate() {
+                        *acc = fma(wv, ld(a.add(q * L), (12 - q * L).min(L)), *acc);
+                    }
+                }
+                // In registers (a store and scalar reloads would stall store forwarding).
+                affine_point(&acc, p.as_ptr(), &transl, o.as_mut_ptr());
+            }
+        }
+
+        /// Area-weighted unit vertex normals: the scalar reference at every level (bit-identical
+        /// by construction). Measured on the 6890-vertex demo body, vector variants were slower
+        /// than the scalar loop (63 us): staging L triangles for vector cross products (75 us)
+        /// and a vector normalization through a staging buffer (68-75 us) lose more to the
+        /// staging stores (which cannot forward to vector loads) than the 15 flops per triangle
+        /// and the divisions gain; the pass is bound by its scattered read-modify-writes.
+        #[target_feature(enable = $feat)]
+        pub unsafe fn vertex_normals(positions: &[f32], triangles: &[[u32; 3]], out: &mut [f32]) {
+            $crate::kernels::scalar::vertex_normals(positions, triangles, out)
+        }
     };
 }
