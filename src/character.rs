@@ -161,7 +161,7 @@ impl Character {
         self.pose.copy_from_slice(pose);
         self.transl.copy_from_slice(transl);
         self.pose_body();
-        self.frames += 1;
+        self.frames = self.frames.saturating_add(1);
         Ok(&self.vertices)
     }
 
