@@ -220,21 +220,33 @@ impl Character {
 
     /// The SMPL forward of the stored pose and translation (inputs already validated).
     fn pose_body(&mut self) {
+        self.pose_feature_of_pose();
         let model = Arc::clone(&self.model);
         let body = model.body();
-        let k = model.kernels();
-        rotation::pose_rotations(&self.pose, &mut self.rotations);
-        rotation::pose_feature(&self.rotations, &mut self.pose_feature);
-
         // Rest-pose offsets: the pose correctives (pose blend shapes) ...
         self.rest_offsets.fill(0.0);
-        k.vecmat_acc(
+        model.kernels().vecmat_acc(
             &body.pose_dirs,
             self.pose_feature.len(),
             self.rest_offsets.len(),
             &self.pose_feature,
             &mut self.rest_offsets,
         );
+        self.finish_pose_body();
+    }
+
+    /// First part of [`Character::pose_body`]: joint rotations and pose feature of the stored
+    /// pose.
+    fn pose_feature_of_pose(&mut self) {
+        rotation::pose_rotations(&self.pose, &mut self.rotations);
+        rotation::pose_feature(&self.rotations, &mut self.pose_feature);
+    }
+
+    /// Last part of [`Character::pose_body`], once `rest_offsets` holds the pose correctives:
+    /// adds the dynamic offsets, then the transform chain and skinning.
+    fn finish_pose_body(&mut self) {
+        let model = Arc::clone(&self.model);
+        let body = model.body();
         // ... plus the dynamic offsets (zero without dynamics and in start-up frames).
         for (o, d) in self.rest_offsets.iter_mut().zip(&self.dynamic_offsets) {
             *o += d;
@@ -271,6 +283,60 @@ impl Character {
         }
         skinning::lbs(&body.skinning, &self.skin_f32, &self.v_posed, t, &mut self.vertices);
         self.normals_valid = false;
+    }
+
+    /// Batch step, first stage (crate-internal; `pose` and `transl` already validated, the
+    /// character already checked to be of the batch's model): with dynamics, pushes the frame
+    /// into the history and, when its features are complete, writes the normalized network input
+    /// to `network_input` and returns true; then stores the pose and translation and writes the
+    /// pose feature to `pose_feature_out`. On error nothing has changed.
+    pub(crate) fn batch_begin(
+        &mut self,
+        pose: &[f32],
+        transl: &[f32],
+        network_input: &mut [f32],
+        pose_feature_out: &mut [f32],
+    ) -> Result<bool> {
+        let mut active = false;
+        if let Some(state) = &mut self.dynamics {
+            let d = self.model.dynamics().expect("a character with a dynamics state has dynamics");
+            active = d.batch_push_features(state, pose, transl, &self.betas, network_input)?;
+        }
+        self.pose.copy_from_slice(pose);
+        self.transl.copy_from_slice(transl);
+        self.pose_feature_of_pose();
+        pose_feature_out.copy_from_slice(&self.pose_feature);
+        Ok(active)
+    }
+
+    /// Batch step: the recurrent state of all network layers (flat, layer order), if the
+    /// model has dynamics.
+    pub(crate) fn batch_recurrent_mut(&mut self) -> Option<&mut [f32]> {
+        self.dynamics.as_mut().map(|s| s.network_mut().values_mut())
+    }
+
+    /// Batch step, last stage: `latent` is this frame's network output when the network ran
+    /// (`None` in a start-up frame or without dynamics); decodes it into the dynamic offsets,
+    /// lets `pose_correctives` write the pose blend shapes into the rest offsets, then adds the
+    /// dynamic offsets and skins. Counts the frame.
+    pub(crate) fn batch_finish(
+        &mut self,
+        latent: Option<&[f32]>,
+        pose_correctives: impl FnOnce(&mut [f32]),
+    ) -> Result<()> {
+        let model = Arc::clone(&self.model);
+        match (latent, &mut self.dynamics, model.dynamics()) {
+            (Some(z), Some(state), Some(d)) => {
+                d.batch_decode(model.kernels(), state, z, &mut self.dynamic_offsets)?;
+                self.latent.copy_from_slice(state.latent());
+            }
+            (None, Some(_), _) => self.dynamic_offsets.fill(0.0),
+            _ => {}
+        }
+        pose_correctives(&mut self.rest_offsets);
+        self.finish_pose_body();
+        self.frames = self.frames.saturating_add(1);
+        Ok(())
     }
 
     /// Posed vertices of the last step, `[V, 3]` (translation included).

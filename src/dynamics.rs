@@ -364,6 +364,58 @@ impl DynamicsModel {
         Ok(true)
     }
 
+    /// Batch step, first stage (crate-internal): pushes the frame into the history (`pose` and
+    /// `transl` validated by the caller, the history validates them again before changing) and,
+    /// when the features are complete, writes the NORMALIZED network input to `x` and returns
+    /// true; in a start-up frame returns false (the network must not run).
+    pub(crate) fn batch_push_features(
+        &self,
+        state: &mut DynamicsState,
+        pose: &[f32],
+        transl: &[f32],
+        betas: &[f32],
+        x: &mut [f32],
+    ) -> Result<bool> {
+        let InputSpec::Features(features) = &self.input else {
+            return Err(Error::InvalidArgument(
+                "this dynamics model takes raw input: it cannot drive a character".into(),
+            ));
+        };
+        if x.len() != self.input_width() {
+            return Err(Error::Length {
+                what: "batched network input row".into(),
+                expected: self.input_width(),
+                got: x.len(),
+            });
+        }
+        self.check_state(state)?;
+        crate::error::check_finite("betas", betas)?;
+        let history = state.history.as_mut().expect("feature models have a history (checked)");
+        if !history.push(pose, transl)? {
+            return Ok(false);
+        }
+        features.compute(history, betas, &mut state.input)?;
+        self.normalize_input(&state.input, x);
+        Ok(true)
+    }
+
+    /// Batch step, last stage (crate-internal): the network output `z` of this frame (computed
+    /// batched) through the decoder and the output denormalization into `out`, exactly as
+    /// [`DynamicsModel::step`] continues; the latent is kept in the state when there is a decoder.
+    pub(crate) fn batch_decode(
+        &self,
+        kernels: &Kernels,
+        state: &mut DynamicsState,
+        z: &[f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        self.decode(kernels, state, z, out)?;
+        if self.decoder.is_some() {
+            state.latent.copy_from_slice(z);
+        }
+        Ok(())
+    }
+
     /// One frame of a raw-input model (or any model given its network input directly): normalizes
     /// `x`, runs the network (carrying its state) and the decoder, and writes the denormalized
     /// output to `out`. Lengths and finiteness are checked before the state changes.

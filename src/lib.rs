@@ -11,9 +11,11 @@
 //! - [`dynamics`]: a loaded dynamics model: features, network, decoder and (de)normalization.
 //! - [`model`]: a body plus optional dynamics, shared between characters.
 //! - [`character`]: the per-character streaming state.
+//! - [`batch`]: batch steps of many characters of one model (batched products, worker threads).
 //! - [`kernels`]: the numeric kernels every stage calls (scalar reference and SIMD levels).
 //! - [`capi`]: the C ABI (`include/dsnet.h`).
 
+pub mod batch;
 pub mod body;
 pub mod capi;
 pub mod character;

@@ -25,8 +25,9 @@ pub struct ModelParams {
     pub dense_weights: WeightStorage,
     /// Arithmetic of the Chebyshev convolutions (the compute-bound part of the decoder).
     pub decoder_compute: DecoderCompute,
-    /// Worker threads for batch steps: 0 or 1 runs a batch on the calling thread; more starts
-    /// that many persistent workers once, at load.
+    /// Threads for batch steps ([`crate::batch::Batch`]): 0 or 1 runs a batch on the calling
+    /// thread; `n > 1` splits it over the calling thread and `n - 1` persistent worker threads
+    /// started once, at load (they end when the model drops). Results do not depend on it.
     pub threads: usize,
 }
 
@@ -38,6 +39,8 @@ pub struct Model {
     dynamics: Option<Arc<DynamicsModel>>,
     kernels: Kernels,
     identity: u64,
+    /// Worker threads of batch steps (none unless `ModelParams::threads > 1`).
+    workers: crate::batch::pool::Pool,
 }
 
 impl std::fmt::Debug for Model {
@@ -50,6 +53,7 @@ impl std::fmt::Debug for Model {
             .field("dynamics", &self.dynamics().map(|d| (d.input_width(), d.latent_width())))
             .field("kernels", &self.kernels)
             .field("identity", &format_args!("{:016x}", self.identity))
+            .field("threads", &self.threads())
             .finish()
     }
 }
@@ -57,24 +61,6 @@ impl std::fmt::Debug for Model {
 /// The kernels of `params.isa`, else of `DSNET_ISA`, else the best level available.
 fn kernels_for(params: &ModelParams) -> Result<Kernels> {
     Kernels::select(params.isa)
-}
-
-/// `body` with its pose blend shapes (`pose_dirs`, the memory-bound per-frame product) kept in
-/// `storage` (`ModelParams::pose_blend_shapes`; round to nearest even for 16 bits). The shape
-/// directions stay as stored: they are read once per `set_betas`, not per frame, so 16 bits would
-/// cost shape accuracy and save no frame time.
-///
-/// # Errors
-/// A tensor error naming `pose_dirs` when a value does not fit the 16-bit range (f16 above
-/// 65504 becomes infinite).
-fn with_pose_blend_shape_storage(mut body: BodyModel, storage: WeightStorage) -> Result<BodyModel> {
-    let converted = body.pose_dirs.to_storage(storage);
-    if converted.dtype_name() != body.pose_dirs.dtype_name() {
-        let name = format!("pose_dirs (as {})", converted.dtype_name());
-        crate::format::check_finite_tensor(&name, (0..converted.len()).map(|i| converted.get(i)))?;
-        body.pose_dirs = converted;
-    }
-    Ok(body)
 }
 
 /// Where a model's dynamics came from, for its identity (see [`Model::identity`]).
@@ -166,16 +152,19 @@ impl Model {
             check_dynamics_for_body(d, &body)?;
         }
         let kernels = kernels_for(params)?;
-        // (The identity below covers topology, template and shape count: the storage of the
-        // pose blend shapes does not change it, so state blobs move between precisions.)
-        let body = with_pose_blend_shape_storage(body, params.pose_blend_shapes)?;
         let origin = match (&dynamics, file) {
             (None, _) => DynamicsOrigin::None,
             (Some(_), Some(bytes)) => DynamicsOrigin::File(bytes),
             (Some(d), None) => DynamicsOrigin::InMemory(d),
         };
         let identity = model_identity(&body, origin);
-        Ok(Model { body, dynamics: dynamics.map(Arc::new), kernels, identity })
+        let workers = crate::batch::pool::Pool::new(params.threads).map_err(|e| {
+            Error::Unsupported(format!(
+                "cannot start {} batch worker threads: {e}",
+                params.threads.saturating_sub(1)
+            ))
+        })?;
+        Ok(Model { body, dynamics: dynamics.map(Arc::new), kernels, identity, workers })
     }
 
     /// A model of an already built body and, optionally, dynamics model (both validated here;
@@ -205,7 +194,8 @@ impl Model {
         let body = crate::body::demo::demo_body();
         let identity = model_identity(&body, DynamicsOrigin::None);
         let kernels = Kernels::select(None).unwrap_or_else(|_| Kernels::detect());
-        Model { body, dynamics: None, kernels, identity }
+        let workers = crate::batch::pool::Pool::new(1).expect("a pool of one thread starts none");
+        Model { body, dynamics: None, kernels, identity, workers }
     }
 
     /// The embedded demo body with the embedded demo dynamics
@@ -296,6 +286,15 @@ impl Model {
     /// kernel level or other load parameters, so a blob restores on any of them.
     pub fn identity(&self) -> u64 {
         self.identity
+    }
+    /// Threads a batch step of this model runs on (the calling thread plus the persistent
+    /// workers; [`ModelParams::threads`], at least 1).
+    pub fn threads(&self) -> usize {
+        self.workers.threads()
+    }
+    /// The batch workers (crate-internal).
+    pub(crate) fn workers(&self) -> &crate::batch::pool::Pool {
+        &self.workers
     }
     /// Number of vertices V.
     pub fn num_vertices(&self) -> usize {

@@ -51,6 +51,22 @@ impl Gru {
         Ok(Gru { inputs, hidden, weight_ih, weight_hh, bias_ih, bias_hh })
     }
 
+    /// Input-to-gate weights `[3H, in]` (gate order r, z, n).
+    pub fn weight_ih(&self) -> &Weights {
+        &self.weight_ih
+    }
+    /// Hidden-to-gate weights `[3H, H]`.
+    pub fn weight_hh(&self) -> &Weights {
+        &self.weight_hh
+    }
+    /// Input-side gate bias `[3H]`.
+    pub fn bias_ih(&self) -> &[f32] {
+        &self.bias_ih
+    }
+    /// Hidden-side gate bias `[3H]`.
+    pub fn bias_hh(&self) -> &[f32] {
+        &self.bias_hh
+    }
     /// Input width.
     pub fn inputs(&self) -> usize {
         self.inputs

@@ -46,6 +46,18 @@ impl Lstm {
         Ok(Lstm { inputs, hidden, weight_ih, weight_hh, bias })
     }
 
+    /// Input-to-gate weights `[4H, in]` (gate order i, f, g, o).
+    pub fn weight_ih(&self) -> &Weights {
+        &self.weight_ih
+    }
+    /// Hidden-to-gate weights `[4H, H]`.
+    pub fn weight_hh(&self) -> &Weights {
+        &self.weight_hh
+    }
+    /// Gate bias `[4H]` (input and recurrent biases summed).
+    pub fn bias(&self) -> &[f32] {
+        &self.bias
+    }
     /// Input width.
     pub fn inputs(&self) -> usize {
         self.inputs

@@ -203,6 +203,16 @@ impl Network {
         *self.state_offsets.last().expect("at least one entry")
     }
 
+    /// Widths flowing between the layers: the input width, then each layer's output width
+    /// (`layers().len() + 1` entries).
+    pub fn widths(&self) -> &[usize] {
+        &self.widths
+    }
+    /// Where layer `i`'s recurrent state lies in the flat state ([`NetworkState::values`]).
+    pub fn state_range(&self, i: usize) -> std::ops::Range<usize> {
+        self.state_offsets[i]..self.state_offsets[i + 1]
+    }
+
     /// Fresh per-character state (recurrent state zero) with every buffer a step needs.
     pub fn new_state(&self) -> NetworkState {
         let max_width = self.widths.iter().copied().max().unwrap_or(0);
@@ -274,6 +284,10 @@ impl NetworkState {
     /// The recurrent state of all layers, in layer order (LSTM: `h` then `c`; GRU: `h`).
     pub fn values(&self) -> &[f32] {
         &self.recurrent
+    }
+    /// The recurrent state of all layers, mutable (crate-internal: batch steps update it in place).
+    pub(crate) fn values_mut(&mut self) -> &mut [f32] {
+        &mut self.recurrent
     }
     /// Sets the recurrent state to zero (the start of a sequence).
     pub fn reset(&mut self) {

@@ -1,0 +1,561 @@
+//! Batch steps: many characters of one model stepped together.
+//!
+//! A [`Batch`] steps a slice of characters by one frame each. Every character is validated first;
+//! one with bad input (a NaN pose, a character of another model, ...) gets its own error in the
+//! status slice and keeps its state, the others are stepped. The matrix-vector products of a
+//! single step become matrix-matrix products over the batch where the weights are worth sharing:
+//!
+//! - the network (dense layers, LSTM and GRU gate products): `X [B, in] W^T` for all characters
+//!   at once, with the transposed f32 weights prepared once per batch object;
+//! - the pose blend shapes: `P [B, 9(J-1)] pose_dirs [9(J-1), 3V]`, so the (17 MB for SMPL)
+//!   weights are read once per batch instead of once per character. 16-bit weights are widened
+//!   once per column chunk and applied to all characters.
+//!
+//! The per-character stages (features, decoder, skinning) run per character. With
+//! [`crate::model::ModelParams::threads`] > 1 the model's persistent workers split every
+//! parallel loop; the loops are cut into fixed pieces (one character, or one fixed column chunk
+//! of the blend-shape product) that do not depend on the thread count, so results are
+//! bit-identical on any thread count. Engines with their own job system can instead call
+//! [`Character::step`] from their own threads: [`Model`] is `Sync`, [`Character`] is `Send`.
+//!
+//! After the first step at a batch size (warm-up), a step allocates nothing.
+
+pub mod pool;
+
+use crate::character::Character;
+use crate::error::{check_input, Error, Result};
+use crate::kernels::{Kernels, Weights};
+use crate::model::Model;
+use crate::network::Layer;
+use half::slice::HalfFloatSliceExt;
+use std::marker::PhantomData;
+use std::sync::Arc;
+
+/// Columns of the pose blend-shape product per parallel chunk (a multiple of every SIMD level's
+/// two-vector width). Fixed, so that the chunking never depends on the thread count.
+pub const BLEND_CHUNK_COLUMNS: usize = 64;
+
+impl AsMut<Character> for Character {
+    fn as_mut(&mut self) -> &mut Character {
+        self
+    }
+}
+
+/// How a batch computes the network's weight products (dense layers, LSTM and GRU gates).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum NetworkProducts {
+    /// [`NetworkProducts::Gemm`] for layers whose weights exceed
+    /// [`GEMM_MIN_LAYER_BYTES`] (where reading them once per batch instead of once per character
+    /// pays), [`NetworkProducts::PerCharacter`] for smaller ones (their weights stay in cache
+    /// across the batch anyway).
+    #[default]
+    Auto,
+    /// One matrix-vector product per character and layer, layer by layer over the batch (the
+    /// weights are reused from cache): bit-identical to [`Character::step`].
+    PerCharacter,
+    /// One matrix-matrix product per layer for the whole batch, `X [B, in] W^T`, with the
+    /// weights transposed and widened to f32 once when the batch is made. The summation order
+    /// differs from a single step, so results agree to f32 rounding only; through the recurrent
+    /// state these differences persist from frame to frame (see tests/batch.rs).
+    Gemm,
+}
+
+/// Weight bytes (as stored) above which [`NetworkProducts::Auto`] batches a layer's products
+/// as a matrix-matrix product: about the per-core L2 cache of current x86-64 CPUs.
+pub const GEMM_MIN_LAYER_BYTES: usize = 1 << 20;
+
+/// A network layer's weights laid out for batched products: transposed, widened to f32.
+#[derive(Clone, Debug)]
+enum LayerPlan {
+    /// `W^T` `[in, out]` of a dense layer.
+    Dense(Vec<f32>),
+    /// `W_ih^T` `[in, gates]` and `W_hh^T` `[H, gates]` of an LSTM or GRU layer.
+    Recurrent(Vec<f32>, Vec<f32>),
+    /// Per-character products (the layer's own forward), or no weights (batch norm,
+    /// activation): applied row by row.
+    RowWise,
+}
+
+/// `W^T` (`[cols, rows]`, f32) of a row-major `[rows, cols]` weight matrix.
+fn transposed(w: &Weights, rows: usize, cols: usize) -> Vec<f32> {
+    let mut t = vec![0.0; rows * cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            t[c * rows + r] = w.get(r * cols + c);
+        }
+    }
+    t
+}
+
+/// Bytes of a weight tensor as stored.
+fn weight_bytes(w: &Weights) -> usize {
+    w.len() * if matches!(w, Weights::F32(_)) { 4 } else { 2 }
+}
+
+fn plan_layer(layer: &Layer, products: NetworkProducts) -> LayerPlan {
+    let gemm = |bytes: usize| match products {
+        NetworkProducts::Auto => bytes > GEMM_MIN_LAYER_BYTES,
+        NetworkProducts::PerCharacter => false,
+        NetworkProducts::Gemm => true,
+    };
+    match layer {
+        Layer::Dense(d) if gemm(weight_bytes(d.weight())) => {
+            LayerPlan::Dense(transposed(d.weight(), d.outputs(), d.inputs()))
+        }
+        Layer::Lstm(l) if gemm(weight_bytes(l.weight_ih()) + weight_bytes(l.weight_hh())) => {
+            LayerPlan::Recurrent(
+                transposed(l.weight_ih(), 4 * l.hidden(), l.inputs()),
+                transposed(l.weight_hh(), 4 * l.hidden(), l.hidden()),
+            )
+        }
+        Layer::Gru(g) if gemm(weight_bytes(g.weight_ih()) + weight_bytes(g.weight_hh())) => {
+            LayerPlan::Recurrent(
+                transposed(g.weight_ih(), 3 * g.hidden(), g.inputs()),
+                transposed(g.weight_hh(), 3 * g.hidden(), g.hidden()),
+            )
+        }
+        _ => LayerPlan::RowWise,
+    }
+}
+
+/// A slice handed out in disjoint fixed-size parts to the participants of a pool run.
+struct Parts<'a, T> {
+    ptr: *mut T,
+    len: usize,
+    part: usize,
+    _borrow: PhantomData<&'a mut [T]>,
+}
+
+// SAFETY: `Parts` gives threads `&mut` access to disjoint parts of a slice it borrows mutably
+// (see `Parts::get`), which is what sending `&mut [T]` to other threads requires: `T: Send`.
+unsafe impl<T: Send> Sync for Parts<'_, T> {}
+
+impl<'a, T> Parts<'a, T> {
+    fn new(slice: &'a mut [T], part: usize) -> Self {
+        Parts { ptr: slice.as_mut_ptr(), len: slice.len(), part, _borrow: PhantomData }
+    }
+
+    /// Part `i`: `part` elements from `i * part` (fewer at the end, none past it).
+    ///
+    /// # Safety
+    /// While the result lives, no other call may obtain part `i`. A pool run gives each chunk
+    /// index to exactly one call and each participant id to one thread.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn get(&self, i: usize) -> &mut [T] {
+        let a = i.saturating_mul(self.part).min(self.len);
+        let b = a.saturating_add(self.part).min(self.len);
+        // SAFETY: `a..b` lies inside the mutably borrowed slice; exclusive access to the part
+        // is the caller's contract.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(a), b - a) }
+    }
+}
+
+/// Everything a batch step of one model needs, allocated when the batch is made or grows:
+/// prepared network weights and buffers for up to [`Batch::capacity`] characters.
+///
+/// `Send`; a batch is used by one thread at a time (several batches of one model may step
+/// from several threads at once; the model's workers then serve one of them and the others
+/// run on their own threads, with identical results).
+#[derive(Debug)]
+pub struct Batch {
+    model: Arc<Model>,
+    capacity: usize,
+    plan: Vec<LayerPlan>,
+    /// Width of the widest network layer boundary.
+    max_width: usize,
+    /// Widest gate vector (4H LSTM, 3H GRU) and widest hidden state of the network.
+    max_gates: usize,
+    max_hidden: usize,
+    /// Per slot: validated (and not failed since).
+    valid: Vec<bool>,
+    /// Per slot: the network runs this frame (not a start-up frame).
+    active: Vec<bool>,
+    /// Normalized network inputs `[B, in]`.
+    x: Vec<f32>,
+    ping: Vec<f32>,
+    pong: Vec<f32>,
+    gx: Vec<f32>,
+    gh: Vec<f32>,
+    hidden: Vec<f32>,
+    /// Pose features `[B, 9(J-1)]`.
+    pose_feature: Vec<f32>,
+    /// Pose correctives, chunk-major: chunk `c` holds `[B, width_c]` at `c * B * CHUNK`.
+    blend: Vec<f32>,
+    /// Widened weight chunks, one `[9(J-1), CHUNK]` buffer per thread.
+    packed: Vec<f32>,
+}
+
+impl Batch {
+    /// A batch of `model`'s characters with buffers for `capacity` characters (it grows, once,
+    /// when a step gets more), network products [`NetworkProducts::Auto`].
+    pub fn new(model: Arc<Model>, capacity: usize) -> Batch {
+        Batch::with_network_products(model, capacity, NetworkProducts::Auto)
+    }
+
+    /// A batch as [`Batch::new`] with the given way of computing the network's products.
+    pub fn with_network_products(
+        model: Arc<Model>,
+        capacity: usize,
+        products: NetworkProducts,
+    ) -> Batch {
+        let (plan, max_width, max_gates, max_hidden) = match model.dynamics() {
+            Some(d) => {
+                let net = d.network();
+                let plan = net.layers().iter().map(|l| plan_layer(l, products)).collect();
+                // Widest gate buffer: 4H / 3H batched, 8H / 6H as per-character scratch.
+                let mut gates = 0;
+                let mut hidden = 0;
+                for l in net.layers() {
+                    match l {
+                        Layer::Lstm(l) => {
+                            (gates, hidden) = (gates.max(8 * l.hidden()), hidden.max(l.hidden()))
+                        }
+                        Layer::Gru(g) => {
+                            (gates, hidden) = (gates.max(6 * g.hidden()), hidden.max(g.hidden()))
+                        }
+                        _ => {}
+                    }
+                }
+                (plan, net.widths().iter().copied().max().unwrap_or(0), gates, hidden)
+            }
+            None => (Vec::new(), 0, 0, 0),
+        };
+        let packed =
+            vec![0.0; model.threads() * model.body().pose_feature_len() * BLEND_CHUNK_COLUMNS];
+        let mut batch = Batch {
+            model,
+            capacity: 0,
+            plan,
+            max_width,
+            max_gates,
+            max_hidden,
+            valid: Vec::new(),
+            active: Vec::new(),
+            x: Vec::new(),
+            ping: Vec::new(),
+            pong: Vec::new(),
+            gx: Vec::new(),
+            gh: Vec::new(),
+            hidden: Vec::new(),
+            pose_feature: Vec::new(),
+            blend: Vec::new(),
+            packed,
+        };
+        batch.reserve(capacity);
+        batch
+    }
+
+    /// The model whose characters this batch steps.
+    pub fn model(&self) -> &Arc<Model> {
+        &self.model
+    }
+
+    /// Characters a step can take without allocating.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Grows the buffers to hold `capacity` characters (no-op when they already do).
+    pub fn reserve(&mut self, capacity: usize) {
+        if capacity <= self.capacity {
+            return;
+        }
+        let cols = 3 * self.model.num_vertices();
+        let chunks = cols.div_ceil(BLEND_CHUNK_COLUMNS);
+        let b = capacity;
+        let input = self.model.feature_width();
+        self.valid = vec![false; b];
+        self.active = vec![false; b];
+        self.x = vec![0.0; b * input];
+        self.ping = vec![0.0; b * self.max_width];
+        self.pong = vec![0.0; b * self.max_width];
+        self.gx = vec![0.0; b * self.max_gates];
+        self.gh = vec![0.0; b * self.max_gates];
+        self.hidden = vec![0.0; b * self.max_hidden];
+        self.pose_feature = vec![0.0; b * self.model.body().pose_feature_len()];
+        self.blend = vec![0.0; chunks * b * BLEND_CHUNK_COLUMNS];
+        self.capacity = capacity;
+    }
+
+    /// Steps every character of `chars` by one frame, like [`Character::step`] on each:
+    /// character `i` gets pose `poses[i * 3J .. (i + 1) * 3J]` and translation
+    /// `transls[3i .. 3i + 3]`, and `status[i]` is set to `None` when it was stepped or to the
+    /// error that kept it from stepping (its state is then unchanged). The characters must be of
+    /// this batch's model (the same `Arc`), with any betas and frame counts (start-up frames are
+    /// handled per character). Returns the number of characters stepped.
+    ///
+    /// Results agree with [`Character::step`] to f32 rounding (the batched products sum in
+    /// another order) and do not depend on the model's thread count, bit for bit.
+    ///
+    /// # Errors
+    /// When the lengths of `poses`, `transls` or `status` do not fit `chars` (then nothing is
+    /// stepped and no status is written).
+    pub fn step<C: AsMut<Character> + Send>(
+        &mut self,
+        chars: &mut [C],
+        poses: &[f32],
+        transls: &[f32],
+        status: &mut [Option<Error>],
+    ) -> Result<usize> {
+        let n = chars.len();
+        let pose_len = 3 * self.model.num_joints();
+        let check_len = |what: &str, expected: usize, got: usize| {
+            if expected == got {
+                Ok(())
+            } else {
+                Err(Error::Length { what: format!("batch {what} ({n} characters)"), expected, got })
+            }
+        };
+        check_len("poses", n * pose_len, poses.len())?;
+        check_len("translations", n * 3, transls.len())?;
+        check_len("statuses", n, status.len())?;
+        self.reserve(n);
+
+        // Validate every character before any changes.
+        for (i, c) in chars.iter_mut().enumerate() {
+            let c = c.as_mut();
+            let r = if !Arc::ptr_eq(c.model(), &self.model) {
+                Err(Error::Mismatch(format!(
+                    "batch character {i} belongs to another model than the batch's"
+                )))
+            } else {
+                check_input("pose", &poses[i * pose_len..(i + 1) * pose_len], pose_len)
+                    .and_then(|_| check_input("transl", &transls[3 * i..3 * i + 3], 3))
+            };
+            self.valid[i] = r.is_ok();
+            status[i] = r.err();
+        }
+
+        let model = Arc::clone(&self.model);
+        let kernels = model.kernels();
+        let pool = model.workers();
+        let body = model.body();
+        let input = model.feature_width();
+        let pdim = body.pose_feature_len();
+
+        // Stage 1, per character: history and features, pose and pose feature.
+        {
+            let chars_p = Parts::new(chars, 1);
+            let status_p = Parts::new(status, 1);
+            let valid_p = Parts::new(&mut self.valid[..n], 1);
+            let active_p = Parts::new(&mut self.active[..n], 1);
+            let x_p = Parts::new(&mut self.x[..n * input], input);
+            let pf_p = Parts::new(&mut self.pose_feature[..n * pdim], pdim);
+            pool.run(n, &|_, i| {
+                // SAFETY: the pool runs each index `i` exactly once, so these parts are
+                // borrowed by this call alone.
+                let (ch, st, valid, active, x, pf) = unsafe {
+                    (
+                        &mut chars_p.get(i)[0],
+                        &mut status_p.get(i)[0],
+                        &mut valid_p.get(i)[0],
+                        &mut active_p.get(i)[0],
+                        x_p.get(i),
+                        pf_p.get(i),
+                    )
+                };
+                *active = false;
+                if !*valid {
+                    x.fill(0.0);
+                    pf.fill(0.0);
+                    return;
+                }
+                let pose = &poses[i * pose_len..(i + 1) * pose_len];
+                let transl = &transls[3 * i..3 * i + 3];
+                match ch.as_mut().batch_begin(pose, transl, x, pf) {
+                    Ok(a) => {
+                        *active = a;
+                        if !a {
+                            x.fill(0.0);
+                        }
+                    }
+                    Err(e) => {
+                        *valid = false;
+                        *st = Some(e);
+                        x.fill(0.0);
+                        pf.fill(0.0);
+                    }
+                }
+            });
+        }
+
+        // Stage 2, batched, on this thread: the network for the characters past start-up.
+        if model.has_dynamics() && self.active[..n].iter().any(|&a| a) {
+            self.run_network(kernels, chars, n);
+        }
+
+        // Stage 3, fixed column chunks: the pose blend shapes of all characters at once.
+        let cols = 3 * model.num_vertices();
+        let chunks = cols.div_ceil(BLEND_CHUNK_COLUMNS);
+        let chunk_stride = n * BLEND_CHUNK_COLUMNS;
+        {
+            let packed_p = Parts::new(&mut self.packed, pdim * BLEND_CHUNK_COLUMNS);
+            let blend_p = Parts::new(&mut self.blend[..chunks * chunk_stride], chunk_stride);
+            let pf = &self.pose_feature[..n * pdim];
+            pool.run(chunks, &|participant, c| {
+                let c0 = c * BLEND_CHUNK_COLUMNS;
+                let w = BLEND_CHUNK_COLUMNS.min(cols - c0);
+                // SAFETY: a participant id belongs to one thread during a run, and the pool
+                // runs each chunk index once.
+                let (buf, y) = unsafe { (packed_p.get(participant), blend_p.get(c)) };
+                let (buf, y) = (&mut buf[..pdim * w], &mut y[..n * w]);
+                widen_columns(&body.pose_dirs, cols, c0, w, buf);
+                y.fill(0.0);
+                kernels.matmul_acc(pf, n, pdim, buf, w, y);
+            });
+        }
+
+        // Stage 4, per character: decoder, pose correctives plus dynamic offsets, skinning.
+        {
+            let latent_width = model.dynamics().map_or(0, |d| d.network().output_width());
+            let latents = &self.ping[..n * latent_width];
+            let blend = &self.blend[..chunks * chunk_stride];
+            let active = &self.active[..n];
+            let valid = &self.valid[..n];
+            let chars_p = Parts::new(chars, 1);
+            let status_p = Parts::new(status, 1);
+            pool.run(n, &|_, i| {
+                if !valid[i] {
+                    return;
+                }
+                // SAFETY: the pool runs each index `i` exactly once.
+                let (ch, st) = unsafe { (&mut chars_p.get(i)[0], &mut status_p.get(i)[0]) };
+                let z = active[i].then(|| &latents[i * latent_width..(i + 1) * latent_width]);
+                let gather = |rest: &mut [f32]| {
+                    for c in 0..chunks {
+                        let c0 = c * BLEND_CHUNK_COLUMNS;
+                        let w = BLEND_CHUNK_COLUMNS.min(cols - c0);
+                        let at = c * chunk_stride + i * w;
+                        rest[c0..c0 + w].copy_from_slice(&blend[at..at + w]);
+                    }
+                };
+                if let Err(e) = ch.as_mut().batch_finish(z, gather) {
+                    *st = Some(e);
+                }
+            });
+        }
+        Ok(status.iter().filter(|s| s.is_none()).count())
+    }
+
+    /// The network of every active character, batched: layer by layer, `ping` holds the rows
+    /// `[n, width]` flowing into the layer; at the end it holds the network outputs.
+    fn run_network<C: AsMut<Character>>(&mut self, kernels: &Kernels, chars: &mut [C], n: usize) {
+        let model = Arc::clone(&self.model);
+        let net = model.dynamics().expect("checked by the caller").network();
+        let widths = net.widths();
+        let w0 = widths[0];
+        self.ping[..n * w0].copy_from_slice(&self.x[..n * w0]);
+        for (li, (layer, plan)) in net.layers().iter().zip(&self.plan).enumerate() {
+            let (win, wout) = (widths[li], widths[li + 1]);
+            let src = &self.ping[..n * win];
+            let dst = &mut self.pong[..n * wout];
+            match (layer, plan) {
+                (Layer::Dense(d), LayerPlan::Dense(wt)) => {
+                    dst.fill(0.0);
+                    kernels.matmul_acc(src, n, win, wt, wout, dst);
+                    for row in dst.chunks_exact_mut(wout) {
+                        if let Some(b) = d.bias() {
+                            row.iter_mut().zip(b).for_each(|(v, b)| *v += b);
+                        }
+                        d.activation().apply(row);
+                    }
+                }
+                (Layer::Lstm(_) | Layer::Gru(_), LayerPlan::Recurrent(wih, whh)) => {
+                    let (h, g) = match layer {
+                        Layer::Lstm(l) => (l.hidden(), 4 * l.hidden()),
+                        Layer::Gru(l) => (l.hidden(), 3 * l.hidden()),
+                        _ => unreachable!("matched above"),
+                    };
+                    let range = net.state_range(li);
+                    let hm = &mut self.hidden[..n * h];
+                    for (i, c) in chars.iter_mut().enumerate().take(n) {
+                        let row = &mut hm[i * h..(i + 1) * h];
+                        match (self.active[i], c.as_mut().batch_recurrent_mut()) {
+                            (true, Some(state)) => row.copy_from_slice(&state[range.clone()][..h]),
+                            _ => row.fill(0.0),
+                        }
+                    }
+                    let (gx, gh) = (&mut self.gx[..n * g], &mut self.gh[..n * g]);
+                    gx.fill(0.0);
+                    gh.fill(0.0);
+                    kernels.matmul_acc(src, n, win, wih, g, gx);
+                    kernels.matmul_acc(hm, n, h, whh, g, gh);
+                    for (i, c) in chars.iter_mut().enumerate().take(n) {
+                        let y = &mut dst[i * h..(i + 1) * h];
+                        let state = match (self.active[i], c.as_mut().batch_recurrent_mut()) {
+                            (true, Some(state)) => &mut state[range.clone()],
+                            _ => {
+                                y.fill(0.0);
+                                continue;
+                            }
+                        };
+                        let (gxi, ghi) = (&gx[i * g..(i + 1) * g], &gh[i * g..(i + 1) * g]);
+                        match layer {
+                            Layer::Lstm(l) => {
+                                let (hs, cs) = state.split_at_mut(h);
+                                kernels.lstm_cell(gxi, ghi, l.bias(), cs, hs);
+                                y.copy_from_slice(hs);
+                            }
+                            Layer::Gru(l) => {
+                                kernels.gru_cell(gxi, ghi, l.bias_ih(), l.bias_hh(), state);
+                                y.copy_from_slice(state);
+                            }
+                            _ => unreachable!("matched above"),
+                        }
+                    }
+                }
+                (Layer::Dense(d), LayerPlan::RowWise) => {
+                    for (x, y) in src.chunks_exact(win).zip(dst.chunks_exact_mut(wout)) {
+                        d.forward(kernels, x, y);
+                    }
+                }
+                (Layer::Lstm(_) | Layer::Gru(_), LayerPlan::RowWise) => {
+                    let range = net.state_range(li);
+                    let scratch = &mut self.gx[..];
+                    for (i, c) in chars.iter_mut().enumerate().take(n) {
+                        let (x, y) =
+                            (&src[i * win..(i + 1) * win], &mut dst[i * wout..(i + 1) * wout]);
+                        let state = match (self.active[i], c.as_mut().batch_recurrent_mut()) {
+                            (true, Some(state)) => &mut state[range.clone()],
+                            _ => {
+                                y.fill(0.0);
+                                continue;
+                            }
+                        };
+                        match layer {
+                            Layer::Lstm(l) => l.forward(kernels, x, state, scratch, y),
+                            Layer::Gru(g) => g.forward(kernels, x, state, scratch, y),
+                            _ => unreachable!("matched above"),
+                        }
+                    }
+                }
+                (Layer::BatchNorm(b), _) => {
+                    for (x, y) in src.chunks_exact(win).zip(dst.chunks_exact_mut(wout)) {
+                        b.forward(x, y);
+                    }
+                }
+                (Layer::Activation(a), _) => {
+                    dst.copy_from_slice(src);
+                    for row in dst.chunks_exact_mut(wout) {
+                        a.apply(row);
+                    }
+                }
+                _ => unreachable!("the plan is made from these layers"),
+            }
+            std::mem::swap(&mut self.ping, &mut self.pong);
+        }
+    }
+}
+
+/// Columns `c0 .. c0 + w` of the row-major `[rows, cols]` weights `w_all`, widened to f32 into
+/// `out` (`[rows, w]` row-major, `rows = out.len() / w`).
+fn widen_columns(w_all: &Weights, cols: usize, c0: usize, w: usize, out: &mut [f32]) {
+    for (r, o) in out.chunks_exact_mut(w).enumerate() {
+        let at = r * cols + c0;
+        match w_all {
+            Weights::F32(v) => o.copy_from_slice(&v[at..at + w]),
+            Weights::F16(v) => v[at..at + w].convert_to_f32_slice(o),
+            Weights::Bf16(v) => v[at..at + w].convert_to_f32_slice(o),
+        }
+    }
+}

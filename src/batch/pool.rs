@@ -1,0 +1,262 @@
+//! Persistent worker threads for batch steps: started once when a model loads, parked on a
+//! condition variable between jobs, ended when the model drops.
+//!
+//! A job is a borrowed closure called once for every index `0..chunks`; the submitting thread
+//! takes part and returns only when every index has run. Indices are claimed from an atomic
+//! counter, so the thread count decides only WHO runs an index, never what an index computes:
+//! callers that cut their work into fixed chunks get bit-identical results on any thread count.
+//! Nothing is allocated per job.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
+use std::thread::JoinHandle;
+
+/// The closure of a job: called with (participant id, chunk index).
+type JobFn = dyn Fn(usize, usize) + Sync;
+
+/// A job as the workers see it: the closure with its lifetime erased, and the chunk count.
+#[derive(Clone, Copy)]
+struct Job {
+    f: *const JobFn,
+    chunks: usize,
+}
+
+// SAFETY: the pointer is only dereferenced by workers while the submitting thread waits in
+// `Pool::run` for them (see `Pool::run`), and the closure is `Sync`, so calling it from
+// another thread is allowed.
+unsafe impl Send for Job {}
+
+struct State {
+    /// Incremented for every job; a worker runs each generation once.
+    generation: u64,
+    job: Option<Job>,
+    /// Workers that have not yet finished the current generation.
+    running: usize,
+    shutdown: bool,
+}
+
+struct Shared {
+    state: Mutex<State>,
+    /// Signals a new generation (or shutdown) to the workers.
+    wake: Condvar,
+    /// Signals the submitter that `running` reached zero.
+    done: Condvar,
+    /// The next unclaimed chunk index of the current job.
+    next: AtomicUsize,
+    /// Set when a worker's part of the current job panicked.
+    panicked: AtomicBool,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, State> {
+        // A panic never happens while the lock is held (jobs run outside it), so poisoning
+        // cannot leave the state inconsistent.
+        self.state.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// Claims and runs chunks of `job` until none is left.
+    fn claim_loop(&self, job: Job, participant: usize) {
+        // SAFETY: `job.f` points at the closure borrowed by `Pool::run`, which does not return
+        // (nor unwind past the borrow) before every worker has left this function for this job.
+        let f = unsafe { &*job.f };
+        loop {
+            let i = self.next.fetch_add(1, Ordering::Relaxed);
+            if i >= job.chunks {
+                break;
+            }
+            f(participant, i);
+        }
+    }
+}
+
+/// A fixed set of persistent worker threads (possibly none).
+pub(crate) struct Pool {
+    shared: Arc<Shared>,
+    workers: Vec<JoinHandle<()>>,
+    /// Held for the duration of a job: one job at a time; a second submitter runs its job
+    /// alone on its own thread instead of waiting.
+    busy: Mutex<()>,
+}
+
+impl std::fmt::Debug for Pool {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Pool").field("workers", &self.workers.len()).finish()
+    }
+}
+
+impl Pool {
+    /// A pool for `threads` threads in all: the submitting thread plus `threads - 1` workers
+    /// (none for 0 or 1).
+    pub(crate) fn new(threads: usize) -> std::io::Result<Pool> {
+        let shared = Arc::new(Shared {
+            state: Mutex::new(State { generation: 0, job: None, running: 0, shutdown: false }),
+            wake: Condvar::new(),
+            done: Condvar::new(),
+            next: AtomicUsize::new(0),
+            panicked: AtomicBool::new(false),
+        });
+        let mut pool = Pool { shared, workers: Vec::new(), busy: Mutex::new(()) };
+        for id in 1..threads.max(1) {
+            let shared = Arc::clone(&pool.shared);
+            let handle = std::thread::Builder::new()
+                .name(format!("dsnet-batch-{id}"))
+                .spawn(move || worker(&shared, id))?;
+            // On an error above, dropping `pool` shuts down the workers started so far.
+            pool.workers.push(handle);
+        }
+        Ok(pool)
+    }
+
+    /// Threads that run a job: the submitter plus the workers.
+    pub(crate) fn threads(&self) -> usize {
+        1 + self.workers.len()
+    }
+
+    /// Calls `f(participant, i)` once for every `i` in `0..chunks`, spread over the submitting
+    /// thread (participant 0) and the workers (1..[`Pool::threads`]); returns when all calls
+    /// have returned. Runs everything on the calling thread when the pool has no workers, when
+    /// there is a single chunk, or when another job is running. A panic in any call is re-raised
+    /// here after every participant has stopped.
+    pub(crate) fn run(&self, chunks: usize, f: &(dyn Fn(usize, usize) + Sync)) {
+        let busy =
+            if self.workers.is_empty() || chunks <= 1 { None } else { self.busy.try_lock().ok() };
+        let Some(_busy) = busy else {
+            (0..chunks).for_each(|i| f(0, i));
+            return;
+        };
+        // SAFETY: only the lifetime is erased (same fat-pointer layout). The erased pointer
+        // lives in `State::job` and is used by the workers only until `running` drops to zero;
+        // `Finish` below waits for that before this function returns or unwinds, so the
+        // closure outlives every use.
+        let erased: *const JobFn = unsafe {
+            std::mem::transmute::<*const (dyn Fn(usize, usize) + Sync + '_), *const JobFn>(f)
+        };
+        let job = Job { f: erased, chunks };
+        self.shared.next.store(0, Ordering::Relaxed);
+        self.shared.panicked.store(false, Ordering::Relaxed);
+        {
+            let mut st = self.shared.lock();
+            st.job = Some(job);
+            st.generation = st.generation.wrapping_add(1);
+            st.running = self.workers.len();
+        }
+        self.shared.wake.notify_all();
+
+        /// Waits for the workers when dropped (normal return or unwinding).
+        struct Finish<'a>(&'a Shared);
+        impl Drop for Finish<'_> {
+            fn drop(&mut self) {
+                let mut st = self.0.lock();
+                while st.running > 0 {
+                    st = self.0.done.wait(st).unwrap_or_else(PoisonError::into_inner);
+                }
+                st.job = None;
+            }
+        }
+        let finish = Finish(&self.shared);
+        self.shared.claim_loop(job, 0);
+        drop(finish);
+        if self.shared.panicked.load(Ordering::Relaxed) {
+            panic!("a dsnet batch worker thread panicked");
+        }
+    }
+}
+
+impl Drop for Pool {
+    fn drop(&mut self) {
+        self.shared.lock().shutdown = true;
+        self.shared.wake.notify_all();
+        for w in self.workers.drain(..) {
+            // A worker that panicked outside a job has nothing left to report.
+            let _ = w.join();
+        }
+    }
+}
+
+fn worker(shared: &Shared, id: usize) {
+    let mut seen = 0u64;
+    loop {
+        let job = {
+            let mut st = shared.lock();
+            while st.generation == seen && !st.shutdown {
+                st = shared.wake.wait(st).unwrap_or_else(PoisonError::into_inner);
+            }
+            if st.shutdown {
+                return;
+            }
+            seen = st.generation;
+            st.job
+        };
+        if let Some(job) = job {
+            if catch_unwind(AssertUnwindSafe(|| shared.claim_loop(job, id))).is_err() {
+                shared.panicked.store(true, Ordering::Relaxed);
+            }
+        }
+        let mut st = shared.lock();
+        st.running -= 1;
+        if st.running == 0 {
+            shared.done.notify_all();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::AtomicU64;
+
+    #[test]
+    fn every_chunk_runs_once_on_any_thread_count() {
+        for threads in [0, 1, 2, 3] {
+            let pool = Pool::new(threads).unwrap();
+            assert_eq!(pool.threads(), threads.max(1));
+            for chunks in [0, 1, 2, 7, 100] {
+                let hits: Vec<AtomicU64> = (0..chunks).map(|_| AtomicU64::new(0)).collect();
+                let max_participant = AtomicUsize::new(0);
+                pool.run(chunks, &|p, i| {
+                    hits[i].fetch_add(1, Ordering::Relaxed);
+                    max_participant.fetch_max(p, Ordering::Relaxed);
+                });
+                assert!(hits.iter().all(|h| h.load(Ordering::Relaxed) == 1));
+                assert!(max_participant.load(Ordering::Relaxed) < pool.threads());
+            }
+        }
+    }
+
+    #[test]
+    fn a_panicking_chunk_is_reraised_and_the_pool_keeps_working() {
+        let pool = Pool::new(2).unwrap();
+        let r = catch_unwind(AssertUnwindSafe(|| {
+            pool.run(8, &|_, i| {
+                if i == 5 {
+                    panic!("chunk 5");
+                }
+            })
+        }));
+        assert!(r.is_err());
+        let count = AtomicUsize::new(0);
+        pool.run(16, &|_, _| {
+            count.fetch_add(1, Ordering::Relaxed);
+        });
+        assert_eq!(count.load(Ordering::Relaxed), 16);
+    }
+
+    #[test]
+    fn concurrent_submitters_each_complete() {
+        let pool = Pool::new(2).unwrap();
+        std::thread::scope(|s| {
+            for _ in 0..3 {
+                s.spawn(|| {
+                    for _ in 0..50 {
+                        let count = AtomicUsize::new(0);
+                        pool.run(9, &|_, _| {
+                            count.fetch_add(1, Ordering::Relaxed);
+                        });
+                        assert_eq!(count.load(Ordering::Relaxed), 9);
+                    }
+                });
+            }
+        });
+    }
+}
