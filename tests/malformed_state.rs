@@ -424,7 +424,8 @@ fn a_frame_counter_at_the_limit_does_not_panic_the_next_step() {
     // Regression case (found by the corpus, reachable by the fuzz target `state_blob`'s
     // re-sign modes): a consistent blob whose frame counter (and history count) is u64::MAX
     // passes every check of restore_state; the next step must then not overflow the counter
-    // (in debug builds `frames += 1` panics; through the C API the handle is poisoned).
+    // (before 08bc784 `frames += 1` panicked in debug builds, and through the C API the step
+    // returned the panic status and poisoned the handle; the counter saturates now).
     let base = warmed(research_model(), 6);
     for (frames, history) in [(u64::MAX, u64::MAX), (u64::MAX, 3), (u64::MAX - 1, 3)] {
         let case = format!("frames {frames}, history {history}");
