@@ -19,7 +19,7 @@ use crate::decoder::{ChebConv, Decoder, DecoderScratch, Stage, Upsample};
 use crate::error::{check_input, Error, Result};
 use crate::features::{FeatureBlock, FeatureSet, FrameHistory, Startup};
 use crate::format::{Json, TensorFile};
-use crate::kernels::Kernels;
+use crate::kernels::{Kernels, WeightStorage, Weights};
 use crate::network::{
     fold_batch_norms, Activation, BatchNorm, Dense, Gru, Layer, Lstm, Network, NetworkState,
 };
@@ -217,6 +217,66 @@ impl DynamicsModel {
             output_norm,
             source,
         })
+    }
+
+    /// The same model with the weight matrices of its dense, LSTM and GRU layers (network) and
+    /// of its dense decoder stages kept in `storage` (`ModelParams::dense_weights`, applied at
+    /// model load): [`WeightStorage::AsStored`] keeps each tensor's file dtype, F16/Bf16 round to
+    /// nearest even ([`Weights::to_storage`]). Biases, normalizations and Chebyshev filters
+    /// (kilobytes, compute bound) stay f32.
+    ///
+    /// # Errors
+    /// A tensor error naming the layer when a weight does not fit the 16-bit range.
+    pub fn with_dense_weights(mut self, storage: WeightStorage) -> Result<DynamicsModel> {
+        if storage == WeightStorage::AsStored {
+            return Ok(self);
+        }
+        let convert = |name: String, w: &Weights| -> Result<Weights> {
+            let c = w.to_storage(storage);
+            crate::format::check_finite_tensor(&name, (0..c.len()).map(|i| c.get(i)))?;
+            Ok(c)
+        };
+        let dense = |name: String, d: &Dense| -> Result<Dense> {
+            let w = convert(name, d.weight())?;
+            Dense::new(d.inputs(), d.outputs(), w, d.bias().map(<[f32]>::to_vec), d.activation())
+        };
+        let mut layers = Vec::with_capacity(self.network.layers().len());
+        for (i, layer) in self.network.layers().iter().enumerate() {
+            let name = |t: &str| format!("network.{i}.{t} (as {storage:?})");
+            layers.push(match layer {
+                Layer::Dense(d) => Layer::Dense(dense(name("weight"), d)?),
+                Layer::Lstm(l) => Layer::Lstm(Lstm::new(
+                    l.inputs(),
+                    l.hidden(),
+                    convert(name("weight_ih"), l.weight_ih())?,
+                    convert(name("weight_hh"), l.weight_hh())?,
+                    l.bias().to_vec(),
+                )?),
+                Layer::Gru(g) => Layer::Gru(Gru::new(
+                    g.inputs(),
+                    g.hidden(),
+                    convert(name("weight_ih"), g.weight_ih())?,
+                    convert(name("weight_hh"), g.weight_hh())?,
+                    g.bias_ih().to_vec(),
+                    g.bias_hh().to_vec(),
+                )?),
+                other => other.clone(),
+            });
+        }
+        self.network = Network::new(self.network.input_width(), layers)?;
+        if let Some(decoder) = &self.decoder {
+            let mut stages = Vec::with_capacity(decoder.stages().len());
+            for (i, stage) in decoder.stages().iter().enumerate() {
+                stages.push(match stage {
+                    Stage::Dense(d) => {
+                        Stage::Dense(dense(format!("decoder.{i}.weight (as {storage:?})"), d)?)
+                    }
+                    other => other.clone(),
+                });
+            }
+            self.decoder = Some(Decoder::new(decoder.input_width(), stages)?);
+        }
+        Ok(self)
     }
 
     /// Frames per second the model was trained at.

@@ -152,6 +152,7 @@ impl Model {
             check_dynamics_for_body(d, &body)?;
         }
         let kernels = kernels_for(params)?;
+        let dynamics = dynamics.map(|d| d.with_dense_weights(params.dense_weights)).transpose()?;
         let origin = match (&dynamics, file) {
             (None, _) => DynamicsOrigin::None,
             (Some(_), Some(bytes)) => DynamicsOrigin::File(bytes),
@@ -352,6 +353,10 @@ impl Network {
     /// A network of an already loaded dynamics model, with a fresh (zero) state.
     pub fn new(dynamics: Arc<DynamicsModel>, params: &ModelParams) -> Result<Network> {
         let kernels = kernels_for(params)?;
+        let dynamics = match params.dense_weights {
+            WeightStorage::AsStored => dynamics,
+            storage => Arc::new(DynamicsModel::clone(&dynamics).with_dense_weights(storage)?),
+        };
         let state = dynamics.new_state();
         Ok(Network { dynamics, state, kernels })
     }
