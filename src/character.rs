@@ -281,7 +281,7 @@ impl Character {
             }
             m[12..16].copy_from_slice(&[0.0, 0.0, 0.0, 1.0]);
         }
-        skinning::lbs(&body.skinning, &self.skin_f32, &self.v_posed, t, &mut self.vertices);
+        model.kernels().lbs(&body.skinning, &self.skin_f32, &self.v_posed, t, &mut self.vertices);
         self.normals_valid = false;
     }
 

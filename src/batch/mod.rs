@@ -33,7 +33,12 @@ use std::sync::Arc;
 
 /// Columns of the pose blend-shape product per parallel chunk (a multiple of every SIMD level's
 /// two-vector width). Fixed, so that the chunking never depends on the thread count.
-pub const BLEND_CHUNK_COLUMNS: usize = 64;
+pub const BLEND_CHUNK_COLUMNS: usize = 512;
+
+/// Smallest batch whose pose blend shapes run as one batched product; smaller batches use the
+/// single-step product per character (the weight chunks' widening would not pay). Both sum in
+/// the same order, so the choice never changes a result.
+pub const BLEND_MIN_BATCH: usize = 4;
 
 impl AsMut<Character> for Character {
     fn as_mut(&mut self) -> &mut Character {
@@ -388,7 +393,8 @@ impl Batch {
         let cols = 3 * model.num_vertices();
         let chunks = cols.div_ceil(BLEND_CHUNK_COLUMNS);
         let chunk_stride = n * BLEND_CHUNK_COLUMNS;
-        {
+        let batched_blend = n >= BLEND_MIN_BATCH;
+        if batched_blend {
             let packed_p = Parts::new(&mut self.packed, pdim * BLEND_CHUNK_COLUMNS);
             let blend_p = Parts::new(&mut self.blend[..chunks * chunk_stride], chunk_stride);
             let pf = &self.pose_feature[..n * pdim];
@@ -410,6 +416,7 @@ impl Batch {
             let latent_width = model.dynamics().map_or(0, |d| d.network().output_width());
             let latents = &self.ping[..n * latent_width];
             let blend = &self.blend[..chunks * chunk_stride];
+            let pose_features = &self.pose_feature[..n * pdim];
             let active = &self.active[..n];
             let valid = &self.valid[..n];
             let chars_p = Parts::new(chars, 1);
@@ -422,6 +429,12 @@ impl Batch {
                 let (ch, st) = unsafe { (&mut chars_p.get(i)[0], &mut status_p.get(i)[0]) };
                 let z = active[i].then(|| &latents[i * latent_width..(i + 1) * latent_width]);
                 let gather = |rest: &mut [f32]| {
+                    if !batched_blend {
+                        rest.fill(0.0);
+                        let pf = &pose_features[i * pdim..(i + 1) * pdim];
+                        kernels.vecmat_acc(&body.pose_dirs, pdim, cols, pf, rest);
+                        return;
+                    }
                     for c in 0..chunks {
                         let c0 = c * BLEND_CHUNK_COLUMNS;
                         let w = BLEND_CHUNK_COLUMNS.min(cols - c0);
