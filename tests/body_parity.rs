@@ -34,9 +34,23 @@ fn max_abs_diff(a: &[f32], b: &[f64]) -> f64 {
 
 #[test]
 fn body_small_matches_smplx_float64_reference() {
+    check_body_small(&ModelParams::default());
+}
+
+/// The same parity at every kernel level this host runs (the pose blend shapes and LBS are
+/// SIMD kernels; the 1e-5 m bound holds at each).
+#[test]
+fn body_small_parity_holds_at_every_kernel_level() {
+    for isa in dsnet::kernels::Isa::ALL.into_iter().filter(|i| i.is_available()) {
+        println!("level {isa}:");
+        check_body_small(&ModelParams { isa: Some(isa), ..Default::default() });
+    }
+}
+
+fn check_body_small(params: &ModelParams) {
     let body = BodyModel::from_bytes(&fixture("body_small.body.safetensors")).unwrap();
     assert_eq!((body.num_vertices(), body.num_joints(), body.num_betas), (572, 24, 10));
-    let model = Arc::new(Model::from_body(body, &ModelParams::default()).unwrap());
+    let model = Arc::new(Model::from_body(body, params).unwrap());
     let cases_bytes = fixture("body_small.cases.safetensors");
     let cases = SafeTensors::deserialize(&cases_bytes).unwrap();
     let (betas, bs) = f64_array(&cases, "betas");
