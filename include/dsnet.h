@@ -135,6 +135,11 @@ typedef enum {
      * unusable afterwards: its calls return this status again; free it.
      */
     DSNET_STATUS_PANIC = 10,
+    /**
+     * A batch step stepped some characters and refused others (a NaN pose, a character of
+     * another model, ...): the per-character statuses say which; the refused ones are unchanged.
+     */
+    DSNET_STATUS_BATCH_PARTIAL = 11,
 } dsnet_status;
 
 /**
@@ -160,6 +165,17 @@ typedef enum {
      */
     DSNET_WEIGHT_STORAGE_BF16 = 3,
 } dsnet_weight_storage;
+
+/**
+ * Buffers and prepared weights to step many characters of one model by one frame each with
+ * `dsnet_batch_step()`: the matrix-vector products of single steps become matrix-matrix
+ * products that read the weights once per batch, split over the model's `params.threads`.
+ * Use a batch from one thread at a time; several batches of one model may step at once.
+ *
+ * Made by `dsnet_batch_new()`, released by `dsnet_batch_free()`. It holds its own reference to
+ * its model.
+ */
+typedef struct dsnet_batch dsnet_batch;
 
 /**
  * One character: a shape, the outputs of its last step and (with dynamics) its frame history.
@@ -441,6 +457,12 @@ const char *dsnet_model_isa(const dsnet_model *model);
  * `DSNET_WEIGHT_STORAGE_AS_STORED` for NULL.
  */
 dsnet_weight_storage dsnet_model_pose_blend_shapes_storage(const dsnet_model *model);
+
+/**
+ * Threads a batch step of the model runs on: the calling thread plus the persistent workers
+ * `params.threads` started (at least 1; 0 for NULL).
+ */
+size_t dsnet_model_threads(const dsnet_model *model);
 
 /**
  * Copies the parameters `model` was loaded with into `*out_params`, whose `struct_size` the
@@ -769,6 +791,62 @@ dsnet_status dsnet_network_get_latent(const dsnet_network *network,
  * Clears the recurrent state: the next step starts a new sequence.
  */
 dsnet_status dsnet_network_reset(dsnet_network *network);
+
+/**
+ * Makes a batch for stepping characters of `model`, with buffers for `capacity` characters (a
+ * step with more grows them once, allocating). Stores the new handle in `*out_batch` on success.
+ */
+dsnet_status dsnet_batch_new(const dsnet_model *model, size_t capacity, dsnet_batch **out_batch);
+
+/**
+ * Releases a batch handle (not the characters). NULL is accepted and ignored.
+ */
+void dsnet_batch_free(dsnet_batch *batch);
+
+/**
+ * Steps `count` characters of the batch's model by one frame each, like `dsnet_character_step()`
+ * on each: character `i` (`characters[i]`) takes the pose `poses[i*3J .. (i+1)*3J]`
+ * (`poses_len` = `count * 3 J`) and the translation `transls[3i .. 3i+3]` (`transls_len` =
+ * `count * 3`). Its status goes to `out_statuses[i]` (`statuses_len` >= `count`), and, unless
+ * `out_vertices` is NULL with `out_len` 0, its posed vertices to `out_vertices[i*3V ..
+ * (i+1)*3V]` (`out_len` >= `count * 3 V`). `*out_stepped` gets the number of characters stepped
+ * unless `out_stepped` is NULL. Buffers must not overlap; a character may appear once.
+ *
+ * Results agree with single steps to f32 rounding (the batched sums run in another order) and are
+ * bit-identical whatever the model's thread count.
+ *
+ * Returns `DSNET_STATUS_OK` when every character was stepped, and
+ * `DSNET_STATUS_BATCH_PARTIAL` when some were refused (a NaN pose: `DSNET_STATUS_NON_FINITE`;
+ * a character of another model: `DSNET_STATUS_MISMATCH`): the others were stepped, the statuses
+ * say which is which, a refused character and its rows of `out_vertices` are unchanged,
+ * `dsnet_batch_error()` gives each refused character's message and `dsnet_last_error()` lists
+ * them. Any other status is a failure of the call (NULL or repeated handles, wrong lengths,
+ * small buffers): nothing was stepped or written.
+ */
+dsnet_status dsnet_batch_step(dsnet_batch *batch,
+                              dsnet_character *const *characters,
+                              size_t count,
+                              const float *poses,
+                              size_t poses_len,
+                              const float *transls,
+                              size_t transls_len,
+                              dsnet_status *out_statuses,
+                              size_t statuses_len,
+                              float *out_vertices,
+                              size_t out_len,
+                              size_t *out_stepped);
+
+/**
+ * The message of character `index` of the batch's last `dsnet_batch_step()` (NUL-terminated,
+ * valid until the next step or the batch's release), or NULL when that character was stepped,
+ * `index` is out of range or `batch` is NULL.
+ */
+const char *dsnet_batch_error(const dsnet_batch *batch, size_t index);
+
+/**
+ * Number of characters a step of this batch takes without allocating (0 for NULL).
+ */
+size_t dsnet_batch_capacity(const dsnet_batch *batch);
 
 #ifdef __cplusplus
 }  // extern "C"

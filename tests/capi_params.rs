@@ -262,7 +262,8 @@ fn sizes_outside_every_version_are_refused() {
 
 #[test]
 fn bad_enum_values_name_the_field() {
-    let cases: [(fn(&mut dsnet_model_params), &str); 4] = [
+    type Edit = fn(&mut dsnet_model_params);
+    let cases: [(Edit, &str); 4] = [
         (|p| p.isa = 17, "params.isa is 17"),
         (|p| p.pose_blend_shapes = 4, "params.pose_blend_shapes is 4, not a dsnet_weight_storage"),
         (|p| p.dense_weights = -1, "params.dense_weights is -1, not a dsnet_weight_storage"),

@@ -63,6 +63,7 @@ fn status_values_are_stable() {
         (Mismatch, 8),
         (Unsupported, 9),
         (Panic, 10),
+        (BatchPartial, 11),
     ];
     assert_eq!(pinned.len(), dsnet_status::all().len());
     for (status, value) in pinned {
@@ -101,7 +102,7 @@ fn status_strings() {
     assert_eq!(cstr(dsnet_status_str(dsnet_status::WrongLength as c_int)), "wrong length");
     assert_eq!(cstr(dsnet_status_str(-3)), "unknown status");
     assert_eq!(cstr(dsnet_status_str(c_int::MAX)), "unknown status");
-    assert_eq!(cstr(dsnet_status_name(11)), "DSNET_STATUS_UNKNOWN");
+    assert_eq!(cstr(dsnet_status_name(12)), "DSNET_STATUS_UNKNOWN");
 }
 
 #[test]

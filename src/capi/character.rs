@@ -15,10 +15,10 @@ use crate::character::Character;
 /// Made by `dsnet_character_new()` or `dsnet_character_clone()`, released by
 /// `dsnet_character_free()`. It holds its own reference to its model.
 pub struct dsnet_character {
-    character: Character,
+    pub(crate) character: Character,
     /// Set while a call is inside the Rust code; still set after a caught panic, which marks the
     /// character unusable (its state may be half updated).
-    busy: bool,
+    pub(crate) busy: bool,
 }
 
 // The C API promises that a character may move between threads.

@@ -23,8 +23,9 @@
 //!
 //! Layout: [`status`] (status codes, last error, the panic boundary), [`args`] (checked conversion of
 //! raw pointers), [`version`], and the handles: [`model`] (`dsnet_model`, shared, immutable) and
-//! [`character`] (`dsnet_character`, per-character streaming state) and [`network`]
-//! (`dsnet_network`, a dynamics file run on given inputs).
+//! [`character`] (`dsnet_character`, per-character streaming state), [`network`]
+//! (`dsnet_network`, a dynamics file run on given inputs) and [`batch`] (`dsnet_batch`, many
+//! characters of one model stepped together).
 
 // The C names (`dsnet_status`, `dsnet_model`, ...) are the ABI; keep them verbatim in Rust too, so that
 // the Rust source, the header and C code all read the same.
@@ -44,8 +45,11 @@ pub mod character;
 
 pub mod network;
 
+pub mod batch;
+
 pub(crate) mod args;
 
+pub use batch::dsnet_batch;
 pub use character::dsnet_character;
 pub use model::{
     dsnet_decoder_compute, dsnet_isa, dsnet_model, dsnet_model_params, dsnet_weight_storage,

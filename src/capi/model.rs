@@ -660,6 +660,14 @@ pub unsafe extern "C" fn dsnet_model_pose_blend_shapes_storage(
     unsafe { query(model, dsnet_weight_storage::AsStored, |m| held_as(&m.model.body().pose_dirs)) }
 }
 
+/// Threads a batch step of the model runs on: the calling thread plus the persistent workers
+/// `params.threads` started (at least 1; 0 for NULL).
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_model_threads(model: *const dsnet_model) -> usize {
+    // SAFETY: the caller passes NULL or a live model handle.
+    unsafe { query(model, 0, |m| m.model.threads()) }
+}
+
 /// Copies the parameters `model` was loaded with into `*out_params`, whose `struct_size` the
 /// caller sets first (as `dsnet_model_default_params()` does): the fields that fit in
 /// `out_params->struct_size` bytes are written, `struct_size` itself is left as it is. `isa` is the

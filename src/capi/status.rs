@@ -40,6 +40,9 @@ pub enum dsnet_status {
     /// An internal error (a Rust panic) was caught at the boundary. A handle that was in use is
     /// unusable afterwards: its calls return this status again; free it.
     Panic = 10,
+    /// A batch step stepped some characters and refused others (a NaN pose, a character of
+    /// another model, ...): the per-character statuses say which; the refused ones are unchanged.
+    BatchPartial = 11,
 }
 
 impl dsnet_status {
@@ -58,6 +61,7 @@ impl dsnet_status {
             Mismatch,
             Unsupported,
             Panic,
+            BatchPartial,
         ]
     }
 
@@ -81,6 +85,7 @@ impl dsnet_status {
             Mismatch => c"DSNET_STATUS_MISMATCH",
             Unsupported => c"DSNET_STATUS_UNSUPPORTED",
             Panic => c"DSNET_STATUS_PANIC",
+            BatchPartial => c"DSNET_STATUS_BATCH_PARTIAL",
         }
     }
 
@@ -99,6 +104,7 @@ impl dsnet_status {
             Mismatch => c"mismatch",
             Unsupported => c"unsupported",
             Panic => c"internal error (panic)",
+            BatchPartial => c"batch partly stepped",
         }
     }
 }

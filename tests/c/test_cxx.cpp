@@ -32,6 +32,18 @@ int main() {
     if (std::strcmp(dsnet_status_name(status), "DSNET_STATUS_WRONG_LENGTH") != 0) failures++;
     if (std::strstr(dsnet_last_error(), "pose") == nullptr) failures++;
 
+    // A batch of one, with the per-character statuses typed as dsnet_status.
+    dsnet_batch *batch = nullptr;
+    if (dsnet_batch_new(model, 1, &batch) != DSNET_STATUS_OK) failures++;
+    dsnet_status statuses[1] = {DSNET_STATUS_PANIC};
+    size_t stepped = 0;
+    if (dsnet_batch_step(batch, &character, 1, pose.data(), pose.size(), transl, 3, statuses, 1,
+                         vertices.data(), vertices.size(), &stepped) != DSNET_STATUS_OK ||
+        statuses[0] != DSNET_STATUS_OK || stepped != 1 || dsnet_batch_error(batch, 0) != nullptr)
+        failures++;
+    dsnet_batch_free(batch);
+    dsnet_model_params got = dsnet_model_default_params();
+    if (dsnet_model_get_params(model, &got) != DSNET_STATUS_OK || got.isa != DSNET_ISA_SCALAR) failures++;
     if (dsnet_model_has_dynamics(model) != 0) failures++;
     dsnet_network *network = nullptr;
     if (dsnet_network_load(nullptr, nullptr, &network) != DSNET_STATUS_NULL_POINTER || network != nullptr)

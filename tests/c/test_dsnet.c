@@ -755,6 +755,114 @@ static void test_network(const char *fixtures, const char *keras_bin) {
     free(y);
 }
 
+/* Batch steps of the demo model with dynamics: agree with single steps, report refused characters
+ * one by one (the others stepped), and fail as a whole on bad calls. */
+static void test_batch(void) {
+    enum { N = 3, FRAMES = 4 };
+    dsnet_model_params p = dsnet_model_default_params();
+    dsnet_model *m = NULL, *other = NULL;
+    dsnet_character *batched[N + 1] = {NULL, NULL, NULL, NULL}, *single[N] = {NULL, NULL, NULL};
+    dsnet_character *repeated[N];
+    dsnet_batch *b = NULL;
+    dsnet_status st[N + 1];
+    size_t v, j, i, k, stepped = 0;
+    float *poses, *transls, *verts, *ref, worst = 0.0f;
+    int f;
+    p.threads = 2;
+    CHECK_OK(dsnet_model_load_demo("demo", &p, &m));
+    CHECK_OK(dsnet_model_load_demo("demo", NULL, &other));
+    if (!m || !other) return;
+    CHECK(dsnet_model_threads(m) == 2 && dsnet_model_threads(other) == 1);
+    v = dsnet_model_num_vertices(m);
+    j = dsnet_model_num_joints(m);
+    for (i = 0; i < N; i++) {
+        float betas[2];
+        betas[0] = 0.4f * (float)i - 0.4f;
+        betas[1] = 0.1f;
+        CHECK_OK(dsnet_character_new(m, betas, 2, &batched[i]));
+        CHECK_OK(dsnet_character_new(m, betas, 2, &single[i]));
+    }
+    CHECK_OK(dsnet_character_new(other, NULL, 0, &batched[N]));
+    CHECK_OK(dsnet_batch_new(m, 2, &b));
+    CHECK(dsnet_batch_capacity(b) == 2);
+    poses = malloc((N + 1) * 3 * j * sizeof *poses);
+    transls = malloc((N + 1) * 3 * sizeof *transls);
+    verts = malloc((N + 1) * 3 * v * sizeof *verts);
+    ref = malloc(3 * v * sizeof *ref);
+    if (!poses || !transls || !verts || !ref || !b) return;
+    for (f = 0; f < FRAMES; f++) {
+        for (i = 0; i < N + 1; i++) {
+            for (k = 0; k < 3 * j; k++) poses[i * 3 * j + k] = 0.3f * sinf(0.4f * (float)f + 0.7f * (float)k + 1.3f * (float)i);
+            transls[3 * i] = 0.1f * (float)i;
+            transls[3 * i + 1] = 0.0f;
+            transls[3 * i + 2] = 0.05f * (float)f;
+        }
+        CHECK_OK(dsnet_batch_step(b, batched, N, poses, N * 3 * j, transls, N * 3, st, N, verts, N * 3 * v, &stepped));
+        CHECK(stepped == N && st[0] == DSNET_STATUS_OK && st[N - 1] == DSNET_STATUS_OK);
+        for (i = 0; i < N; i++) {
+            float d;
+            CHECK_OK(dsnet_character_step(single[i], poses + i * 3 * j, 3 * j, transls + 3 * i, ref, 3 * v));
+            d = max_abs_diff(verts + i * 3 * v, ref, 3 * v);
+            if (d > worst) worst = d;
+        }
+    }
+    /* f32 rounding only (the batched sums run in another order): 1e-6 of the body's 1.7 m. */
+    CHECK(worst <= 1.7e-6f);
+    CHECK(dsnet_batch_capacity(b) >= N);
+    CHECK(dsnet_character_frame_index(batched[0]) == FRAMES);
+
+    /* A NaN pose for character 1 and a character of another model in slot 3: both refused and
+     * unchanged, the others stepped. */
+    poses[3 * j + 4] = NAN;
+    for (k = 0; k < 3 * v; k++) verts[1 * 3 * v + k] = -7.0f;
+    CHECK_STATUS(dsnet_batch_step(b, batched, N + 1, poses, (N + 1) * 3 * j, transls, (N + 1) * 3, st, N + 1,
+                                  verts, (N + 1) * 3 * v, &stepped),
+                 DSNET_STATUS_BATCH_PARTIAL, "characters[1]: pose");
+    CHECK(strstr(dsnet_last_error(), "characters[3]") != NULL);
+    CHECK(stepped == 2);
+    CHECK(st[0] == DSNET_STATUS_OK && st[1] == DSNET_STATUS_NON_FINITE && st[2] == DSNET_STATUS_OK &&
+          st[3] == DSNET_STATUS_MISMATCH);
+    CHECK(all_equal(verts + 1 * 3 * v, -7.0f, 3 * v));
+    CHECK(dsnet_character_frame_index(batched[1]) == FRAMES && dsnet_character_frame_index(batched[0]) == FRAMES + 1);
+    CHECK(dsnet_character_frame_index(batched[3]) == 0);
+    CHECK(dsnet_batch_error(b, 0) == NULL);
+    CHECK(dsnet_batch_error(b, 1) != NULL && strstr(dsnet_batch_error(b, 1), "pose") != NULL);
+    CHECK(dsnet_batch_error(b, 3) != NULL && strstr(dsnet_batch_error(b, 3), "another model") != NULL);
+    CHECK(strcmp(dsnet_status_name(DSNET_STATUS_BATCH_PARTIAL), "DSNET_STATUS_BATCH_PARTIAL") == 0);
+
+    /* Bad calls: nothing stepped. */
+    poses[3 * j + 4] = 0.0f;
+    repeated[0] = batched[0];
+    repeated[1] = batched[1];
+    repeated[2] = batched[0];
+    CHECK_STATUS(dsnet_batch_step(b, repeated, N, poses, N * 3 * j, transls, N * 3, st, N, NULL, 0, NULL),
+                 DSNET_STATUS_INVALID_ARGUMENT, "characters[2] is characters[0] again");
+    CHECK_STATUS(dsnet_batch_step(b, batched, N, poses, N * 3 * j - 1, transls, N * 3, st, N, NULL, 0, NULL),
+                 DSNET_STATUS_WRONG_LENGTH, "poses");
+    CHECK_STATUS(dsnet_batch_step(b, batched, N, poses, N * 3 * j, transls, N * 3, st, N - 1, NULL, 0, NULL),
+                 DSNET_STATUS_BUFFER_TOO_SMALL, "out_statuses");
+    CHECK_STATUS(dsnet_batch_step(NULL, batched, N, poses, N * 3 * j, transls, N * 3, st, N, NULL, 0, NULL),
+                 DSNET_STATUS_NULL_POINTER, "batch");
+    CHECK(dsnet_character_frame_index(batched[0]) == FRAMES + 1);
+    /* ... and the characters are usable afterwards. */
+    CHECK_OK(dsnet_batch_step(b, batched, N, poses, N * 3 * j, transls, N * 3, st, N, NULL, 0, NULL));
+    CHECK(dsnet_character_frame_index(batched[0]) == FRAMES + 2);
+
+    dsnet_batch_free(b);
+    dsnet_batch_free(NULL);
+    for (i = 0; i < N; i++) {
+        dsnet_character_free(batched[i]);
+        dsnet_character_free(single[i]);
+    }
+    dsnet_character_free(batched[N]);
+    dsnet_model_free(m);
+    dsnet_model_free(other);
+    free(poses);
+    free(transls);
+    free(verts);
+    free(ref);
+}
+
 int main(int argc, char **argv) {
     dsnet_model *m = NULL, *from_memory = NULL;
     cases_t cases;
@@ -806,6 +914,7 @@ int main(int argc, char **argv) {
     test_dynamics(argv[1], &research);
     free(research.bytes);
     test_network(argv[1], join(argv[2], "keras_small.bin"));
+    test_batch();
 
     printf("C API test: %d passed, %d failed\n", checks - failures, failures);
     return failures == 0 ? 0 : 1;

@@ -1,0 +1,307 @@
+//! The batch handle: many characters of one model stepped together ([`crate::batch::Batch`]),
+//! with a status per character.
+
+use std::ffi::{c_char, CString};
+use std::fmt::Write as _;
+use std::sync::Arc;
+
+use super::args;
+use super::character::dsnet_character;
+use super::dsnet_status;
+use super::model::dsnet_model;
+use super::status::{guard, guard_value, CResult, Failure};
+use crate::batch::Batch;
+use crate::character::Character;
+use crate::Error;
+
+/// Buffers and prepared weights to step many characters of one model by one frame each with
+/// `dsnet_batch_step()`: the matrix-vector products of single steps become matrix-matrix
+/// products that read the weights once per batch, split over the model's `params.threads`.
+/// Use a batch from one thread at a time; several batches of one model may step at once.
+///
+/// Made by `dsnet_batch_new()`, released by `dsnet_batch_free()`. It holds its own reference to
+/// its model.
+pub struct dsnet_batch {
+    batch: Batch,
+    /// The characters of the current step (reused, so a step allocates nothing once warm).
+    slots: Vec<Slot>,
+    /// Per character of the last step: why it was refused (`None`: stepped).
+    errors: Vec<Option<Error>>,
+    /// Per character of the last step: its message, for `dsnet_batch_error()`.
+    messages: Vec<Option<CString>>,
+    /// Set while a step runs; still set after a caught panic, which makes the batch unusable.
+    busy: bool,
+}
+
+// The C API promises that a batch may move between threads.
+const _: () = {
+    const fn movable<T: Send>() {}
+    movable::<dsnet_batch>()
+};
+
+/// A character of a batch step: a live handle that `dsnet_batch_step()` has checked and marked
+/// busy for the duration of the step, and that appears once in the step.
+struct Slot(*mut dsnet_character);
+
+// SAFETY: a `Slot` is only dereferenced during a step, for a handle that is in the step once
+// (checked) and marked busy, so no other code touches it; `dsnet_character` is `Send`.
+unsafe impl Send for Slot {}
+
+impl AsMut<Character> for Slot {
+    fn as_mut(&mut self) -> &mut Character {
+        // SAFETY: see `Slot`: live, aligned (checked), and exclusively this slot's during the step.
+        unsafe { &mut (*self.0).character }
+    }
+}
+
+/// Makes a batch for stepping characters of `model`, with buffers for `capacity` characters (a
+/// step with more grows them once, allocating). Stores the new handle in `*out_batch` on success.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_batch_new(
+    model: *const dsnet_model,
+    capacity: usize,
+    out_batch: *mut *mut dsnet_batch,
+) -> dsnet_status {
+    guard(|| {
+        let out = args::out_pointer("out_batch", out_batch)?;
+        // SAFETY: the caller passes NULL or a live model handle.
+        let model = unsafe { args::handle("model", model) }?;
+        if capacity > isize::MAX as usize / 4 {
+            return Err(Failure::invalid(format!("capacity {capacity} is too large")));
+        }
+        let batch = dsnet_batch {
+            batch: Batch::new(Arc::clone(&model.model), capacity),
+            slots: Vec::with_capacity(capacity),
+            errors: Vec::with_capacity(capacity),
+            messages: Vec::with_capacity(capacity),
+            busy: false,
+        };
+        let handle = Box::into_raw(Box::new(batch));
+        // SAFETY: `out` was checked non-null and aligned, and the caller guarantees it is writable.
+        unsafe { out.as_ptr().write(handle) };
+        Ok(())
+    })
+}
+
+/// Releases a batch handle (not the characters). NULL is accepted and ignored.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_batch_free(batch: *mut dsnet_batch) {
+    guard_value((), || {
+        if !batch.is_null() {
+            // SAFETY: a non-null `batch` was made by Box::into_raw in `dsnet_batch_new` and, by
+            // the caller's contract, is freed once.
+            drop(unsafe { Box::from_raw(batch) });
+        }
+    })
+}
+
+/// Checks the character handles of a step and marks them busy; on failure none is left marked.
+///
+/// # Safety
+/// Each non-null pointer of `characters` is a live character handle not used by another thread.
+unsafe fn mark_busy(characters: &[*mut dsnet_character]) -> CResult<()> {
+    for (i, &c) in characters.iter().enumerate() {
+        // SAFETY: forwarded from the caller.
+        let handle = unsafe { args::handle(&format!("characters[{i}]"), c.cast_const()) }?;
+        if handle.busy {
+            return Err(Failure::new(
+                dsnet_status::Panic,
+                format!(
+                    "characters[{i}] is unusable: an internal error (panic) interrupted an \
+                     earlier call on it; free it"
+                ),
+            ));
+        }
+    }
+    for (i, &c) in characters.iter().enumerate() {
+        // SAFETY: checked live and aligned above; only this thread uses it (caller's contract).
+        let handle = unsafe { &mut *c };
+        if handle.busy {
+            // Not poisoned (checked above): marked by this loop, so it is a repeated handle.
+            let first = characters.iter().position(|&d| d == c).unwrap_or(0);
+            for &d in &characters[..i] {
+                // SAFETY: as above.
+                unsafe { (*d).busy = false };
+            }
+            return Err(Failure::invalid(format!(
+                "characters[{i}] is characters[{first}] again: a character can be stepped once \
+                 per batch step"
+            )));
+        }
+        handle.busy = true;
+    }
+    Ok(())
+}
+
+/// Steps `count` characters of the batch's model by one frame each, like `dsnet_character_step()`
+/// on each: character `i` (`characters[i]`) takes the pose `poses[i*3J .. (i+1)*3J]`
+/// (`poses_len` = `count * 3 J`) and the translation `transls[3i .. 3i+3]` (`transls_len` =
+/// `count * 3`). Its status goes to `out_statuses[i]` (`statuses_len` >= `count`), and, unless
+/// `out_vertices` is NULL with `out_len` 0, its posed vertices to `out_vertices[i*3V ..
+/// (i+1)*3V]` (`out_len` >= `count * 3 V`). `*out_stepped` gets the number of characters stepped
+/// unless `out_stepped` is NULL. Buffers must not overlap; a character may appear once.
+///
+/// Results agree with single steps to f32 rounding (the batched sums run in another order) and are
+/// bit-identical whatever the model's thread count.
+///
+/// Returns `DSNET_STATUS_OK` when every character was stepped, and
+/// `DSNET_STATUS_BATCH_PARTIAL` when some were refused (a NaN pose: `DSNET_STATUS_NON_FINITE`;
+/// a character of another model: `DSNET_STATUS_MISMATCH`): the others were stepped, the statuses
+/// say which is which, a refused character and its rows of `out_vertices` are unchanged,
+/// `dsnet_batch_error()` gives each refused character's message and `dsnet_last_error()` lists
+/// them. Any other status is a failure of the call (NULL or repeated handles, wrong lengths,
+/// small buffers): nothing was stepped or written.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn dsnet_batch_step(
+    batch: *mut dsnet_batch,
+    characters: *const *mut dsnet_character,
+    count: usize,
+    poses: *const f32,
+    poses_len: usize,
+    transls: *const f32,
+    transls_len: usize,
+    out_statuses: *mut dsnet_status,
+    statuses_len: usize,
+    out_vertices: *mut f32,
+    out_len: usize,
+    out_stepped: *mut usize,
+) -> dsnet_status {
+    guard(|| {
+        // SAFETY: the caller passes NULL or a live batch handle used by no other thread now.
+        let b = unsafe { args::handle_mut("batch", batch) }?;
+        if b.busy {
+            return Err(Failure::new(
+                dsnet_status::Panic,
+                "batch is unusable: an internal error (panic) interrupted an earlier step; free it",
+            ));
+        }
+        // SAFETY: the caller guarantees `count` readable pointers at `characters`.
+        let chars = unsafe { args::input("characters", characters, count) }?;
+        // SAFETY: the caller guarantees the lengths of the arrays.
+        let poses = unsafe { args::input("poses", poses, poses_len) }?;
+        // SAFETY: as above.
+        let transls = unsafe { args::input("transls", transls, transls_len) }?;
+        let model = Arc::clone(b.batch.model());
+        let (pose_len, verts_len) = (3 * model.num_joints(), 3 * model.num_vertices());
+        let expect = |what: &str, expected: usize, got: usize| {
+            if expected == got {
+                Ok(())
+            } else {
+                Err(Failure::from(Error::Length {
+                    what: format!("{what} ({count} characters)"),
+                    expected,
+                    got,
+                }))
+            }
+        };
+        expect("poses", count.saturating_mul(pose_len), poses.len())?;
+        expect("transls", count.saturating_mul(3), transls.len())?;
+        // SAFETY: the caller guarantees `statuses_len` writable statuses at `out_statuses`.
+        let statuses = unsafe { args::output("out_statuses", out_statuses, statuses_len, count) }?;
+        let vertices_needed = if out_vertices.is_null() && out_len == 0 {
+            0
+        } else {
+            count.saturating_mul(verts_len)
+        };
+        // SAFETY: the caller guarantees `out_len` writable values at `out_vertices`.
+        let vertices =
+            unsafe { args::output("out_vertices", out_vertices, out_len, vertices_needed) }?;
+        let stepped_out = if out_stepped.is_null() {
+            None
+        } else {
+            Some(args::out_pointer("out_stepped", out_stepped)?)
+        };
+        let vp = vertices.as_ptr();
+        let vn = vertices.len();
+        args::check_disjoint("poses", poses.as_ptr(), poses.len(), "out_vertices", vp, vn)?;
+        args::check_disjoint("transls", transls.as_ptr(), transls.len(), "out_vertices", vp, vn)?;
+        let sp = statuses.as_ptr();
+        args::check_disjoint("out_statuses", sp, count, "out_vertices", vp, vn)?;
+        args::check_disjoint("out_statuses", sp, count, "poses", poses.as_ptr(), poses.len())?;
+
+        // SAFETY: the caller passes live character handles used by no other thread now.
+        unsafe { mark_busy(chars) }?;
+        b.busy = true;
+        b.slots.clear();
+        b.slots.extend(chars.iter().map(|&c| Slot(c)));
+        b.errors.clear();
+        b.errors.resize_with(count, || None);
+        let result = b.batch.step(&mut b.slots, poses, transls, &mut b.errors);
+        for &c in chars {
+            // SAFETY: live and marked by `mark_busy`; only this thread uses it.
+            unsafe { (*c).busy = false };
+        }
+        b.busy = false;
+        let stepped = result?;
+
+        // Outputs: statuses, vertices of the stepped characters, messages of the refused ones.
+        b.messages.clear();
+        b.messages.resize_with(count, || None);
+        let mut summary = String::new();
+        for (i, error) in b.errors.iter().enumerate() {
+            match error {
+                None => {
+                    statuses[i] = dsnet_status::Ok;
+                    if !vertices.is_empty() {
+                        // SAFETY: stepped, so live; no longer marked but still only ours.
+                        let v = unsafe { (*chars[i]).character.vertices() };
+                        vertices[i * verts_len..(i + 1) * verts_len].copy_from_slice(v);
+                    }
+                }
+                Some(e) => {
+                    statuses[i] = dsnet_status::from(e);
+                    let message = e.to_string();
+                    let _ = write!(summary, "; characters[{i}]: {message}");
+                    b.messages[i] = CString::new(message.replace('\0', "\\0")).ok();
+                }
+            }
+        }
+        if let Some(out) = stepped_out {
+            // SAFETY: checked non-null and aligned; writable by the caller's contract.
+            unsafe { out.as_ptr().write(stepped) };
+        }
+        if stepped == count {
+            Ok(())
+        } else {
+            Err(Failure::new(
+                dsnet_status::BatchPartial,
+                format!(
+                    "batch step: {} of {count} characters refused (unchanged), the others \
+                     stepped{summary}",
+                    count - stepped
+                ),
+            ))
+        }
+    })
+}
+
+/// The message of character `index` of the batch's last `dsnet_batch_step()` (NUL-terminated,
+/// valid until the next step or the batch's release), or NULL when that character was stepped,
+/// `index` is out of range or `batch` is NULL.
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_batch_error(
+    batch: *const dsnet_batch,
+    index: usize,
+) -> *const c_char {
+    guard_value(std::ptr::null(), || {
+        // SAFETY: the caller passes NULL or a live batch handle.
+        match unsafe { args::handle("batch", batch) } {
+            Ok(b) => b
+                .messages
+                .get(index)
+                .and_then(|m| m.as_ref())
+                .map_or(std::ptr::null(), |m| m.as_ptr()),
+            Err(_) => std::ptr::null(),
+        }
+    })
+}
+
+/// Number of characters a step of this batch takes without allocating (0 for NULL).
+#[no_mangle]
+pub unsafe extern "C" fn dsnet_batch_capacity(batch: *const dsnet_batch) -> usize {
+    guard_value(0, || {
+        // SAFETY: the caller passes NULL or a live batch handle.
+        unsafe { args::handle("batch", batch) }.map_or(0, |b| b.batch.capacity())
+    })
+}
