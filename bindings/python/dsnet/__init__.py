@@ -14,6 +14,7 @@ the first model is made (from ``$DSNET_LIBRARY``, else the repository's ``target
     ch.joints, ch.rest_offsets, ch.skinning_transforms, ch.normals   # of the last step
     ch.dynamic_offsets                          # the dynamic part of ch.rest_offsets
     blob = ch.save_state(); ch.restore_state(blob)
+    verts = model.step_batch([ch1, ch2], poses, transls)   # (B, V, 3); dsnet.BatchError if some fail
     net = dsnet.Network("raw.dsnet.safetensors"); ys = net.run(xs)   # raw-input files
 
 Every failure the library reports raises :class:`dsnet.Error`, whose ``status`` is the status name
@@ -34,7 +35,7 @@ from ._library import Error
 
 __version__ = "0.1.0"
 
-__all__ = ["Error", "Model", "Character", "Network", "library_version", "DEMO_DYNAMICS", "__version__"]
+__all__ = ["Error", "BatchError", "Model", "Character", "Network", "library_version", "DEMO_DYNAMICS", "__version__"]
 
 #: Names of the embedded demo dynamics models (``Model(dynamics=...)`` with ``body=None``).
 DEMO_DYNAMICS = ("demo", "demo-z8", "demo-z100")
@@ -46,6 +47,27 @@ def _np():
     import numpy
 
     return numpy
+
+
+class BatchError(Error):
+    """Raised by :meth:`Model.step_batch` when some characters were refused (a NaN pose, a
+    character of another model) while **the others were stepped**. ``status`` is
+    ``"BATCH_PARTIAL"``; the message lists the refused characters.
+
+    Attributes:
+        statuses: one status name per character, ``"OK"`` for the stepped ones.
+        errors: ``{index: dsnet.Error}`` for the refused characters (their state is unchanged).
+        vertices: ``(B, V, 3)`` float32, the stepped characters' vertices; the rows of refused
+            characters are NaN.
+        stepped: how many characters were stepped.
+    """
+
+    def __init__(self, message: str, code: int, statuses, errors, vertices, stepped: int):
+        super().__init__("BATCH_PARTIAL", message, code)
+        self.statuses = statuses
+        self.errors = errors
+        self.vertices = vertices
+        self.stepped = stepped
 
 
 def _f32(values, what: str):
@@ -156,6 +178,8 @@ class Model:
         from . import _library
 
         self._handle = None
+        self._batch = None
+        self._batch_lock = threading.Lock()
         lib = _library.load()
         self._lib = lib
         params = _params(lib, isa, pose_blend_shapes, dense_weights, decoder_compute, threads)
@@ -262,8 +286,99 @@ class Model:
         :attr:`num_betas` values, the rest zero; ``None``: all zero)."""
         return Character(self, betas)
 
+    @property
+    def threads(self) -> int:
+        """Threads a :meth:`step_batch` runs on (the calling thread plus the workers, at least 1)."""
+        return self._lib.dsnet_model_threads(self._handle)
+
+    def step_batch(self, characters, poses, transls=None):
+        """Steps many characters of this model by one frame each, like ``ch.step`` on each, in
+        one batched call (the weights are read once per batch, and the work is split over
+        :attr:`threads`; results agree with single steps to f32 rounding and do not depend on
+        the thread count).
+
+        Args:
+            characters: a sequence of B characters of this model, each at most once.
+            poses: B x ``num_joints * 3`` axis-angle values (any shape with that many).
+            transls: B x 3 translations (``None``: zero).
+
+        Returns:
+            The posed vertices, ``(B, V, 3)`` float32.
+
+        Raises:
+            BatchError: some characters were refused (their ``errors`` say why; their state is
+                unchanged) and **the others were stepped**; ``e.vertices`` holds their vertices.
+            Error: the call itself is bad (wrong lengths, a closed or repeated character):
+                nothing was stepped.
+        """
+        from . import _library
+
+        np = _np()
+        chars = list(characters)
+        n = len(chars)
+        for i, c in enumerate(chars):
+            if not isinstance(c, Character):
+                raise TypeError(f"characters[{i}] is a {type(c).__name__}, not a dsnet.Character")
+        p = _f32(poses, "poses")
+        t = np.zeros(3 * n, dtype=np.float32) if transls is None else _f32(transls, "transls")
+        out = np.empty((n, self.num_vertices, 3), dtype=np.float32)
+        statuses = (ctypes.c_int * max(n, 1))()
+        stepped = ctypes.c_size_t(0)
+        lib = self._lib
+        # Lock every character once (in a fixed order, so concurrent batches cannot deadlock);
+        # a repeated character is reported by the library.
+        unique = sorted({id(c): c for c in chars}.values(), key=id)
+        with self._batch_lock:
+            if self._handle is None:
+                raise Error("INVALID_ARGUMENT", "model is closed")
+            for c in unique:
+                c._lock.acquire()
+            try:
+                for i, c in enumerate(chars):
+                    if c._handle is None:
+                        raise Error("INVALID_ARGUMENT", f"characters[{i}] is closed", 2)
+                handles = (ctypes.c_void_p * max(n, 1))(*[c._handle.value for c in chars])
+                if self._batch is None:
+                    batch = ctypes.c_void_p()
+                    _library.check(lib, lib.dsnet_batch_new(self._handle, n, ctypes.byref(batch)))
+                    self._batch = batch
+                status = lib.dsnet_batch_step(
+                    self._batch,
+                    ctypes.cast(handles, ctypes.POINTER(ctypes.c_void_p)),
+                    n,
+                    _ptr(p),
+                    p.size,
+                    _ptr(t),
+                    t.size,
+                    statuses,
+                    n,
+                    _ptr(out),
+                    out.size,
+                    ctypes.byref(stepped),
+                )
+                if status == _library.STATUS_BATCH_PARTIAL:
+                    message = lib.dsnet_last_error().decode("utf-8", "replace")
+                    names, errors = [], {}
+                    for i in range(n):
+                        code = statuses[i]
+                        names.append(_library.status_name(lib, code))
+                        if code != _library.STATUS_OK:
+                            text = (lib.dsnet_batch_error(self._batch, i) or b"").decode("utf-8", "replace")
+                            errors[i] = Error(names[i], text, code)
+                            out[i] = np.nan
+                    raise BatchError(message, status, names, errors, out, stepped.value)
+                _library.check(lib, status)
+            finally:
+                for c in unique:
+                    c._lock.release()
+        return out
+
     def close(self) -> None:
         """Releases the model now (characters made from it stay valid)."""
+        with self._batch_lock:
+            batch, self._batch = self._batch, None
+        if batch is not None and batch.value is not None:
+            self._lib.dsnet_batch_free(batch)
         handle, self._handle = self._handle, None
         if handle is not None and handle.value is not None:
             self._lib.dsnet_model_free(handle)

@@ -27,6 +27,9 @@ ENV_VAR = "DSNET_LIBRARY"
 #: ``DSNET_STATUS_OK``.
 STATUS_OK = 0
 
+#: ``DSNET_STATUS_BATCH_PARTIAL``: a batch step stepped some characters and refused others.
+STATUS_BATCH_PARTIAL = 11
+
 
 class Error(Exception):
     """A failure reported by libdsnet (or by the binding before calling it).
@@ -165,6 +168,15 @@ _SIGNATURES = {
     ),
     "dsnet_character_reset": (_status, [_handle]),
     "dsnet_character_frame_index": (c_uint64, [_handle]),
+    "dsnet_model_threads": (c_size_t, [_handle]),
+    "dsnet_batch_new": (_status, [_handle, c_size_t, POINTER(_handle)]),
+    "dsnet_batch_free": (None, [_handle]),
+    "dsnet_batch_step": (
+        _status,
+        [_handle, POINTER(_handle), c_size_t, _f32p, c_size_t, _f32p, c_size_t, POINTER(c_int), c_size_t, _f32p, c_size_t, POINTER(c_size_t)],
+    ),
+    "dsnet_batch_error": (c_char_p, [_handle, c_size_t]),
+    "dsnet_batch_capacity": (c_size_t, [_handle]),
     "dsnet_network_load": (_status, [c_char_p, POINTER(ModelParams), POINTER(_handle)]),
     "dsnet_network_load_from_memory": (_status, [POINTER(c_uint8), c_size_t, POINTER(ModelParams), POINTER(_handle)]),
     "dsnet_network_clone": (_status, [_handle, POINTER(_handle)]),

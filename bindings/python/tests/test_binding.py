@@ -523,3 +523,80 @@ def test_speed_options_reach_the_model():
     for kwargs in ({"pose_blend_shapes": "f8"}, {"dense_weights": 3}, {"decoder_compute": "f16"}, {"threads": -1}, {"threads": 1.5}):
         with pytest.raises(ValueError, match=next(iter(kwargs))):
             dsnet.Model(**kwargs)
+
+
+def _batch_motion(n, f, j=24):
+    k = np.arange(3 * j)
+    poses = np.stack([0.3 * np.sin(0.4 * f + 0.7 * k + 1.3 * i) for i in range(n)]).astype(np.float32)
+    transls = np.array([[0.1 * i, 0.0, 0.05 * f] for i in range(n)], dtype=np.float32)
+    return poses, transls
+
+
+@needs_library
+def test_step_batch_agrees_with_single_steps_and_thread_counts():
+    m1 = dsnet.Model(dynamics="demo", threads=1)
+    m3 = dsnet.Model(dynamics="demo", threads=3)
+    assert (m1.threads, m3.threads) == (1, 3)
+    betas = [[0.4 * i - 0.4, 0.1] for i in range(3)]
+    batched1 = [m1.character(b) for b in betas]
+    batched3 = [m3.character(b) for b in betas]
+    single = [m1.character(b) for b in betas]
+    worst = 0.0
+    for f in range(4):  # frames 0, 1 are start-up frames; the network runs from frame 2
+        poses, transls = _batch_motion(3, f)
+        v1 = m1.step_batch(batched1, poses, transls)
+        v3 = m3.step_batch(batched3, poses, transls)
+        assert v1.shape == (3, m1.num_vertices, 3) and v1.dtype == np.float32
+        assert np.array_equal(v1, v3), "splitting over threads changes no bit"
+        for i, ch in enumerate(single):
+            ref = ch.step(poses[i], transls[i])
+            np.testing.assert_array_equal(v1[i], batched1[i].vertices)
+            worst = max(worst, float(np.abs(v1[i] - ref).max()))
+    # f32 rounding only (batched sums in another order): 1e-6 of the body's 1.7 m extent.
+    assert worst <= 1.7e-6
+    assert batched1[0].frame_index == 4
+    # transls default to zero; an empty batch is fine.
+    assert m1.step_batch(batched1, _batch_motion(3, 4)[0]).shape == (3, m1.num_vertices, 3)
+    assert m1.step_batch([], np.zeros((0, 72))).shape == (0, m1.num_vertices, 3)
+
+
+@needs_library
+def test_step_batch_reports_refused_characters_and_steps_the_others():
+    m = dsnet.Model(dynamics="demo", threads=2)
+    other = dsnet.Model(dynamics="demo")
+    chars = [m.character() for _ in range(3)] + [other.character()]
+    poses, transls = _batch_motion(4, 0)
+    m.step_batch(chars[:3], poses[:3], transls[:3])
+    before = [c.vertices for c in chars]
+    poses, transls = _batch_motion(4, 1)
+    poses[1, 4] = np.nan
+    with pytest.raises(dsnet.BatchError) as info:
+        m.step_batch(chars, poses, transls)
+    e = info.value
+    assert isinstance(e, dsnet.Error) and e.status == "BATCH_PARTIAL"
+    assert e.statuses == ["OK", "NON_FINITE", "OK", "MISMATCH"]
+    assert sorted(e.errors) == [1, 3] and e.stepped == 2
+    assert "pose" in e.errors[1].message and "another model" in e.errors[3].message
+    assert "characters[1]" in e.message and "characters[3]" in e.message
+    for i in (1, 3):
+        assert np.isnan(e.vertices[i]).all()
+        np.testing.assert_array_equal(chars[i].vertices, before[i])  # unchanged
+    for i in (0, 2):
+        np.testing.assert_array_equal(e.vertices[i], chars[i].vertices)
+        assert not np.array_equal(chars[i].vertices, before[i])  # stepped
+
+    # Whole-call failures step nothing.
+    snapshot = [c.vertices for c in chars[:3]]
+    poses, transls = _batch_motion(3, 2)
+    _raises("INVALID_ARGUMENT", m.step_batch, [chars[0], chars[1], chars[0]], poses, transls, match="characters[2] is characters[0] again")
+    _raises("WRONG_LENGTH", m.step_batch, chars[:3], poses[:2], transls)
+    _raises("WRONG_LENGTH", m.step_batch, chars[:3], poses, transls[:2])
+    with pytest.raises(TypeError):
+        m.step_batch([chars[0], "x"], poses[:2], transls[:2])
+    for c, s in zip(chars[:3], snapshot):
+        np.testing.assert_array_equal(c.vertices, s)
+    closed = m.character()
+    closed.close()
+    _raises("INVALID_ARGUMENT", m.step_batch, [chars[0], closed], poses[:2], transls[:2], match="closed")
+    # Still usable afterwards.
+    assert m.step_batch(chars[:3], poses, transls).shape == (3, m.num_vertices, 3)
