@@ -377,3 +377,76 @@ fn pose_blend_shapes_storage_reports_what_the_model_holds() {
     assert_eq!(unsafe { dsnet_model_pose_blend_shapes_storage(m) }, dsnet_weight_storage::F16);
     free(m);
 }
+
+/// Largest Euclidean vertex distance (m) between the demo model (with dynamics) loaded with
+/// `params` and with the defaults, over a 30-frame motion through the C API.
+fn demo_walk_difference(params: &dsnet_model_params) -> f64 {
+    let walk = |p: *const dsnet_model_params| -> Vec<Vec<f32>> {
+        let mut m = null_mut();
+        // SAFETY: a static name, valid params (or NULL) and out-pointer.
+        let s = unsafe { dsnet_model_load_demo(c"demo".as_ptr(), p, &mut m) };
+        assert_eq!(s, dsnet_status::Ok, "{}", last_error());
+        let mut c = null_mut();
+        let betas = [0.5f32, -0.2];
+        // SAFETY: a live model; betas with their length; a valid out-pointer.
+        let s =
+            unsafe { dsnet::capi::character::dsnet_character_new(m, betas.as_ptr(), 2, &mut c) };
+        assert_eq!(s, dsnet_status::Ok, "{}", last_error());
+        let mut frames = Vec::new();
+        for f in 0..30 {
+            let pose: Vec<f32> =
+                (0..72).map(|k| 0.3 * (0.2 * f as f32 + 0.7 * k as f32).sin()).collect();
+            let transl = [0.0, 0.0, 0.02 * f as f32];
+            let mut out = vec![0.0f32; 3 * 6890];
+            // SAFETY: a live character; arrays with their lengths.
+            let s = unsafe {
+                dsnet::capi::character::dsnet_character_step(
+                    c,
+                    pose.as_ptr(),
+                    pose.len(),
+                    transl.as_ptr(),
+                    out.as_mut_ptr(),
+                    out.len(),
+                )
+            };
+            assert_eq!(s, dsnet_status::Ok, "{}", last_error());
+            frames.push(out);
+        }
+        // SAFETY: made above, freed once.
+        unsafe {
+            dsnet::capi::character::dsnet_character_free(c);
+            dsnet_model_free(m);
+        }
+        frames
+    };
+    let (reference, variant) = (walk(null()), walk(params));
+    let mut worst = 0.0f64;
+    for (a, b) in reference.iter().zip(&variant) {
+        for (p, q) in a.chunks_exact(3).zip(b.chunks_exact(3)) {
+            let d: f64 =
+                p.iter().zip(q).map(|(x, y)| (f64::from(*x) - f64::from(*y)).powi(2)).sum();
+            worst = worst.max(d.sqrt());
+        }
+    }
+    worst
+}
+
+#[test]
+fn dense_weight_storage_reaches_the_model() {
+    // 16-bit dense weights change the demo's dynamic offsets a little: not at all would mean the
+    // option was dropped on the way; the bounds are docs/KERNELS.md's (demo z8 walk, measured x 2,
+    // checked by tests/precision.rs over 90 frames; this shorter walk stays inside them).
+    for (storage, bound_um) in
+        [(dsnet_weight_storage::F16, 37.0), (dsnet_weight_storage::Bf16, 180.0)]
+    {
+        let p =
+            dsnet_model_params { dense_weights: storage as c_int, ..dsnet_model_default_params() };
+        let d = demo_walk_difference(&p) * 1e6;
+        eprintln!("{storage:?} dense weights: largest vertex difference {d:.2} um");
+        assert!(
+            d > 0.0,
+            "{storage:?} dense weights changed nothing: the option did not reach the model"
+        );
+        assert!(d <= bound_um, "{storage:?} dense weights: {d} um > {bound_um} um");
+    }
+}

@@ -600,3 +600,19 @@ def test_step_batch_reports_refused_characters_and_steps_the_others():
     _raises("INVALID_ARGUMENT", m.step_batch, [chars[0], closed], poses[:2], transls[:2], match="closed")
     # Still usable afterwards.
     assert m.step_batch(chars[:3], poses, transls).shape == (3, m.num_vertices, 3)
+
+
+def _demo_walk(**options):
+    m = dsnet.Model(dynamics="demo", **options)
+    ch = m.character([0.5, -0.2])
+    k = np.arange(72)
+    return np.array([ch.step(0.3 * np.sin(0.2 * f + 0.7 * k), [0, 0, 0.02 * f]) for f in range(30)])
+
+
+@needs_library
+@pytest.mark.parametrize("storage,bound_um", [("f16", 37.0), ("bf16", 180.0)])
+def test_dense_weight_storage_reaches_the_model(storage, bound_um):
+    # Bounds: docs/KERNELS.md (demo z8 walk, measured x 2). Zero difference would mean the keyword
+    # was dropped on the way to the model.
+    d = np.linalg.norm(_demo_walk(dense_weights=storage) - _demo_walk(), axis=-1).max() * 1e6
+    assert 0.0 < d <= bound_um, d
