@@ -219,6 +219,13 @@ impl DynamicsModel {
         })
     }
 
+    /// The same model with its decoder's Chebyshev convolutions computing in `compute`
+    /// ([`Decoder::with_compute`]; `ModelParams::decoder_compute`, applied at model load).
+    pub fn with_decoder_compute(mut self, compute: crate::kernels::DecoderCompute) -> Self {
+        self.decoder = self.decoder.map(|d| d.with_compute(compute));
+        self
+    }
+
     /// The same model with the weight matrices of its dense, LSTM and GRU layers (network) and
     /// of its dense decoder stages kept in `storage` (`ModelParams::dense_weights`, applied at
     /// model load): [`WeightStorage::AsStored`] keeps each tensor's file dtype, F16/Bf16 round to

@@ -152,6 +152,7 @@ impl Model {
             check_dynamics_for_body(d, &body)?;
         }
         let kernels = kernels_for(params)?;
+        let dynamics = dynamics.map(|d| d.with_decoder_compute(params.decoder_compute));
         let dynamics = dynamics.map(|d| d.with_dense_weights(params.dense_weights)).transpose()?;
         let origin = match (&dynamics, file) {
             (None, _) => DynamicsOrigin::None,

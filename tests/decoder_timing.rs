@@ -69,3 +69,38 @@ fn demo_decoder_timing() {
         }
     }
 }
+
+/// Runs one Chebyshev layer of the demo decoder (`DSNET_TIMING_LAYER`, default the 6890-vertex
+/// 16 -> 16 one) many times at the best level, for `perf stat` / `perf record`.
+#[test]
+#[ignore = "profiling loop, run explicitly"]
+fn demo_decoder_layer_loop() {
+    let compute = match std::env::var("DSNET_TIMING_BF16") {
+        Ok(_) => DecoderCompute::Bf16,
+        Err(_) => DecoderCompute::F32,
+    };
+    let params = ModelParams { decoder_compute: compute, ..Default::default() };
+    let model = Model::demo_with_dynamics(DemoLatent::Z8, &params).unwrap();
+    let kernels = *model.kernels();
+    let which: usize =
+        std::env::var("DSNET_TIMING_LAYER").ok().and_then(|s| s.parse().ok()).unwrap_or(3);
+    let dec = model.dynamics().unwrap().decoder().unwrap();
+    let convs: Vec<_> = dec
+        .stages()
+        .iter()
+        .filter_map(|s| if let Stage::ChebConv(c) = s { Some(c) } else { None })
+        .collect();
+    let c = convs[which];
+    let x: Vec<f32> =
+        (0..c.vertices() * c.inputs()).map(|i| ((i * 7919 % 1013) as f32 / 1013.0) - 0.5).collect();
+    let mut y = vec![0.0; c.vertices() * c.outputs()];
+    let mut scratch = vec![0.0; c.scratch_len()];
+    let t = median_us(2000, || c.forward(&kernels, &x, &mut scratch, &mut y));
+    println!(
+        "{} {}x{}->{} {compute:?}: {t:.1} us",
+        kernels.isa(),
+        c.vertices(),
+        c.inputs(),
+        c.outputs()
+    );
+}

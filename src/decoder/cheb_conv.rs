@@ -17,7 +17,8 @@
 
 use super::upsample::check_csr;
 use crate::error::{check_finite, Error, Result};
-use crate::kernels::{Csr, Kernels};
+use crate::kernels::cheb::{self, ChebOperator, DenseWeights};
+use crate::kernels::{Csr, DecoderCompute, Kernels};
 use crate::network::Activation;
 
 /// `y = act(sum_k T_k W_k + b)` on a signal `x` `[V, in]` (vertex-major), with `T_0 = x`,
@@ -46,6 +47,11 @@ struct Plan {
     operator: Csr,
     /// Clenshaw's recurrence on the output side (fewer outputs than inputs).
     clenshaw: bool,
+    /// `operator` laid out for the fused kernels, when they have this channel shape.
+    fused: Option<ChebOperator>,
+    /// bf16 compute mode: the weights as bf16 pairs of input channels, `[K, in / 2, out]`
+    /// (only with `fused`).
+    bf16_pairs: Option<Vec<u32>>,
 }
 
 /// The vertices a recurrence is needed for, and the per-vertex map for all others.
@@ -75,8 +81,17 @@ impl Plan {
         let active: Vec<u32> = (0..v as u32).filter(|&r| touched[r as usize]).collect();
         let clenshaw = outputs < inputs;
         // Splitting pays only when it removes vertices (and an order-1 layer has no recurrence).
+        let fused = |op: &Csr| {
+            if cheb::supports(inputs, outputs) {
+                ChebOperator::from_csr(op).ok()
+            } else {
+                None
+            }
+        };
         if active.len() == v || order == 1 {
-            return Plan { split: None, operator: laplacian.clone(), clenshaw };
+            let f = fused(laplacian);
+            let operator = laplacian.clone();
+            return Plan { split: None, operator, clenshaw, fused: f, bf16_pairs: None };
         }
         let mut isolated = Vec::new();
         let mut r = 0;
@@ -115,7 +130,14 @@ impl Plan {
                 *e += sign * w;
             }
         }
-        Plan { split: Some(Split { active, isolated, w_eff }), operator, clenshaw }
+        let f = fused(&operator);
+        Plan {
+            split: Some(Split { active, isolated, w_eff }),
+            operator,
+            clenshaw,
+            fused: f,
+            bf16_pairs: None,
+        }
     }
 
     /// Vertices the recurrence runs on.
@@ -204,6 +226,41 @@ impl ChebConv {
         self.plan.clenshaw
     }
 
+    /// The same layer computing in `compute`: [`DecoderCompute::Bf16`] packs the weights as
+    /// bf16 pairs of input channels for the fused kernels (bf16 dense products, f32
+    /// accumulation; see `kernels::cheb`). Shapes without a fused kernel, and the per-vertex map
+    /// of isolated vertices, stay f32.
+    pub fn with_compute(mut self, compute: DecoderCompute) -> ChebConv {
+        self.plan.bf16_pairs = match compute {
+            DecoderCompute::Bf16 if self.plan.fused.is_some() => {
+                let block = self.inputs * self.outputs;
+                Some(
+                    self.weight
+                        .chunks_exact(block)
+                        .flat_map(|w| cheb::pack_bf16_pairs(w, self.inputs, self.outputs))
+                        .collect(),
+                )
+            }
+            _ => None,
+        };
+        self
+    }
+
+    /// The arithmetic the layer's fused kernels use.
+    pub fn compute(&self) -> DecoderCompute {
+        if self.plan.bf16_pairs.is_some() {
+            DecoderCompute::Bf16
+        } else {
+            DecoderCompute::F32
+        }
+    }
+
+    /// True when the series runs in the fused kernels (`kernels::cheb`), i.e. the channel
+    /// shape has a specialization.
+    pub fn is_fused(&self) -> bool {
+        self.plan.fused.is_some()
+    }
+
     /// Scratch length [`ChebConv::forward`] needs: three recurrence buffers (of the narrower
     /// side under Clenshaw), plus gathered input and output when the layer is split.
     pub fn scratch_len(&self) -> usize {
@@ -227,7 +284,11 @@ impl ChebConv {
         let (v, cin, cout) = (self.vertices, self.inputs, self.outputs);
         assert!(x.len() == v * cin && y.len() == v * cout && scratch.len() >= self.scratch_len());
         match &self.plan.split {
-            None => self.series(kernels, x, &mut scratch[..self.scratch_len()], y),
+            None => {
+                if !self.series(kernels, x, &mut scratch[..self.scratch_len()], y) {
+                    self.activation.apply(y);
+                }
+            }
             Some(split) => {
                 let a = split.active.len();
                 let (xs, rest) = scratch.split_at_mut(a * cin);
@@ -236,7 +297,9 @@ impl ChebConv {
                     let s = src as usize * cin;
                     dst.copy_from_slice(&x[s..s + cin]);
                 }
-                self.series(kernels, xs, rest, ys);
+                if !self.series(kernels, xs, rest, ys) {
+                    self.activation.apply(ys);
+                }
                 for (src, &dst) in ys.chunks_exact(cout).zip(&split.active) {
                     let d = dst as usize * cout;
                     y[d..d + cout].copy_from_slice(src);
@@ -245,10 +308,10 @@ impl ChebConv {
                     let yr = &mut y[s * cout..e * cout];
                     self.init_bias(yr);
                     kernels.matmul_acc(&x[s * cin..e * cin], e - s, cin, &split.w_eff, cout, yr);
+                    self.activation.apply(yr);
                 }
             }
         }
-        self.activation.apply(y);
     }
 
     /// Fills `y` (`[n, out]`) with the bias (zero without one).
@@ -259,13 +322,100 @@ impl ChebConv {
         }
     }
 
-    /// The series (bias included, activation not) on the plan's operator.
-    fn series(&self, kernels: &Kernels, x: &[f32], scratch: &mut [f32], y: &mut [f32]) {
-        if self.plan.clenshaw {
-            self.clenshaw(kernels, &self.plan.operator, x, scratch, y);
-        } else {
-            self.recurrence(kernels, &self.plan.operator, x, scratch, y);
+    /// The series (bias included) on the plan's operator; returns true when the activation
+    /// was applied too (the fused kernels apply relu in their last pass).
+    fn series(&self, kernels: &Kernels, x: &[f32], scratch: &mut [f32], y: &mut [f32]) -> bool {
+        match &self.plan.fused {
+            Some(op) => {
+                let relu = self.activation == Activation::Relu;
+                let linear = self.activation == Activation::Linear;
+                if self.plan.clenshaw {
+                    self.fused_clenshaw(kernels, op, relu, x, scratch, y);
+                } else {
+                    self.fused_recurrence(kernels, op, relu, x, scratch, y);
+                }
+                relu || linear
+            }
+            None => {
+                if self.plan.clenshaw {
+                    self.clenshaw(kernels, &self.plan.operator, x, scratch, y);
+                } else {
+                    self.recurrence(kernels, &self.plan.operator, x, scratch, y);
+                }
+                false
+            }
         }
+    }
+
+    /// Dense weights of order `k` for the fused kernels (f32, or bf16 pairs).
+    fn dense_weights(&self, k: usize) -> DenseWeights<'_> {
+        let block = self.inputs * self.outputs;
+        match &self.plan.bf16_pairs {
+            Some(p) => DenseWeights::Bf16Pairs(&p[k * block / 2..(k + 1) * block / 2]),
+            None => DenseWeights::F32(&self.weight[k * block..(k + 1) * block]),
+        }
+    }
+
+    /// Input side, fused: `y = b + x W_0`, then per order `T_k` and `y += T_k W_k` in one pass.
+    fn fused_recurrence(
+        &self,
+        kernels: &Kernels,
+        op: &ChebOperator,
+        relu: bool,
+        x: &[f32],
+        scratch: &mut [f32],
+        y: &mut [f32],
+    ) {
+        let (v, cin, cout, kk) = (op.rows(), self.inputs, self.outputs, self.order);
+        let n = v * cin;
+        let bias = self.bias.as_deref();
+        let w0 = self.dense_weights(0);
+        cheb::series_step(kernels, op, cin, cout, 1.0, None, None, bias, x, w0, y, relu && kk == 1);
+        let (s0, rest) = scratch[..3 * n].split_at_mut(n);
+        let (s1, s2) = rest.split_at_mut(n);
+        let mut slots: [&mut [f32]; 3] = [s0, s1, s2];
+        for k in 1..kk {
+            let last = k + 1 == kk;
+            let (cur, p1, p2) = pick(&mut slots, k % 3, (k + 2) % 3, (k + 1) % 3);
+            let (a, p1, p2) = match k {
+                1 => (1.0, x, None),
+                2 => (2.0, p1, Some(x)),
+                _ => (2.0, p1, Some(p2)),
+            };
+            let cur = if last { None } else { Some(cur) };
+            let w = self.dense_weights(k);
+            cheb::recurrence_step(kernels, op, cin, cout, a, p1, p2, cur, w, y, relu && last);
+        }
+    }
+
+    /// Output side (Clenshaw), fused: `b_k = x W_k + 2 L b_{k+1} - b_{k+2}`, each in one pass,
+    /// then `y = b + x W_0 + L b_1 - b_2`.
+    fn fused_clenshaw(
+        &self,
+        kernels: &Kernels,
+        op: &ChebOperator,
+        relu: bool,
+        x: &[f32],
+        scratch: &mut [f32],
+        y: &mut [f32],
+    ) {
+        let (v, cin, cout, kk) = (op.rows(), self.inputs, self.outputs, self.order);
+        let n = v * cout;
+        let (s0, rest) = scratch[..3 * n].split_at_mut(n);
+        let (s1, s2) = rest.split_at_mut(n);
+        let mut slots: [&mut [f32]; 3] = [s0, s1, s2];
+        for k in (1..kk).rev() {
+            let (cur, next1, next2) = pick(&mut slots, k % 3, (k + 1) % 3, (k + 2) % 3);
+            let n1 = (k + 1 < kk).then_some(next1);
+            let n2 = (k + 2 < kk).then_some(next2);
+            let w = self.dense_weights(k);
+            cheb::series_step(kernels, op, cin, cout, 2.0, n1, n2, None, x, w, cur, false);
+        }
+        let (_, b1, b2) = pick(&mut slots, 0, 1, 2);
+        let n1 = (kk > 1).then_some(b1);
+        let n2 = (kk > 2).then_some(b2);
+        let (bias, w0) = (self.bias.as_deref(), self.dense_weights(0));
+        cheb::series_step(kernels, op, cin, cout, 1.0, n1, n2, bias, x, w0, y, relu);
     }
 
     /// Input side: `T_k = 2 L T_{k-1} - T_{k-2}`, `y += T_k W_k`.

@@ -13,7 +13,7 @@ pub use cheb_conv::ChebConv;
 pub use upsample::{check_csr, Upsample};
 
 use crate::error::{Error, Result};
-use crate::kernels::Kernels;
+use crate::kernels::{DecoderCompute, Kernels};
 use crate::network::{Activation, BatchNorm, Dense};
 
 /// Largest number of values a decoder stage may output (1 GiB of f32), so that a hostile file
@@ -161,6 +161,21 @@ impl Decoder {
             .max()
             .unwrap_or(0);
         Ok(Decoder { stages, plans, input_width, output_width: width, max_width, scratch_len })
+    }
+
+    /// The same decoder with its Chebyshev convolutions computing in `compute`
+    /// ([`ChebConv::with_compute`]); the other stages are unchanged. Chosen at model load
+    /// (`ModelParams::decoder_compute`).
+    pub fn with_compute(mut self, compute: DecoderCompute) -> Decoder {
+        self.stages = self
+            .stages
+            .into_iter()
+            .map(|s| match s {
+                Stage::ChebConv(c) => Stage::ChebConv(c.with_compute(compute)),
+                other => other,
+            })
+            .collect();
+        self
     }
 
     /// The stages, in order.

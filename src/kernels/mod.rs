@@ -8,6 +8,7 @@
 
 #[macro_use]
 mod simd;
+pub mod cheb;
 pub mod scalar;
 
 #[cfg(target_arch = "x86_64")]

@@ -1,0 +1,959 @@
+//! Fused Chebyshev-convolution kernels (the decoder's hot spot), per SIMD level, with a plain
+//! scalar reference.
+//!
+//! A Chebyshev convolution `y = sum_k T_k(L) x W_k` alternates sparse products with the operator
+//! `L` and dense per-order products with `W_k` (`[in, out]`). These kernels do both in one pass
+//! over the vertices: per row `v` the sparse sum `sum_u L[v, u] s[u]` is formed in registers and
+//! immediately multiplied into the output row, while it is still in registers:
+//!
+//! - [`recurrence_step`] (input side): `t = a (L p1)[v] - p2[v]`, optionally stored as `T_k[v]`,
+//!   and `y[v] += t W` (relu optional on the last order);
+//! - [`series_step`] (output side, Clenshaw, and the `x W_0` term): `out[v] = a (L n1)[v] - n2[v]
+//!   + bias + x[v] W` (each term optional).
+//!
+//! The operator is laid out at load as [`ChebOperator`]: rows grouped by their number of entries,
+//! so that the inner loop over a row's entries has the same trip count for a whole group
+//! (predictable branches) and rows are handled in any order (each output row is independent).
+//! Channel counts are compile-time constants: 16 and 32 input and output channels (one AVX-512
+//! vector, two AVX2 vectors, four NEON vectors per 16); [`supports`] says which shapes have a
+//! kernel, the caller falls back to the generic kernels otherwise.
+//!
+//! Dense weights are f32 `[in, out]`, or for the bf16 compute mode bf16 pairs of input channels
+//! ([`pack_bf16_pairs`]): entry `(c/2, o)` holds `W[c][o]` in its low and `W[c+1][o]` in its high
+//! half. In bf16 mode the dense operand (`t` or `x`) is rounded to bf16 too, and per output
+//! lane the products are added odd channel first, then even, in two accumulators (pairs with even
+//! and odd index), which is what `vdpbf16ps` does; the other levels and CPUs without
+//! `avx512_bf16` emulate exactly that with f32 FMAs of the bf16 values, so the dense products give
+//! the same numbers everywhere (up to subnormals, which `vdpbf16ps` flushes). The f32 mode uses
+//! the same order.
+
+use super::{Csr, Isa, Kernels};
+use crate::error::{Error, Result};
+use half::bf16;
+
+/// A square sparse operator laid out for the fused kernels: rows grouped by their number of
+/// entries (ascending row index within a group), each row's entries contiguous.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChebOperator {
+    rows: usize,
+    /// Row ids in processing order.
+    order: Vec<u32>,
+    /// Groups of rows with the same entry count.
+    groups: Vec<RowGroup>,
+    /// Column of each entry (all `< rows`, checked at construction).
+    cols: Vec<u32>,
+    /// Value of each entry.
+    vals: Vec<f32>,
+}
+
+/// Rows `order[start..end]` have `degree` entries each, from entry `first` on.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct RowGroup {
+    degree: usize,
+    start: usize,
+    end: usize,
+    first: usize,
+}
+
+impl ChebOperator {
+    /// Lays out a square CSR operator (entry order within a row is kept).
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] when the matrix is not square or malformed (`indptr` not
+    /// running from 0 to nnz non-decreasing, a column out of range).
+    pub fn from_csr(m: &Csr) -> Result<ChebOperator> {
+        let bad = |what: &str| Err(Error::InvalidArgument(format!("Chebyshev operator: {what}")));
+        if m.rows != m.cols {
+            return bad(&format!("not square ([{}, {}])", m.rows, m.cols));
+        }
+        if m.indptr.len() != m.rows + 1
+            || m.indptr[0] != 0
+            || m.indptr[m.rows] as usize != m.values.len()
+            || m.indices.len() != m.values.len()
+            || m.indptr.windows(2).any(|w| w[0] > w[1])
+        {
+            return bad("malformed CSR structure");
+        }
+        if m.indices.iter().any(|&c| c as usize >= m.rows) {
+            return bad("column out of range");
+        }
+        let degree = |r: usize| (m.indptr[r + 1] - m.indptr[r]) as usize;
+        let mut order: Vec<u32> = (0..m.rows as u32).collect();
+        order.sort_by_key(|&r| (degree(r as usize), r));
+        let (mut cols, mut vals) = (Vec::with_capacity(m.nnz()), Vec::with_capacity(m.nnz()));
+        let mut groups: Vec<RowGroup> = Vec::new();
+        for (pos, &r) in order.iter().enumerate() {
+            let d = degree(r as usize);
+            match groups.last_mut() {
+                Some(g) if g.degree == d => g.end = pos + 1,
+                _ => {
+                    groups.push(RowGroup { degree: d, start: pos, end: pos + 1, first: cols.len() })
+                }
+            }
+            let (c, v) = m.row(r as usize);
+            cols.extend_from_slice(c);
+            vals.extend_from_slice(v);
+        }
+        Ok(ChebOperator { rows: m.rows, order, groups, cols, vals })
+    }
+
+    /// Number of rows (= columns).
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+    /// Number of stored entries.
+    pub fn nnz(&self) -> usize {
+        self.vals.len()
+    }
+}
+
+/// Dense per-order weights of a fused kernel.
+#[derive(Clone, Copy, Debug)]
+pub enum DenseWeights<'a> {
+    /// f32 `[in, out]`, row-major.
+    F32(&'a [f32]),
+    /// bf16 pairs of input channels `[in / 2, out]` ([`pack_bf16_pairs`]); the dense operand
+    /// is rounded to bf16 too.
+    Bf16Pairs(&'a [u32]),
+}
+
+impl DenseWeights<'_> {
+    fn check(&self, ci: usize, co: usize) {
+        match self {
+            DenseWeights::F32(w) => assert!(w.len() == ci * co, "fused cheb: f32 weight length"),
+            DenseWeights::Bf16Pairs(w) => {
+                assert!(
+                    ci.is_multiple_of(2) && w.len() == ci / 2 * co,
+                    "fused cheb: bf16 weight length"
+                )
+            }
+        }
+    }
+}
+
+/// Packs `w` `[in, out]` (`in` even) as bf16 pairs of input channels, rounded to nearest even:
+/// entry `(c, o)` of the result (`[in / 2, out]`) is `bf16(w[2c][o]) | bf16(w[2c+1][o]) << 16`.
+///
+/// # Panics
+/// If `in` is odd or `w` is not `in * out` long.
+pub fn pack_bf16_pairs(w: &[f32], inputs: usize, outputs: usize) -> Vec<u32> {
+    assert!(inputs.is_multiple_of(2) && w.len() == inputs * outputs, "pack_bf16_pairs: shape");
+    let mut out = Vec::with_capacity(w.len() / 2);
+    for c in (0..inputs).step_by(2) {
+        for o in 0..outputs {
+            let lo = bf16::from_f32(w[c * outputs + o]).to_bits() as u32;
+            let hi = bf16::from_f32(w[(c + 1) * outputs + o]).to_bits() as u32;
+            out.push(lo | (hi << 16));
+        }
+    }
+    out
+}
+
+/// `x` rounded to bf16 (nearest even) and widened back, as `_mm512_cvtneps_pbh` rounds finite
+/// normal values.
+#[inline]
+pub fn round_bf16(x: f32) -> f32 {
+    bf16::from_f32(x).to_f32()
+}
+
+/// True when the fused kernels have a specialization for `inputs -> outputs` channels.
+pub fn supports(inputs: usize, outputs: usize) -> bool {
+    matches!(inputs, 16 | 32) && matches!(outputs, 16 | 32)
+}
+
+/// True when this CPU has `avx512_bf16` (detected once), which the bf16 mode uses at the
+/// AVX-512 level (`vdpbf16ps`); elsewhere the mode is emulated with the same numbers.
+pub fn has_avx512_bf16() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::sync::OnceLock;
+        static HAS: OnceLock<bool> = OnceLock::new();
+        *HAS.get_or_init(|| {
+            is_x86_feature_detected!("avx512f")
+                && is_x86_feature_detected!("avx512bw")
+                && is_x86_feature_detected!("avx512vl")
+                && is_x86_feature_detected!("avx512bf16")
+        })
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The input side of one Chebyshev order, fused: for every row `v`,
+/// `t = a (L p1)[v] - p2[v]` (`p2` optional), stored to `cur[v]` when given, and
+/// `y[v] += t W`; with `relu`, `y[v] = max(y[v], 0)` afterwards. `p1`, `p2`, `cur` are
+/// `[V, in]`, `y` `[V, out]`.
+///
+/// # Panics
+/// If the shape has no specialization ([`supports`]) or a length does not match.
+#[allow(clippy::too_many_arguments)]
+pub fn recurrence_step(
+    kernels: &Kernels,
+    op: &ChebOperator,
+    inputs: usize,
+    outputs: usize,
+    a: f32,
+    p1: &[f32],
+    p2: Option<&[f32]>,
+    cur: Option<&mut [f32]>,
+    w: DenseWeights<'_>,
+    y: &mut [f32],
+    relu: bool,
+) {
+    let v = op.rows;
+    assert!(supports(inputs, outputs), "fused cheb: no kernel for {inputs} -> {outputs}");
+    assert!(p1.len() == v * inputs && y.len() == v * outputs, "fused cheb: p1 or y length");
+    assert!(p2.is_none_or(|p| p.len() == v * inputs), "fused cheb: p2 length");
+    assert!(cur.as_ref().is_none_or(|c| c.len() == v * inputs), "fused cheb: cur length");
+    w.check(inputs, outputs);
+    let args = RecArgs { op, a, p1, p2, cur, w, y, relu };
+    macro_rules! go {
+        ($m:ident) => {
+            match (inputs, outputs) {
+                (16, 16) => $m::recurrence::<16, 16>(args),
+                (16, 32) => $m::recurrence::<16, 32>(args),
+                (32, 16) => $m::recurrence::<32, 16>(args),
+                _ => $m::recurrence::<32, 32>(args),
+            }
+        };
+    }
+    match kernels.isa() {
+        // SAFETY: a `Kernels` holds `Isa::Avx512` only after runtime detection of AVX-512F, BW
+        // and VL (`Kernels::for_isa`); `has_avx512_bf16` detected avx512_bf16 as well. All
+        // lengths were checked above and `ChebOperator` guarantees its columns are < rows.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 if matches!(w, DenseWeights::Bf16Pairs(_)) && has_avx512_bf16() => unsafe {
+            go!(avx512bf16)
+        },
+        // SAFETY: as above (AVX-512F, BW, VL detected).
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { go!(avx512) },
+        // SAFETY: as above, after detection of AVX2, FMA and F16C.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { go!(avx2) },
+        // SAFETY: as above, after detection of NEON.
+        #[cfg(target_arch = "aarch64")]
+        Isa::Neon => unsafe { go!(neon) },
+        _ => scalar_recurrence(args, inputs, outputs),
+    }
+}
+
+/// One term-by-term output-side pass, fused: for every row `v`,
+/// `out[v] = a (L n1)[v] - n2[v] + bias + x[v] W` (`n1`, `n2`, `bias` optional; without `n1`
+/// the operator only fixes the row order); with `relu`, clamped at 0. `n1`, `n2`, `out` are
+/// `[V, out]`, `x` `[V, in]`.
+///
+/// # Panics
+/// If the shape has no specialization ([`supports`]) or a length does not match.
+#[allow(clippy::too_many_arguments)]
+pub fn series_step(
+    kernels: &Kernels,
+    op: &ChebOperator,
+    inputs: usize,
+    outputs: usize,
+    a: f32,
+    n1: Option<&[f32]>,
+    n2: Option<&[f32]>,
+    bias: Option<&[f32]>,
+    x: &[f32],
+    w: DenseWeights<'_>,
+    out: &mut [f32],
+    relu: bool,
+) {
+    let v = op.rows;
+    assert!(supports(inputs, outputs), "fused cheb: no kernel for {inputs} -> {outputs}");
+    assert!(x.len() == v * inputs && out.len() == v * outputs, "fused cheb: x or out length");
+    assert!(n1.is_none_or(|p| p.len() == v * outputs), "fused cheb: n1 length");
+    assert!(n2.is_none_or(|p| p.len() == v * outputs), "fused cheb: n2 length");
+    assert!(bias.is_none_or(|b| b.len() == outputs), "fused cheb: bias length");
+    w.check(inputs, outputs);
+    let args = SerArgs { op, a, n1, n2, bias, x, w, out, relu };
+    macro_rules! go {
+        ($m:ident) => {
+            match (inputs, outputs) {
+                (16, 16) => $m::series::<16, 16>(args),
+                (16, 32) => $m::series::<16, 32>(args),
+                (32, 16) => $m::series::<32, 16>(args),
+                _ => $m::series::<32, 32>(args),
+            }
+        };
+    }
+    match kernels.isa() {
+        // SAFETY: see `recurrence_step` (same detection and checks).
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 if matches!(w, DenseWeights::Bf16Pairs(_)) && has_avx512_bf16() => unsafe {
+            go!(avx512bf16)
+        },
+        // SAFETY: see `recurrence_step`.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { go!(avx512) },
+        // SAFETY: see `recurrence_step`.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { go!(avx2) },
+        // SAFETY: see `recurrence_step`.
+        #[cfg(target_arch = "aarch64")]
+        Isa::Neon => unsafe { go!(neon) },
+        _ => scalar_series(args, inputs, outputs),
+    }
+}
+
+/// Arguments of [`recurrence_step`] after the checks.
+struct RecArgs<'a, 'b> {
+    op: &'a ChebOperator,
+    a: f32,
+    p1: &'a [f32],
+    p2: Option<&'a [f32]>,
+    cur: Option<&'b mut [f32]>,
+    w: DenseWeights<'a>,
+    y: &'b mut [f32],
+    relu: bool,
+}
+
+/// Arguments of [`series_step`] after the checks.
+struct SerArgs<'a, 'b> {
+    op: &'a ChebOperator,
+    a: f32,
+    n1: Option<&'a [f32]>,
+    n2: Option<&'a [f32]>,
+    bias: Option<&'a [f32]>,
+    x: &'a [f32],
+    w: DenseWeights<'a>,
+    out: &'b mut [f32],
+    relu: bool,
+}
+
+/// Largest channel count of a specialization.
+const MAX_CH: usize = 32;
+
+/// Sparse row sum `sum_e val_e s[col_e]` of `ch` channels into `acc` (scalar reference).
+fn scalar_sparse(
+    op: &ChebOperator,
+    first: usize,
+    deg: usize,
+    s: &[f32],
+    ch: usize,
+    acc: &mut [f32],
+) {
+    acc[..ch].fill(0.0);
+    for e in first..first + deg {
+        let (u, val) = (op.cols[e] as usize, op.vals[e]);
+        for (o, si) in acc[..ch].iter_mut().zip(&s[u * ch..(u + 1) * ch]) {
+            *o += val * si;
+        }
+    }
+}
+
+/// `acc[..co] += t W` in the kernels' order (pairs of input channels, odd first, two
+/// accumulators by pair parity, summed at the end); bf16 mode rounds `t` first.
+fn scalar_dense(t: &[f32], w: DenseWeights<'_>, ci: usize, co: usize, acc: &mut [f32]) {
+    let mut part = [[0.0f32; MAX_CH]; 2];
+    part[0][..co].copy_from_slice(&acc[..co]);
+    for c2 in 0..ci / 2 {
+        let p = &mut part[c2 % 2];
+        for c in [2 * c2 + 1, 2 * c2] {
+            match w {
+                DenseWeights::F32(w) => {
+                    let tc = t[c];
+                    for (o, wv) in p[..co].iter_mut().zip(&w[c * co..(c + 1) * co]) {
+                        *o += tc * wv;
+                    }
+                }
+                DenseWeights::Bf16Pairs(w) => {
+                    let tc = round_bf16(t[c]);
+                    let shift = if c % 2 == 1 { 0 } else { 16 };
+                    for (o, &pair) in p[..co].iter_mut().zip(&w[c2 * co..(c2 + 1) * co]) {
+                        let wv = f32::from_bits((pair << shift) & 0xffff_0000);
+                        // Exact product of two bf16 values: the same as a fused multiply-add.
+                        *o += tc * wv;
+                    }
+                }
+            }
+        }
+    }
+    for (o, (a, b)) in acc[..co].iter_mut().zip(part[0].iter().zip(&part[1])) {
+        *o = a + b;
+    }
+}
+
+fn scalar_recurrence(args: RecArgs<'_, '_>, ci: usize, co: usize) {
+    let RecArgs { op, a, p1, p2, mut cur, w, y, relu } = args;
+    let (mut t, mut acc) = ([0.0f32; MAX_CH], [0.0f32; MAX_CH]);
+    for g in &op.groups {
+        for (i, &r) in op.order[g.start..g.end].iter().enumerate() {
+            let r = r as usize;
+            scalar_sparse(op, g.first + i * g.degree, g.degree, p1, ci, &mut t);
+            for (c, tv) in t[..ci].iter_mut().enumerate() {
+                *tv = match p2 {
+                    Some(p2) => a * *tv - p2[r * ci + c],
+                    None => a * *tv,
+                };
+            }
+            if let Some(cur) = cur.as_deref_mut() {
+                cur[r * ci..(r + 1) * ci].copy_from_slice(&t[..ci]);
+            }
+            let yr = &mut y[r * co..(r + 1) * co];
+            acc[..co].copy_from_slice(yr);
+            scalar_dense(&t, w, ci, co, &mut acc);
+            for (o, v) in yr.iter_mut().zip(&acc[..co]) {
+                *o = if relu { v.max(0.0) } else { *v };
+            }
+        }
+    }
+}
+
+fn scalar_series(args: SerArgs<'_, '_>, ci: usize, co: usize) {
+    let SerArgs { op, a, n1, n2, bias, x, w, out, relu } = args;
+    let mut acc = [0.0f32; MAX_CH];
+    for g in &op.groups {
+        for (i, &r) in op.order[g.start..g.end].iter().enumerate() {
+            let r = r as usize;
+            match n1 {
+                Some(n1) => {
+                    scalar_sparse(op, g.first + i * g.degree, g.degree, n1, co, &mut acc);
+                    acc[..co].iter_mut().for_each(|v| *v *= a);
+                }
+                None => acc[..co].fill(0.0),
+            }
+            if let Some(n2) = n2 {
+                for (v, p) in acc[..co].iter_mut().zip(&n2[r * co..(r + 1) * co]) {
+                    *v -= p;
+                }
+            }
+            if let Some(b) = bias {
+                for (v, p) in acc[..co].iter_mut().zip(b) {
+                    *v += p;
+                }
+            }
+            scalar_dense(&x[r * ci..(r + 1) * ci], w, ci, co, &mut acc);
+            for (o, v) in out[r * co..(r + 1) * co].iter_mut().zip(&acc[..co]) {
+                *o = if relu { v.max(0.0) } else { *v };
+            }
+        }
+    }
+}
+
+/// The fused kernels of one SIMD level; the level module defines `V`, `L`, `zero`, `splat`,
+/// `load`, `store`, `fma`, `mul`, `sub`, `add`, `max` and `dense_bf16` (the bf16 pair step)
+/// and invokes this with its feature string.
+macro_rules! cheb_level {
+    ($feat:literal) => {
+        use super::{DenseWeights, RecArgs, SerArgs, MAX_CH};
+
+        /// Sparse row sum of `NV` vectors per row of `s` (`CH` channels).
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn sparse<const CH: usize>(
+            cols: *const u32,
+            vals: *const f32,
+            deg: usize,
+            s: *const f32,
+        ) -> [V; MAX_CH / L] {
+            // Two partial sums (even and odd entries) halve the FMA latency chain.
+            let mut acc = [zero(); MAX_CH / L];
+            let mut odd = [zero(); MAX_CH / L];
+            let mut e = 0;
+            while e + 2 <= deg {
+                let (u0, u1) = (*cols.add(e) as usize, *cols.add(e + 1) as usize);
+                let (a0, a1) = (splat(*vals.add(e)), splat(*vals.add(e + 1)));
+                let (r0, r1) = (s.add(u0 * CH), s.add(u1 * CH));
+                for j in 0..CH / L {
+                    acc[j] = fma(a0, load(r0.add(j * L)), acc[j]);
+                    odd[j] = fma(a1, load(r1.add(j * L)), odd[j]);
+                }
+                e += 2;
+            }
+            if e < deg {
+                let u = *cols.add(e) as usize;
+                let a = splat(*vals.add(e));
+                let row = s.add(u * CH);
+                for j in 0..CH / L {
+                    acc[j] = fma(a, load(row.add(j * L)), acc[j]);
+                }
+            }
+            for j in 0..CH / L {
+                acc[j] = add(acc[j], odd[j]);
+            }
+            acc
+        }
+
+        /// Weight vectors kept in registers across the rows (when they fit).
+        const WREG: usize = 16;
+
+        /// The dense weights, loaded into `WREG` vectors when `CI x CO` fits (f32: `CI CO / L`
+        /// vectors, bf16 pairs: half that), else left in memory.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn preload<const CI: usize, const CO: usize>(w: DenseWeights<'_>) -> [V; WREG] {
+            let mut r = [zero(); WREG];
+            match w {
+                DenseWeights::F32(w) if CI * CO / L <= WREG => {
+                    for (i, v) in r.iter_mut().enumerate().take(CI * CO / L) {
+                        *v = load(w.as_ptr().add(i * L));
+                    }
+                }
+                DenseWeights::Bf16Pairs(w) if CI * CO / 2 / L <= WREG => {
+                    for (i, v) in r.iter_mut().enumerate().take(CI * CO / 2 / L) {
+                        *v = load(w.as_ptr().add(i * L) as *const f32);
+                    }
+                }
+                _ => {}
+            }
+            r
+        }
+
+        /// `acc += t W` for one row (`t` in memory, `CI` values). f32: four accumulators by
+        /// input channel modulo 4; bf16: the `vdpbf16ps` order (see the module docs).
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn dense<const CI: usize, const CO: usize>(
+            t: *const f32,
+            w: DenseWeights<'_>,
+            wreg: &[V; WREG],
+            acc: &mut [V; MAX_CH / L],
+        ) {
+            match w {
+                DenseWeights::F32(w) => {
+                    let wp = w.as_ptr();
+                    let mut part = [[zero(); MAX_CH / L]; 3];
+                    for c4 in 0..CI / 4 {
+                        for q in 0..4 {
+                            let c = 4 * c4 + q;
+                            let b = splat(*t.add(c));
+                            for j in 0..CO / L {
+                                let wv = if CI * CO / L <= WREG {
+                                    wreg[c * (CO / L) + j]
+                                } else {
+                                    load(wp.add(c * CO + j * L))
+                                };
+                                if q == 0 {
+                                    acc[j] = fma(b, wv, acc[j]);
+                                } else {
+                                    part[q - 1][j] = fma(b, wv, part[q - 1][j]);
+                                }
+                            }
+                        }
+                    }
+                    for j in 0..CO / L {
+                        acc[j] = add(add(acc[j], part[0][j]), add(part[1][j], part[2][j]));
+                    }
+                }
+                DenseWeights::Bf16Pairs(w) => {
+                    let mut part = [zero(); MAX_CH / L];
+                    dense_bf16::<CI, CO>(t, w.as_ptr(), wreg, acc, &mut part);
+                    for j in 0..CO / L {
+                        acc[j] = add(acc[j], part[j]);
+                    }
+                }
+            }
+        }
+
+        /// See `super::recurrence_step`.
+        #[target_feature(enable = $feat)]
+        pub(super) unsafe fn recurrence<const CI: usize, const CO: usize>(args: RecArgs<'_, '_>) {
+            let RecArgs { op, a, p1, p2, cur, w, y, relu } = args;
+            let (p1, yp) = (p1.as_ptr(), y.as_mut_ptr());
+            let p2 = p2.map(|p| p.as_ptr());
+            let cur = cur.map(|c| c.as_mut_ptr());
+            let (cols, vals, order) = (op.cols.as_ptr(), op.vals.as_ptr(), op.order.as_ptr());
+            let av = splat(a);
+            let wreg = preload::<CI, CO>(w);
+            let mut tbuf = [0.0f32; MAX_CH];
+            for g in &op.groups {
+                for pos in g.start..g.end {
+                    let r = *order.add(pos) as usize;
+                    let e = g.first + (pos - g.start) * g.degree;
+                    let s = sparse::<CI>(cols.add(e), vals.add(e), g.degree, p1);
+                    let tp = match cur {
+                        Some(c) => c.add(r * CI),
+                        None => tbuf.as_mut_ptr(),
+                    };
+                    for j in 0..CI / L {
+                        let t = match p2 {
+                            Some(p2) => fma(av, s[j], sub(zero(), load(p2.add(r * CI + j * L)))),
+                            None => mul(av, s[j]),
+                        };
+                        store(tp.add(j * L), t);
+                    }
+                    let yr = yp.add(r * CO);
+                    let mut acc = [zero(); MAX_CH / L];
+                    for j in 0..CO / L {
+                        acc[j] = load(yr.add(j * L));
+                    }
+                    dense::<CI, CO>(tp, w, &wreg, &mut acc);
+                    for j in 0..CO / L {
+                        let v = if relu { max(acc[j], zero()) } else { acc[j] };
+                        store(yr.add(j * L), v);
+                    }
+                }
+            }
+        }
+
+        /// See `super::series_step`.
+        #[target_feature(enable = $feat)]
+        pub(super) unsafe fn series<const CI: usize, const CO: usize>(args: SerArgs<'_, '_>) {
+            let SerArgs { op, a, n1, n2, bias, x, w, out, relu } = args;
+            let (xp, op_out) = (x.as_ptr(), out.as_mut_ptr());
+            let (n1, n2) = (n1.map(|p| p.as_ptr()), n2.map(|p| p.as_ptr()));
+            let (cols, vals, order) = (op.cols.as_ptr(), op.vals.as_ptr(), op.order.as_ptr());
+            let av = splat(a);
+            let wreg = preload::<CI, CO>(w);
+            let mut bv = [zero(); MAX_CH / L];
+            if let Some(b) = bias {
+                for j in 0..CO / L {
+                    bv[j] = load(b.as_ptr().add(j * L));
+                }
+            }
+            for g in &op.groups {
+                for pos in g.start..g.end {
+                    let r = *order.add(pos) as usize;
+                    let mut acc = match n1 {
+                        Some(n1) => {
+                            let e = g.first + (pos - g.start) * g.degree;
+                            let mut s = sparse::<CO>(cols.add(e), vals.add(e), g.degree, n1);
+                            for j in 0..CO / L {
+                                s[j] = mul(av, s[j]);
+                            }
+                            s
+                        }
+                        None => [zero(); MAX_CH / L],
+                    };
+                    for j in 0..CO / L {
+                        if let Some(n2) = n2 {
+                            acc[j] = sub(acc[j], load(n2.add(r * CO + j * L)));
+                        }
+                        acc[j] = add(acc[j], bv[j]);
+                    }
+                    dense::<CI, CO>(xp.add(r * CI), w, &wreg, &mut acc);
+                    let orow = op_out.add(r * CO);
+                    for j in 0..CO / L {
+                        let v = if relu { max(acc[j], zero()) } else { acc[j] };
+                        store(orow.add(j * L), v);
+                    }
+                }
+            }
+        }
+    };
+}
+
+/// The bf16 pair step emulated with f32 FMAs (identical numbers to `vdpbf16ps` for normal
+/// values): per pair `c2`, the odd channel's product first, then the even one's, into the
+/// accumulator of the pair's parity. `round` rounds one lane vector of `t` to bf16.
+macro_rules! emulated_dense_bf16 {
+    ($feat:literal) => {
+        /// `acc`/`part` `+= round_bf16(t) W` with `W` as bf16 pairs, emulated.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn dense_bf16<const CI: usize, const CO: usize>(
+            t: *const f32,
+            w: *const u32,
+            wreg: &[V; 16],
+            acc: &mut [V; MAX_CH / L],
+            part: &mut [V; MAX_CH / L],
+        ) {
+            let mut tb = [0.0f32; MAX_CH];
+            for c in 0..CI {
+                tb[c] = super::round_bf16(*t.add(c));
+            }
+            for c2 in 0..CI / 2 {
+                let (bo, be) = (splat(tb[2 * c2 + 1]), splat(tb[2 * c2]));
+                for j in 0..CO / L {
+                    let (wo, we) = if CI * CO / 2 / L <= 16 {
+                        widen_pairs(wreg[c2 * (CO / L) + j])
+                    } else {
+                        widen_pairs(load(w.add(c2 * CO + j * L) as *const f32))
+                    };
+                    if c2 % 2 == 0 {
+                        acc[j] = fma(be, we, fma(bo, wo, acc[j]));
+                    } else {
+                        part[j] = fma(be, we, fma(bo, wo, part[j]));
+                    }
+                }
+            }
+        }
+    };
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use core::arch::x86_64::*;
+    type V = __m512;
+    const L: usize = 16;
+
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn zero() -> V {
+        _mm512_setzero_ps()
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn splat(v: f32) -> V {
+        _mm512_set1_ps(v)
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn load(p: *const f32) -> V {
+        _mm512_loadu_ps(p)
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn store(p: *mut f32, v: V) {
+        _mm512_storeu_ps(p, v)
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn fma(a: V, b: V, c: V) -> V {
+        _mm512_fmadd_ps(a, b, c)
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn mul(a: V, b: V) -> V {
+        _mm512_mul_ps(a, b)
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn add(a: V, b: V) -> V {
+        _mm512_add_ps(a, b)
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn sub(a: V, b: V) -> V {
+        _mm512_sub_ps(a, b)
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn max(a: V, b: V) -> V {
+        _mm512_max_ps(a, b)
+    }
+    /// `L` bf16 pairs (the bits of `v`) as (odd, even) f32 vectors.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    unsafe fn widen_pairs(v: V) -> (V, V) {
+        let v = _mm512_castps_si512(v);
+        let hi = _mm512_and_si512(v, _mm512_set1_epi32(0xffff_0000u32 as i32));
+        (_mm512_castsi512_ps(hi), _mm512_castsi512_ps(_mm512_slli_epi32::<16>(v)))
+    }
+    emulated_dense_bf16!("avx512f,avx512bw,avx512vl");
+    cheb_level!("avx512f,avx512bw,avx512vl");
+}
+
+/// AVX-512 with `vdpbf16ps` for the bf16 mode (the f32 mode never reaches this module).
+#[cfg(target_arch = "x86_64")]
+mod avx512bf16 {
+    use core::arch::x86_64::*;
+    type V = __m512;
+    const L: usize = 16;
+
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    #[inline]
+    unsafe fn zero() -> V {
+        _mm512_setzero_ps()
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    #[inline]
+    unsafe fn splat(v: f32) -> V {
+        _mm512_set1_ps(v)
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    #[inline]
+    unsafe fn load(p: *const f32) -> V {
+        _mm512_loadu_ps(p)
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    #[inline]
+    unsafe fn store(p: *mut f32, v: V) {
+        _mm512_storeu_ps(p, v)
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    #[inline]
+    unsafe fn fma(a: V, b: V, c: V) -> V {
+        _mm512_fmadd_ps(a, b, c)
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    #[inline]
+    unsafe fn mul(a: V, b: V) -> V {
+        _mm512_mul_ps(a, b)
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    #[inline]
+    unsafe fn add(a: V, b: V) -> V {
+        _mm512_add_ps(a, b)
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    #[inline]
+    unsafe fn sub(a: V, b: V) -> V {
+        _mm512_sub_ps(a, b)
+    }
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    #[inline]
+    unsafe fn max(a: V, b: V) -> V {
+        _mm512_max_ps(a, b)
+    }
+
+    /// `acc`/`part` `+= bf16(t) W` by `vdpbf16ps` (pairs of input channels).
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    #[inline]
+    unsafe fn dense_bf16<const CI: usize, const CO: usize>(
+        t: *const f32,
+        w: *const u32,
+        wreg: &[V; 16],
+        acc: &mut [V; super::MAX_CH / L],
+        part: &mut [V; super::MAX_CH / L],
+    ) {
+        // t rounded to bf16 (nearest even), CI / 2 pairs.
+        let mut pairs = [0u32; super::MAX_CH / 2];
+        for j in 0..CI / L {
+            let h = _mm512_cvtneps_pbh(_mm512_loadu_ps(t.add(j * L)));
+            // SAFETY: `__m256bh` and `__m256i` are both 256 bits of plain data.
+            let h: __m256i = core::mem::transmute(h);
+            _mm256_storeu_si256(pairs.as_mut_ptr().add(j * L / 2) as *mut __m256i, h);
+        }
+        for c2 in 0..CI / 2 {
+            // SAFETY: `__m512i` and `__m512bh` are both 512 bits of plain data.
+            let a: __m512bh = core::mem::transmute(_mm512_set1_epi32(pairs[c2] as i32));
+            for j in 0..CO / L {
+                let wv = if CI * CO / 2 / L <= 16 {
+                    _mm512_castps_si512(wreg[c2 * (CO / L) + j])
+                } else {
+                    _mm512_loadu_si512(w.add(c2 * CO + j * L) as *const _)
+                };
+                // SAFETY: as above.
+                let b: __m512bh = core::mem::transmute(wv);
+                if c2 % 2 == 0 {
+                    acc[j] = _mm512_dpbf16_ps(acc[j], a, b);
+                } else {
+                    part[j] = _mm512_dpbf16_ps(part[j], a, b);
+                }
+            }
+        }
+    }
+    cheb_level!("avx512f,avx512bw,avx512vl,avx512bf16");
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use core::arch::x86_64::*;
+    type V = __m256;
+    const L: usize = 8;
+
+    #[target_feature(enable = "avx2,fma,f16c")]
+    #[inline]
+    unsafe fn zero() -> V {
+        _mm256_setzero_ps()
+    }
+    #[target_feature(enable = "avx2,fma,f16c")]
+    #[inline]
+    unsafe fn splat(v: f32) -> V {
+        _mm256_set1_ps(v)
+    }
+    #[target_feature(enable = "avx2,fma,f16c")]
+    #[inline]
+    unsafe fn load(p: *const f32) -> V {
+        _mm256_loadu_ps(p)
+    }
+    #[target_feature(enable = "avx2,fma,f16c")]
+    #[inline]
+    unsafe fn store(p: *mut f32, v: V) {
+        _mm256_storeu_ps(p, v)
+    }
+    #[target_feature(enable = "avx2,fma,f16c")]
+    #[inline]
+    unsafe fn fma(a: V, b: V, c: V) -> V {
+        _mm256_fmadd_ps(a, b, c)
+    }
+    #[target_feature(enable = "avx2,fma,f16c")]
+    #[inline]
+    unsafe fn mul(a: V, b: V) -> V {
+        _mm256_mul_ps(a, b)
+    }
+    #[target_feature(enable = "avx2,fma,f16c")]
+    #[inline]
+    unsafe fn add(a: V, b: V) -> V {
+        _mm256_add_ps(a, b)
+    }
+    #[target_feature(enable = "avx2,fma,f16c")]
+    #[inline]
+    unsafe fn sub(a: V, b: V) -> V {
+        _mm256_sub_ps(a, b)
+    }
+    #[target_feature(enable = "avx2,fma,f16c")]
+    #[inline]
+    unsafe fn max(a: V, b: V) -> V {
+        _mm256_max_ps(a, b)
+    }
+    /// `L` bf16 pairs (the bits of `v`) as (odd, even) f32 vectors.
+    #[target_feature(enable = "avx2,fma,f16c")]
+    #[inline]
+    unsafe fn widen_pairs(v: V) -> (V, V) {
+        let v = _mm256_castps_si256(v);
+        let hi = _mm256_and_si256(v, _mm256_set1_epi32(0xffff_0000u32 as i32));
+        (_mm256_castsi256_ps(hi), _mm256_castsi256_ps(_mm256_slli_epi32::<16>(v)))
+    }
+    emulated_dense_bf16!("avx2,fma,f16c");
+    cheb_level!("avx2,fma,f16c");
+}
+
+#[cfg(target_arch = "aarch64")]
+mod neon {
+    use core::arch::aarch64::*;
+    type V = float32x4_t;
+    const L: usize = 4;
+
+    #[target_feature(enable = "neon")]
+    #[inline]
+    unsafe fn zero() -> V {
+        vdupq_n_f32(0.0)
+    }
+    #[target_feature(enable = "neon")]
+    #[inline]
+    unsafe fn splat(v: f32) -> V {
+        vdupq_n_f32(v)
+    }
+    #[target_feature(enable = "neon")]
+    #[inline]
+    unsafe fn load(p: *const f32) -> V {
+        vld1q_f32(p)
+    }
+    #[target_feature(enable = "neon")]
+    #[inline]
+    unsafe fn store(p: *mut f32, v: V) {
+        vst1q_f32(p, v)
+    }
+    /// `a * b + c`, fused.
+    #[target_feature(enable = "neon")]
+    #[inline]
+    unsafe fn fma(a: V, b: V, c: V) -> V {
+        vfmaq_f32(c, a, b)
+    }
+    #[target_feature(enable = "neon")]
+    #[inline]
+    unsafe fn mul(a: V, b: V) -> V {
+        vmulq_f32(a, b)
+    }
+    #[target_feature(enable = "neon")]
+    #[inline]
+    unsafe fn add(a: V, b: V) -> V {
+        vaddq_f32(a, b)
+    }
+    #[target_feature(enable = "neon")]
+    #[inline]
+    unsafe fn sub(a: V, b: V) -> V {
+        vsubq_f32(a, b)
+    }
+    #[target_feature(enable = "neon")]
+    #[inline]
+    unsafe fn max(a: V, b: V) -> V {
+        vmaxq_f32(a, b)
+    }
+    /// `L` bf16 pairs (the bits of `v`) as (odd, even) f32 vectors.
+    #[target_feature(enable = "neon")]
+    #[inline]
+    unsafe fn widen_pairs(v: V) -> (V, V) {
+        let v = vreinterpretq_u32_f32(v);
+        let hi = vandq_u32(v, vdupq_n_u32(0xffff_0000));
+        (vreinterpretq_f32_u32(hi), vreinterpretq_f32_u32(vshlq_n_u32::<16>(v)))
+    }
+    emulated_dense_bf16!("neon");
+    cheb_level!("neon");
+}
