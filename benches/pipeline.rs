@@ -14,9 +14,10 @@
 //! every pose blend shape row counts) and the root travelling forward, so the features change
 //! each frame as in real use.
 //!
-//! Benchmark ids are `group/stage/variant`; the variant names the kernel level and, once the
-//! reduced-precision modes are wired into loading, the precision (see [`PRECISIONS`]). Batches
-//! (8 and 64 characters on 1 and 2 threads) get their own group when the batch step lands.
+//! Benchmark ids are `group/stage/variant`; the variant names the kernel level (f32, every level
+//! the host runs) or the best level with a reduced-precision suffix (see [`PRECISIONS`]: e.g.
+//! `demo_z8/step/avx512-f16pbs`), the latter only for the stages whose work the mode changes.
+//! Batches (8 and 64 characters on 1 and 2 threads) are in `benches/batch.rs`.
 //!
 //! Run: `cargo bench --bench pipeline` (filter, e.g. `cargo bench --bench pipeline -- demo_z8/step`).
 
@@ -41,51 +42,94 @@ fn config() -> Criterion {
         .sample_size(30)
 }
 
-/// One way of loading the model: a label for the benchmark id and the load parameters.
+/// One way of loading the model: a label for the benchmark id, the load parameters and the
+/// stages it is benchmarked for.
 struct Variant {
     label: String,
     params: ModelParams,
+    /// Stages (and `smpl`) timed for this variant; `None` for all of them.
+    stages: Option<&'static [&'static str]>,
 }
 
-/// A precision mode: a label suffix (empty for the f32 default, so its ids stay
-/// `group/stage/level`) and the load parameters it sets.
+impl Variant {
+    fn times(&self, stage: &str) -> bool {
+        self.stages.is_none_or(|s| s.contains(&stage))
+    }
+}
+
+/// A precision mode: a label suffix and the load parameters it sets, and the stages whose work
+/// it changes (only those are timed for it, so the whole bench stays within a few minutes).
 struct Precision {
     suffix: &'static str,
     pose_blend_shapes: WeightStorage,
     dense_weights: WeightStorage,
     decoder_compute: DecoderCompute,
+    stages: &'static [&'static str],
 }
 
-/// The precision modes benchmarked. Only f32 while the loaders do not yet honour the other
-/// settings of `ModelParams` (benchmarking them now would time f32 under another name); as they
-/// land, add e.g. `-f16pbs` (16-bit pose blend shapes) and `-f16pbs-bf16dec` (plus the bf16
-/// decoder compute mode) here.
-const PRECISIONS: &[Precision] = &[Precision {
-    suffix: "",
-    pose_blend_shapes: WeightStorage::AsStored,
-    dense_weights: WeightStorage::AsStored,
-    decoder_compute: DecoderCompute::F32,
-}];
+/// Stages that read the pose blend shapes: SMPL with offsets, the full step and SMPL alone.
+const PBS_STAGES: &[&str] = &["body_with_offsets", "step", "smpl"];
 
-/// Every kernel level this host supports (scalar always, `Isa::ALL` order) times every
-/// precision mode of [`PRECISIONS`]; one thread.
+/// The reduced-precision modes, benchmarked at the best kernel level only (f32 runs at every
+/// level). Ids get the suffix, e.g. `demo_z8/step/avx512-f16pbs`. Every mode is checked at load
+/// (see [`check_precision`]): a mode the loader does not honour fails instead of timing f32
+/// under another name.
+const PRECISIONS: &[Precision] = &[
+    Precision {
+        suffix: "-f16pbs",
+        pose_blend_shapes: WeightStorage::F16,
+        dense_weights: WeightStorage::AsStored,
+        decoder_compute: DecoderCompute::F32,
+        stages: PBS_STAGES,
+    },
+    Precision {
+        suffix: "-bf16pbs",
+        pose_blend_shapes: WeightStorage::Bf16,
+        dense_weights: WeightStorage::AsStored,
+        decoder_compute: DecoderCompute::F32,
+        stages: PBS_STAGES,
+    },
+];
+
+/// Every kernel level this host supports (scalar always, `Isa::ALL` order) in f32, then every
+/// mode of [`PRECISIONS`] at the best level; one thread.
 fn variants() -> Vec<Variant> {
-    let levels = Isa::ALL.into_iter().filter(|isa| isa.is_available());
-    levels
-        .flat_map(|isa| {
-            PRECISIONS.iter().map(move |p| Variant {
-                label: format!("{}{}", isa.name(), p.suffix),
-                params: ModelParams {
-                    isa: Some(isa),
-                    pose_blend_shapes: p.pose_blend_shapes,
-                    dense_weights: p.dense_weights,
-                    decoder_compute: p.decoder_compute,
-                    // threads: the default (the calling thread); fields added later default too.
-                    ..Default::default()
-                },
-            })
-        })
-        .collect()
+    let f32_levels = Isa::ALL.into_iter().filter(|isa| isa.is_available()).map(|isa| Variant {
+        label: isa.name().to_string(),
+        // threads: the default (the calling thread); fields added later default too.
+        params: ModelParams { isa: Some(isa), ..Default::default() },
+        stages: None,
+    });
+    let best = Isa::best();
+    let modes = PRECISIONS.iter().map(move |p| Variant {
+        label: format!("{}{}", best.name(), p.suffix),
+        params: ModelParams {
+            isa: Some(best),
+            pose_blend_shapes: p.pose_blend_shapes,
+            dense_weights: p.dense_weights,
+            decoder_compute: p.decoder_compute,
+            ..Default::default()
+        },
+        stages: Some(p.stages),
+    });
+    f32_levels.chain(modes).collect()
+}
+
+/// Panics unless `model` holds its pose blend shapes as `params` asks (the precision modes
+/// must really be loaded, not silently f32).
+fn check_precision(model: &Model, params: &ModelParams) {
+    let want = match params.pose_blend_shapes {
+        WeightStorage::AsStored => return,
+        WeightStorage::F32 => "F32",
+        WeightStorage::F16 => "F16",
+        WeightStorage::Bf16 => "BF16",
+    };
+    assert_eq!(
+        model.body().pose_dirs.dtype_name(),
+        want,
+        "ModelParams::pose_blend_shapes = {:?} was not applied at load",
+        params.pose_blend_shapes
+    );
 }
 
 /// A walk: one cycle of [`CYCLE`] frames of poses (every joint swings, each with its own
@@ -131,6 +175,7 @@ fn bench_demo(c: &mut Criterion, latent: DemoLatent) {
     for v in variants() {
         let model = Arc::new(Model::demo_with_dynamics(latent, &v.params).unwrap());
         assert_eq!(model.num_vertices(), 6890);
+        check_precision(&model, &v.params);
         let mut ch = Character::new(Arc::clone(&model), &BETAS).unwrap();
         let mut walk = Walk::new(model.num_joints());
         // Past the start-up frames, so the history is complete and the network has run.
@@ -144,29 +189,39 @@ fn bench_demo(c: &mut Criterion, latent: DemoLatent) {
         ch.features(&mut x).unwrap();
         z.copy_from_slice(ch.latent());
 
-        g.bench_function(BenchmarkId::new("features", &v.label), |b| {
-            b.iter(|| ch.features(black_box(&mut x)).unwrap())
-        });
+        if v.times("features") {
+            g.bench_function(BenchmarkId::new("features", &v.label), |b| {
+                b.iter(|| ch.features(black_box(&mut x)).unwrap())
+            });
+        }
         // Advances the recurrent state each iteration; the LSTM keeps it bounded.
         let mut z_out = vec![0.0; z.len()];
-        g.bench_function(BenchmarkId::new("network_step", &v.label), |b| {
-            b.iter(|| ch.network_step(black_box(&x), &mut z_out).unwrap())
-        });
-        g.bench_function(BenchmarkId::new("decoder", &v.label), |b| {
-            b.iter(|| ch.decode(black_box(&z), &mut offsets).unwrap())
-        });
-        g.bench_function(BenchmarkId::new("body_with_offsets", &v.label), |b| {
-            b.iter(|| {
-                let (pose, transl) = walk.next();
-                black_box(ch.pose_with_offsets(pose, &transl, &offsets).unwrap()[0]);
-            })
-        });
-        g.bench_function(BenchmarkId::new("step", &v.label), |b| {
-            b.iter(|| {
-                let (pose, transl) = walk.next();
-                black_box(ch.step(black_box(pose), &transl).unwrap()[0]);
-            })
-        });
+        if v.times("network_step") {
+            g.bench_function(BenchmarkId::new("network_step", &v.label), |b| {
+                b.iter(|| ch.network_step(black_box(&x), &mut z_out).unwrap())
+            });
+        }
+        if v.times("decoder") {
+            g.bench_function(BenchmarkId::new("decoder", &v.label), |b| {
+                b.iter(|| ch.decode(black_box(&z), &mut offsets).unwrap())
+            });
+        }
+        if v.times("body_with_offsets") {
+            g.bench_function(BenchmarkId::new("body_with_offsets", &v.label), |b| {
+                b.iter(|| {
+                    let (pose, transl) = walk.next();
+                    black_box(ch.pose_with_offsets(pose, &transl, &offsets).unwrap()[0]);
+                })
+            });
+        }
+        if v.times("step") {
+            g.bench_function(BenchmarkId::new("step", &v.label), |b| {
+                b.iter(|| {
+                    let (pose, transl) = walk.next();
+                    black_box(ch.step(black_box(pose), &transl).unwrap()[0]);
+                })
+            });
+        }
     }
     g.finish();
 }
@@ -182,8 +237,9 @@ fn demo_z100(c: &mut Criterion) {
 /// SMPL alone: the demo body without dynamics, a full step of the walk.
 fn smpl(c: &mut Criterion) {
     let mut g = c.benchmark_group("smpl");
-    for v in variants() {
+    for v in variants().into_iter().filter(|v| v.times("smpl")) {
         let model = Arc::new(Model::from_body(dsnet::body::demo::demo_body(), &v.params).unwrap());
+        check_precision(&model, &v.params);
         let mut ch = Character::new(Arc::clone(&model), &BETAS).unwrap();
         let mut walk = Walk::new(model.num_joints());
         g.bench_function(BenchmarkId::new("step", &v.label), |b| {
