@@ -507,14 +507,15 @@ macro_rules! cheb_level {
         /// input channel modulo 4; bf16: the `vdpbf16ps` order (see the module docs).
         #[target_feature(enable = $feat)]
         #[inline]
-        unsafe fn dense<const CI: usize, const CO: usize>(
+        unsafe fn dense<const CI: usize, const CO: usize, const BF: bool>(
             t: *const f32,
             w: DenseWeights<'_>,
             wreg: &[V; WREG],
             acc: &mut [V; MAX_CH / L],
         ) {
-            match w {
-                DenseWeights::F32(w) => {
+            // `BF` (fixed per instance) removes the other arm from each instance's loop.
+            match (BF, w) {
+                (false, DenseWeights::F32(w)) => {
                     let wp = w.as_ptr();
                     let mut part = [[zero(); MAX_CH / L]; 3];
                     for c4 in 0..CI / 4 {
@@ -539,19 +540,32 @@ macro_rules! cheb_level {
                         acc[j] = add(add(acc[j], part[0][j]), add(part[1][j], part[2][j]));
                     }
                 }
-                DenseWeights::Bf16Pairs(w) => {
+                (true, DenseWeights::Bf16Pairs(w)) => {
                     let mut part = [zero(); MAX_CH / L];
                     dense_bf16::<CI, CO>(t, w.as_ptr(), wreg, acc, &mut part);
                     for j in 0..CO / L {
                         acc[j] = add(acc[j], part[j]);
                     }
                 }
+                // Unreachable: the callers pick `BF` from the weights' variant.
+                _ => {}
             }
         }
 
         /// See `super::recurrence_step`.
         #[target_feature(enable = $feat)]
         pub(super) unsafe fn recurrence<const CI: usize, const CO: usize>(args: RecArgs<'_, '_>) {
+            match args.w {
+                DenseWeights::F32(_) => recurrence_w::<CI, CO, false>(args),
+                DenseWeights::Bf16Pairs(_) => recurrence_w::<CI, CO, true>(args),
+            }
+        }
+
+        /// `recurrence` for one weight variant (`BF`: bf16 pairs).
+        #[target_feature(enable = $feat)]
+        unsafe fn recurrence_w<const CI: usize, const CO: usize, const BF: bool>(
+            args: RecArgs<'_, '_>,
+        ) {
             let RecArgs { op, a, p1, p2, cur, w, y, relu } = args;
             let (p1, yp) = (p1.as_ptr(), y.as_mut_ptr());
             let p2 = p2.map(|p| p.as_ptr());
@@ -581,7 +595,7 @@ macro_rules! cheb_level {
                     for j in 0..CO / L {
                         acc[j] = load(yr.add(j * L));
                     }
-                    dense::<CI, CO>(tp, w, &wreg, &mut acc);
+                    dense::<CI, CO, BF>(tp, w, &wreg, &mut acc);
                     for j in 0..CO / L {
                         let v = if relu { max(acc[j], zero()) } else { acc[j] };
                         store(yr.add(j * L), v);
@@ -593,6 +607,17 @@ macro_rules! cheb_level {
         /// See `super::series_step`.
         #[target_feature(enable = $feat)]
         pub(super) unsafe fn series<const CI: usize, const CO: usize>(args: SerArgs<'_, '_>) {
+            match args.w {
+                DenseWeights::F32(_) => series_w::<CI, CO, false>(args),
+                DenseWeights::Bf16Pairs(_) => series_w::<CI, CO, true>(args),
+            }
+        }
+
+        /// `series` for one weight variant (`BF`: bf16 pairs).
+        #[target_feature(enable = $feat)]
+        unsafe fn series_w<const CI: usize, const CO: usize, const BF: bool>(
+            args: SerArgs<'_, '_>,
+        ) {
             let SerArgs { op, a, n1, n2, bias, x, w, out, relu } = args;
             let (xp, op_out) = (x.as_ptr(), out.as_mut_ptr());
             let (n1, n2) = (n1.map(|p| p.as_ptr()), n2.map(|p| p.as_ptr()));
@@ -625,7 +650,7 @@ macro_rules! cheb_level {
                         }
                         acc[j] = add(acc[j], bv[j]);
                     }
-                    dense::<CI, CO>(xp.add(r * CI), w, &wreg, &mut acc);
+                    dense::<CI, CO, BF>(xp.add(r * CI), w, &wreg, &mut acc);
                     let orow = op_out.add(r * CO);
                     for j in 0..CO / L {
                         let v = if relu { max(acc[j], zero()) } else { acc[j] };
