@@ -128,78 +128,6 @@ pub fn gru_cell(gx: &[f32], gh: &[f32], bias_ih: &[f32], bias_hh: &[f32], h: &mu
     }
 }
 
-#[cfg(test)]
-mod recurrent_cell_tests {
-    use super::*;
-
-    /// f64 LSTM cell written from the equations, independent of the f32 kernel.
-    fn lstm_f64(gates: &[f64], c: &mut [f64], h: &mut [f64]) {
-        let n = h.len();
-        let s = |x: f64| 1.0 / (1.0 + (-x).exp());
-        for j in 0..n {
-            let (i, f, g, o) =
-                (s(gates[j]), s(gates[n + j]), gates[2 * n + j].tanh(), s(gates[3 * n + j]));
-            c[j] = f * c[j] + i * g;
-            h[j] = o * c[j].tanh();
-        }
-    }
-
-    fn pseudo(seed: u32, n: usize, scale: f32) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(2654435761).wrapping_add(12345);
-        (0..n)
-            .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 17;
-                s ^= s << 5;
-                (s as f32 / u32::MAX as f32 * 2.0 - 1.0) * scale
-            })
-            .collect()
-    }
-
-    #[test]
-    fn lstm_cell_matches_the_equations() {
-        let n = 7;
-        let (gx, gh, b) = (pseudo(1, 4 * n, 3.0), pseudo(2, 4 * n, 3.0), pseudo(3, 4 * n, 1.0));
-        let (mut c, mut h) = (pseudo(4, n, 1.0), pseudo(5, n, 1.0));
-        let gates: Vec<f64> =
-            (0..4 * n).map(|k| gx[k] as f64 + gh[k] as f64 + b[k] as f64).collect();
-        let mut c64: Vec<f64> = c.iter().map(|&v| v as f64).collect();
-        let mut h64: Vec<f64> = h.iter().map(|&v| v as f64).collect();
-        lstm_cell(&gx, &gh, &b, &mut c, &mut h);
-        lstm_f64(&gates, &mut c64, &mut h64);
-        for j in 0..n {
-            assert!((c[j] as f64 - c64[j]).abs() < 1e-6 && (h[j] as f64 - h64[j]).abs() < 1e-6);
-        }
-    }
-
-    #[test]
-    fn gru_cell_matches_the_equations() {
-        let n = 5;
-        let (gx, gh) = (pseudo(6, 3 * n, 3.0), pseudo(7, 3 * n, 3.0));
-        let (bi, bh) = (pseudo(8, 3 * n, 1.0), pseudo(9, 3 * n, 1.0));
-        let mut h = pseudo(10, n, 1.0);
-        let h0: Vec<f64> = h.iter().map(|&v| v as f64).collect();
-        gru_cell(&gx, &gh, &bi, &bh, &mut h);
-        let s = |x: f64| 1.0 / (1.0 + (-x).exp());
-        let wide = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
-        let (gx, gh, bi, bh) = (wide(&gx), wide(&gh), wide(&bi), wide(&bh));
-        for j in 0..n {
-            let r = s(gx[j] + bi[j] + gh[j] + bh[j]);
-            let z = s(gx[n + j] + bi[n + j] + gh[n + j] + bh[n + j]);
-            let cand = (gx[2 * n + j] + bi[2 * n + j] + r * (gh[2 * n + j] + bh[2 * n + j])).tanh();
-            let expected = (1.0 - z) * cand + z * h0[j];
-            assert!((h[j] as f64 - expected).abs() < 1e-6, "{j}: {} vs {expected}", h[j]);
-        }
-    }
-
-    #[test]
-    fn sigmoid_saturates_without_nan() {
-        assert_eq!(sigmoid(-1000.0), 0.0);
-        assert_eq!(sigmoid(1000.0), 1.0);
-        assert!((sigmoid(0.0) - 0.5).abs() < 1e-7);
-    }
-}
-
 /// Sparse linear blend skinning: for each vertex `v`, `out_v = (sum_k w_vk A_{j_vk}) [rest_v; 1]
 /// + transl`, with `transforms` the J skinning transforms as row-major 3x4 (`[J * 12]`), `rest` and
 /// `out` `[V, 3]`, `skinning` `[V, J]` (every stored weight is used, any number per vertex).
@@ -270,5 +198,77 @@ pub fn normalize3(o: &mut [f32]) {
         }
     } else {
         o.fill(0.0);
+    }
+}
+
+#[cfg(test)]
+mod recurrent_cell_tests {
+    use super::*;
+
+    /// f64 LSTM cell written from the equations, independent of the f32 kernel.
+    fn lstm_f64(gates: &[f64], c: &mut [f64], h: &mut [f64]) {
+        let n = h.len();
+        let s = |x: f64| 1.0 / (1.0 + (-x).exp());
+        for j in 0..n {
+            let (i, f, g, o) =
+                (s(gates[j]), s(gates[n + j]), gates[2 * n + j].tanh(), s(gates[3 * n + j]));
+            c[j] = f * c[j] + i * g;
+            h[j] = o * c[j].tanh();
+        }
+    }
+
+    fn pseudo(seed: u32, n: usize, scale: f32) -> Vec<f32> {
+        let mut s = seed.wrapping_mul(2654435761).wrapping_add(12345);
+        (0..n)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 17;
+                s ^= s << 5;
+                (s as f32 / u32::MAX as f32 * 2.0 - 1.0) * scale
+            })
+            .collect()
+    }
+
+    #[test]
+    fn lstm_cell_matches_the_equations() {
+        let n = 7;
+        let (gx, gh, b) = (pseudo(1, 4 * n, 3.0), pseudo(2, 4 * n, 3.0), pseudo(3, 4 * n, 1.0));
+        let (mut c, mut h) = (pseudo(4, n, 1.0), pseudo(5, n, 1.0));
+        let gates: Vec<f64> =
+            (0..4 * n).map(|k| gx[k] as f64 + gh[k] as f64 + b[k] as f64).collect();
+        let mut c64: Vec<f64> = c.iter().map(|&v| v as f64).collect();
+        let mut h64: Vec<f64> = h.iter().map(|&v| v as f64).collect();
+        lstm_cell(&gx, &gh, &b, &mut c, &mut h);
+        lstm_f64(&gates, &mut c64, &mut h64);
+        for j in 0..n {
+            assert!((c[j] as f64 - c64[j]).abs() < 1e-6 && (h[j] as f64 - h64[j]).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn gru_cell_matches_the_equations() {
+        let n = 5;
+        let (gx, gh) = (pseudo(6, 3 * n, 3.0), pseudo(7, 3 * n, 3.0));
+        let (bi, bh) = (pseudo(8, 3 * n, 1.0), pseudo(9, 3 * n, 1.0));
+        let mut h = pseudo(10, n, 1.0);
+        let h0: Vec<f64> = h.iter().map(|&v| v as f64).collect();
+        gru_cell(&gx, &gh, &bi, &bh, &mut h);
+        let s = |x: f64| 1.0 / (1.0 + (-x).exp());
+        let wide = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+        let (gx, gh, bi, bh) = (wide(&gx), wide(&gh), wide(&bi), wide(&bh));
+        for j in 0..n {
+            let r = s(gx[j] + bi[j] + gh[j] + bh[j]);
+            let z = s(gx[n + j] + bi[n + j] + gh[n + j] + bh[n + j]);
+            let cand = (gx[2 * n + j] + bi[2 * n + j] + r * (gh[2 * n + j] + bh[2 * n + j])).tanh();
+            let expected = (1.0 - z) * cand + z * h0[j];
+            assert!((h[j] as f64 - expected).abs() < 1e-6, "{j}: {} vs {expected}", h[j]);
+        }
+    }
+
+    #[test]
+    fn sigmoid_saturates_without_nan() {
+        assert_eq!(sigmoid(-1000.0), 0.0);
+        assert_eq!(sigmoid(1000.0), 1.0);
+        assert!((sigmoid(0.0) - 0.5).abs() < 1e-7);
     }
 }
