@@ -1,6 +1,6 @@
 #!/bin/sh
-# Regenerates docs/PERFORMANCE.md in one go: release library, criterion benches (pipeline and
-# network), then one run of the peers script, which writes the doc from its own timings and the
+# Regenerates docs/PERFORMANCE.md in one go: release library, criterion benches (pipeline, network
+# and batch), then one run of the peers script, which writes the doc from its own timings and the
 # criterion medians under target/criterion.
 #   benches/peers/regenerate.sh                     # Python from PYTHON, else the self-installing venv
 #   PYTHON=/tmp/peers-venv/bin/python benches/peers/regenerate.sh
@@ -10,7 +10,12 @@ here=$(cd "$(dirname "$0")" && pwd)
 repo=$(cd "$here/../.." && pwd)
 cd "$repo"
 cargo build --release --lib
-cargo bench --bench pipeline --bench network
+# Drop earlier results of the benches the doc reads, so that it shows this run only (an id a
+# bench no longer produces would otherwise linger).
+for group in demo_z8 demo_z100 smpl slides_network batch_demo_z8; do
+    rm -rf "target/criterion/$group"
+done
+cargo bench --bench pipeline --bench network --bench batch
 if [ -n "${PYTHON:-}" ]; then
     "$PYTHON" "$here/run_peers.py" --write-doc docs/PERFORMANCE.md "$@"
 else

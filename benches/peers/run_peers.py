@@ -538,7 +538,18 @@ def main():
     ap.add_argument("--write-doc", default=None, help="write docs/PERFORMANCE.md here (tables of this run + criterion medians)")
     ap.add_argument("--criterion-dir", default=str(REPO / "target" / "criterion"))
     ap.add_argument("--json", default=None, help="also dump the raw results as JSON here")
+    ap.add_argument("--from-json", default=None, help="no timing: render the doc from the peers results of a saved --json file and the criterion results under --criterion-dir (those saved in the file if that directory has none)")
     args = ap.parse_args()
+
+    if args.from_json:
+        saved = json.loads(Path(args.from_json).read_text())
+        crit = read_criterion(Path(args.criterion_dir)) or saved.get("criterion", {})
+        text = render(saved["peers"], crit, args.peak)
+        print(text)
+        if args.write_doc:
+            Path(args.write_doc).write_text(text)
+            print(f"wrote {args.write_doc}")
+        return
 
     import torch
 
@@ -808,6 +819,154 @@ def fmt_us(us):
     return f"{us / 1000:.2f} ms" if us >= 1000 else f"{us:.1f} µs" if us < 100 else f"{us:.0f} µs"
 
 
+LEVEL_ORDER = {"scalar": 0, "avx2": 1, "avx512": 2, "neon": 3}
+
+# Precision suffixes of the criterion ids (benches/pipeline.rs PRECISIONS, benches/network.rs
+# DENSE_STORAGES, benches/batch.rs PRECISIONS) and what they mean, in column order.
+PRECISION_NAMES = {
+    "f16pbs": "f16 pose blend shapes",
+    "bf16pbs": "bf16 pose blend shapes",
+    "bf16dec": "bf16 decoder compute",
+    "f16pbs-bf16dec": "f16 pose blend shapes + bf16 decoder compute",
+    "bf16pbs-bf16dec": "bf16 pose blend shapes + bf16 decoder compute",
+    "f16dense": "f16 dense weights",
+    "bf16dense": "bf16 dense weights",
+}
+
+
+def crit_rows():
+    """(row name, criterion id without the variant) of the per-stage tables, in order."""
+    groups = [("demo_z8", "demo model, latent 8"), ("demo_z100", "demo model, latent 100")]
+    stages = [("features", "features (204)"), ("network_step", "network step (LSTM x2 + dense)"), ("decoder", "decoder (+ denormalize)"), ("body_with_offsets", "body with offsets (SMPL)"), ("step", "**full step**")]
+    rows = [(f"{gname}: {sname}", f"{g}/{s}") for g, gname in groups for s, sname in stages]
+    return rows + [("SMPL alone: step", "smpl/step"), ("slides' network: step", "slides_network/step")]
+
+
+def split_label(label):
+    """'avx512-f16pbs-bf16dec' -> ('avx512', 'f16pbs-bf16dec'); 'avx2' -> ('avx2', '')."""
+    level, _, suffix = label.partition("-")
+    return level, suffix
+
+
+def render_precision(add, crit, labels):
+    """The reduced-precision table: the best level's f32 column, then one column per mode."""
+    modes = sorted({split_label(lb) for lb in labels if "-" in lb}, key=lambda ls: (list(PRECISION_NAMES).index(ls[1]) if ls[1] in PRECISION_NAMES else 99, ls[1]))
+    add("## Reduced precision (criterion, same benches, best kernel level)")
+    add("")
+    if not modes:
+        add("(no reduced-precision results under target/criterion)")
+        add("")
+        return
+    level = max((lv for lv, _ in modes), key=lambda lv: LEVEL_ORDER.get(lv, -1))
+    modes = [(lv, sfx) for lv, sfx in modes if lv == level]
+    add(f"One character, one thread, {level}. Each mode is benchmarked only for the stages whose work it")
+    add("changes (— elsewhere: those stages are the f32 ones); the ratio is f32 time / mode time. The")
+    add("modes are chosen at load (`ModelParams::pose_blend_shapes`, `dense_weights`, `decoder_compute`;")
+    add("the C params and Python keywords of the same names), and each bench checks at load that the")
+    add("mode was applied. Their vertex error against f32 is measured and bounded by `tests/precision.rs`;")
+    add("the bounds are listed in docs/KERNELS.md, *Reduced precision*.")
+    add("")
+    add(f"| benchmark | f32 | " + " | ".join(PRECISION_NAMES.get(sfx, sfx) for _, sfx in modes) + " |")
+    add("|---|---|" + "---|" * len(modes))
+    for name, key in crit_rows():
+        base = crit.get(f"{key}/{level}")
+        cells = []
+        for lv, sfx in modes:
+            v = crit.get(f"{key}/{lv}-{sfx}")
+            cells.append("—" if v is None else fmt_us(v / 1e3) + (f" ({base / v:.2f}x)" if base else ""))
+        if any(c != "—" for c in cells):
+            add(f"| {name} | {fmt_us(base / 1e3) if base else '—'} | " + " | ".join(cells) + " |")
+    add("")
+    add(f"Criterion ids: `group/stage/{level}-suffix`, suffixes " + ", ".join(f"`{sfx}` = {PRECISION_NAMES.get(sfx, sfx)}" for _, sfx in modes) + ".")
+    add("")
+
+
+def batch_results(crit):
+    """[(characters, threads, variant label, median ns per batch step)] of benches/batch.rs."""
+    out = []
+    for k, ns in crit.items():
+        parts = k.split("/")
+        if len(parts) != 3 or parts[0] != "batch_demo_z8":
+            continue
+        size, _, threads = parts[1].partition("_")
+        try:
+            out.append((int(size.lstrip("b")), int(threads.lstrip("t")), parts[2], ns))
+        except ValueError:
+            continue
+    return sorted(out, key=lambda r: (LEVEL_ORDER.get(split_label(r[2])[0], 9), list(PRECISION_NAMES).index(split_label(r[2])[1]) if split_label(r[2])[1] in PRECISION_NAMES else (-1 if not split_label(r[2])[1] else 99), r[0], r[1]))
+
+
+def best_batch_at_60fps(crit, threads=2):
+    """(characters at 60 fps, row) of the f32 batch row with the most characters on `threads`."""
+    rows = [r for r in batch_results(crit) if r[1] == threads and not split_label(r[2])[1]]
+    if not rows:
+        return None, None
+    r = max(rows, key=lambda r: r[0] / r[3])
+    return r[0] / (r[3] * 1e-9) / 60.0, r
+
+
+def render_batch(add, crit):
+    """The batch table: batch size x threads -> time per step, per character, characters at 60 fps."""
+    rows = batch_results(crit)
+    add("## Batches (criterion, `cargo bench --bench batch`)")
+    add("")
+    if not rows:
+        add("(no batch results under target/criterion: run `cargo bench --bench batch`)")
+        add("")
+        return
+    add("The demo model (latent 8, full size) stepped as one `Batch::step` over 8 or 64 characters, each")
+    add("with its own betas and its own phase of the walk (so every character's features, network state")
+    add("and pose blend shape inputs differ), on 1 or 2 threads (`ModelParams::threads`: the calling")
+    add("thread plus persistent workers; results are bit-identical on any thread count). *Per character*")
+    add("= step time / characters (wall time); *at 60 fps* = characters one such step rate sustains in a")
+    add("16.7 ms frame, i.e. the crowd this many cores animate in real time. *vs single* = the one-character")
+    add("step (`demo_z8/step`, same level and precision, one thread) / the per-character time.")
+    add("")
+    add("| characters | threads | variant | ms per step | ms per character | characters/s | characters at 60 fps | vs single |")
+    add("|---|---|---|---|---|---|---|---|")
+    for n, t, label, ns in rows:
+        per = ns / n
+        single = crit.get(f"demo_z8/step/{label}")
+        vs = f"{single / per:.2f}x" if single else "—"
+        lv, sfx = split_label(label)
+        name = lv + (f", {PRECISION_NAMES.get(sfx, sfx)}" if sfx else ", f32")
+        add(f"| {n} | {t} | {name} | {ns / 1e6:.2f} | {per / 1e6:.3f} | {n / (ns * 1e-9):,.0f} | {n / (ns * 1e-9) / 60:.1f} | {vs} |")
+    add("")
+    add("Criterion ids: `batch_demo_z8/b{characters}_t{threads}/{level}{-precision}` (throughput = the")
+    add("batch size, so criterion also prints characters per second). Flat sampling, 10 samples, 5 s.")
+    add("")
+
+
+def fast_goal(crit, best):
+    """Goal row: the full pipeline with 16-bit pose blend shapes and the bf16 decoder compute."""
+    for sfx in ("f16pbs-bf16dec", "bf16pbs-bf16dec"):
+        k = f"demo_z8/step/{best}-{sfx}"
+        if k in crit:
+            return ("full pipeline, 16-bit pose blend shapes + bf16 decoder", "<= 0.6 ms", fmt_us(crit[k] / 1e3), f"criterion {k}")
+    k = f"demo_z8/step/{best}-f16pbs"
+    if k in crit:
+        return ("full pipeline, 16-bit pose blend shapes + bf16 decoder", "<= 0.6 ms", f"{fmt_us(crit[k] / 1e3)} with f16 pose blend shapes only (the bf16 decoder mode was not benchmarked)", f"criterion {k}")
+    return ("full pipeline, 16-bit pose blend shapes + bf16 decoder", "<= 0.6 ms", "—", "—")
+
+
+def smpl16_goal(crit, best):
+    """Goal row: SMPL alone with 16-bit pose blend shapes (the faster of f16 and bf16)."""
+    got = [(crit[f"smpl/step/{best}-{sfx}"], sfx) for sfx in ("f16pbs", "bf16pbs") if f"smpl/step/{best}-{sfx}" in crit]
+    if not got:
+        return ("SMPL alone, 16-bit pose blend shapes", "<= 0.2 ms", "—", "—")
+    ns, sfx = min(got)
+    return ("SMPL alone, 16-bit pose blend shapes", "<= 0.2 ms", fmt_us(ns / 1e3) + f" ({sfx[:-3]})", f"criterion smpl/step/{best}-{sfx}")
+
+
+def batch_goal(crit):
+    """Goal row: characters at 60 fps on 2 cores, f32 (the best batch row)."""
+    fps, row = best_batch_at_60fps(crit, threads=2)
+    if row is None:
+        return ("batch on 2 cores, f32", ">= 50 characters at 60 fps", "— (run `cargo bench --bench batch`)", "—")
+    n, t, label, ns = row
+    return ("batch on 2 cores, f32", ">= 50 characters at 60 fps", f"{fps:.1f} (batch of {n}: {ns / 1e6:.1f} ms per step)", f"criterion batch_demo_z8/b{n}_t{t}/{label}")
+
+
 def render(r, crit, peak):
     total_macs = sum(m for _, m, _ in r["macs"]) + sum(s for _, _, s in r["macs"])
     dense_macs = sum(m for _, m, _ in r["macs"])
@@ -819,8 +978,9 @@ def render(r, crit, peak):
     add("<!-- Generated by benches/peers/run_peers.py --write-doc docs/PERFORMANCE.md; do not edit by hand:")
     add("     regenerate with `benches/peers/regenerate.sh` (see the end of this file). -->")
     add("")
-    add(f"Measured {r['date']} at commit `{r['git']}`, one character, **one thread**, f32, on the machine")
-    add("described under *Machine*. All numbers are **medians**; the box is a noisy shared VM with 2")
+    add(f"Measured {r['date']} at commit `{r['git']}` on the machine described under *Machine*: one character")
+    add("on **one thread** in f32 unless a section says otherwise (reduced precision and batches on 1-2")
+    add("threads have their own sections). All numbers are **medians**; the box is a noisy shared VM with 2")
     add("cores, so expect 10-30 % run-to-run spread (p10/p90 are in the peers table).")
     add("")
     add("## libdsnet against its peers (one run of `benches/peers/run_peers.py`)")
@@ -871,31 +1031,29 @@ def render(r, crit, peak):
     # ---- criterion ----
     add("## libdsnet per stage (criterion, `cargo bench --bench pipeline --bench network`)")
     add("")
+    add("One character, one thread, f32, every kernel level the CPU has.")
+    add("")
     if not crit:
         add("(no criterion results found under target/criterion: run the benches first)")
     else:
-        groups = [("demo_z8", "demo model, latent 8"), ("demo_z100", "demo model, latent 100")]
-        stages = [("features", "features (204)"), ("network_step", "network step (LSTM x2 + dense)"), ("decoder", "decoder (+ denormalize)"), ("body_with_offsets", "body with offsets (SMPL)"), ("step", "**full step**")]
-        # Columns: every variant label (kernel level, plus precision suffixes as they land) that the
-        # pipeline/network benches recorded, levels in Isa order.
+        # Columns: the plain kernel levels (f32) the pipeline/network benches recorded, in Isa
+        # order; the reduced-precision variants (labels `level-suffix`) get their own table.
         ours = [k for k in crit if k.split("/")[0] in ("demo_z8", "demo_z100", "smpl", "slides_network")]
         labels = {k.split("/", 2)[2] for k in ours if k.count("/") == 2}
-        order = {"scalar": 0, "avx2": 1, "avx512": 2, "neon": 3}
-        crit_levels = sorted(labels, key=lambda lb: (order.get(lb.split("-")[0], 9), lb))
+        crit_levels = sorted((lb for lb in labels if "-" not in lb), key=lambda lb: (LEVEL_ORDER.get(lb, 9), lb))
         add("| benchmark | " + " | ".join(crit_levels) + " |")
         add("|---|" + "---|" * len(crit_levels))
-        for g, gname in groups:
-            for s, sname in stages:
-                if any(f"{g}/{s}/{lv}" in crit for lv in crit_levels):
-                    add(f"| {gname}: {sname} | " + " | ".join(fmt_us(crit[f'{g}/{s}/{lv}'] / 1e3) if f"{g}/{s}/{lv}" in crit else "—" for lv in crit_levels) + " |")
-        for key, name in (("smpl/step", "SMPL alone: step"), ("slides_network/step", "slides' network: step")):
+        for name, key in crit_rows():
             if any(f"{key}/{lv}" in crit for lv in crit_levels):
                 add(f"| {name} | " + " | ".join(fmt_us(crit[f'{key}/{lv}'] / 1e3) if f"{key}/{lv}" in crit else "—" for lv in crit_levels) + " |")
         add("")
         add("Criterion ids are `group/stage/level` (e.g. `demo_z8/decoder/avx512`). The stage rows do not")
         add("add up exactly to the step: the step also pushes the history and copies the latent, and each")
         add("stage is measured warm in isolation.")
+        add("")
+        render_precision(add, crit, labels)
     add("")
+    render_batch(add, crit)
 
     # ---- work ----
     add("## Work per frame (multiply-adds, from the model's shapes)")
@@ -945,7 +1103,7 @@ def render(r, crit, peak):
     add("")
 
     # ---- goals ----
-    add("## Against the goals of issue 4 (f32, one character, one core)")
+    add("## Against the goals of issue 4 (one character on one core unless stated)")
     add("")
     add("| goal | target | measured now | source |")
     add("|---|---|---|---|")
@@ -957,8 +1115,9 @@ def render(r, crit, peak):
         ("slides' network step", "<= 5 µs", fmt_us(crit[f"slides_network/step/{best}"] / 1e3) if f"slides_network/step/{best}" in crit else cell(lib, f"slides_network/{best}"), f"criterion slides_network/step/{best}"),
         ("vs PyTorch eager (same model)", ">= 19x faster", ratio(tor, "pipeline", pb) if pb else "—", "peers"),
         ("vs ONNX Runtime (same model)", ">= 29x faster", ratio(onx, "pipeline", pb) if pb else "—", "peers"),
-        ("16-bit pose blend shapes + bf16 decoder", "<= 0.6 ms pipeline, <= 0.2 ms SMPL", "not benchmarked yet: add the modes to `PRECISIONS` in benches/pipeline.rs once loading honours them", "—"),
-        ("batch on 2 cores", ">= 50 characters at 60 fps", "not benchmarked yet: needs the batch step API", "—"),
+        fast_goal(crit, best),
+        smpl16_goal(crit, best),
+        batch_goal(crit),
     ]
     for g in goals:
         add("| " + " | ".join(g) + " |")
@@ -975,7 +1134,11 @@ def render(r, crit, peak):
     add("- criterion (`benches/pipeline.rs`, `benches/network.rs`): warm-up 1 s, 3 s measurement, 30")
     add("  samples per benchmark, release profile; one character, the calling thread only. The motion is")
     add("  a walk with every joint moving (all 207 pose-feature entries non-zero, so every pose blend")
-    add("  shape row is used) and the root moving forward 1.2 m/s.")
+    add("  shape row is used) and the root moving forward 1.2 m/s. Reduced-precision modes run at the best")
+    add("  level only, for the stages they change.")
+    add("- criterion batches (`benches/batch.rs`): flat sampling, warm-up 1 s, 5 s measurement, 10")
+    add("  samples; one iteration = one batch step of every character; the model's worker threads are")
+    add("  started at load (`ModelParams::threads`), so the 2-thread rows use both cores of the box.")
     add(f"- peers (`benches/peers/run_peers.py`): {r['frames']} timed frames after a warm-up per measurement")
     add("  (5x as many for the slides' network), `time.perf_counter_ns` around each frame, median.")
     add("  The contenders of one row (every libdsnet level, PyTorch, ONNX Runtime) are timed")
@@ -1006,8 +1169,10 @@ def render(r, crit, peak):
     add("")
     add("# or step by step:")
     add("cargo build --release --lib")
-    add("cargo bench --bench pipeline --bench network")
+    add("cargo bench --bench pipeline --bench network --bench batch")
     add("python benches/peers/run_peers.py --write-doc docs/PERFORMANCE.md")
+    add("# re-render this file from a saved run (--json) and the current criterion results:")
+    add("python benches/peers/run_peers.py --from-json results.json --write-doc docs/PERFORMANCE.md")
     add("# a fresh venv with the peers' packages (not a CI requirement):")
     add("benches/peers/run_peers.sh --write-doc docs/PERFORMANCE.md")
     add("```")
