@@ -1,7 +1,8 @@
 //! Batch steps of the demo model (latent 8, full size: the research architecture on the
 //! 6890-vertex demo body): [`Batch::step`] over 8 and 64 characters, on 1 and 2 threads
 //! (`ModelParams::threads`), at the best kernel level this host runs, for f32 and the
-//! reduced-precision modes of [`PRECISIONS`].
+//! reduced-precision modes of [`PRECISIONS`] (f16 pose blend shapes, and those plus the bf16
+//! decoder compute).
 //!
 //! Every character has its own shape (betas) and walks the walk of `benches/pipeline.rs` with
 //! its own phase offset and its own lane, so the characters' features, network states and pose
@@ -19,6 +20,7 @@ use criterion::{
 };
 use dsnet::batch::Batch;
 use dsnet::character::Character;
+use dsnet::decoder::Stage;
 use dsnet::dynamics::demo::DemoLatent;
 use dsnet::kernels::{DecoderCompute, Isa, WeightStorage};
 use dsnet::model::{Model, ModelParams};
@@ -49,9 +51,10 @@ struct Precision {
     decoder_compute: DecoderCompute,
 }
 
-/// The precision modes benchmarked for batches: f32, and 16-bit (f16) pose blend shapes, the
-/// mode that matters most for a batch (the batch reads the pose blend shapes once per step,
-/// so their bytes are the main memory traffic).
+/// The precision modes benchmarked for batches: f32; 16-bit (f16) pose blend shapes, the mode
+/// that matters most for a batch (the batch reads the pose blend shapes once per step, so their
+/// bytes are the main memory traffic); and the fast mode, f16 pose blend shapes plus the bf16
+/// decoder compute.
 const PRECISIONS: &[Precision] = &[
     Precision {
         suffix: "",
@@ -62,6 +65,11 @@ const PRECISIONS: &[Precision] = &[
         suffix: "-f16pbs",
         pose_blend_shapes: WeightStorage::F16,
         decoder_compute: DecoderCompute::F32,
+    },
+    Precision {
+        suffix: "-f16pbs-bf16dec",
+        pose_blend_shapes: WeightStorage::F16,
+        decoder_compute: DecoderCompute::Bf16,
     },
 ];
 
@@ -123,9 +131,18 @@ impl CrowdWalk {
     }
 }
 
-/// Panics unless `model` holds its pose blend shapes as `params` asks (a mode the loader ignored
-/// must not be timed as f32 under another name).
+/// Panics unless `model` holds its pose blend shapes and computes its decoder as `params` asks
+/// (a mode the loader ignored must not be timed as f32 under another name).
 fn check_precision(model: &Model, params: &ModelParams) {
+    if params.decoder_compute == DecoderCompute::Bf16 {
+        let decoder = model.dynamics().and_then(|d| d.decoder()).expect("a decoder");
+        let bf16 = decoder
+            .stages()
+            .iter()
+            .filter(|s| matches!(s, Stage::ChebConv(c) if c.compute() == DecoderCompute::Bf16))
+            .count();
+        assert!(bf16 > 0, "ModelParams::decoder_compute = Bf16 was not applied at load");
+    }
     let want = match params.pose_blend_shapes {
         WeightStorage::AsStored => return,
         WeightStorage::F32 => "F32",

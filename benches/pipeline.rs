@@ -23,6 +23,7 @@
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
 use dsnet::character::Character;
+use dsnet::decoder::Stage;
 use dsnet::dynamics::demo::DemoLatent;
 use dsnet::kernels::{DecoderCompute, Isa, WeightStorage};
 use dsnet::model::{Model, ModelParams};
@@ -69,6 +70,10 @@ struct Precision {
 
 /// Stages that read the pose blend shapes: SMPL with offsets, the full step and SMPL alone.
 const PBS_STAGES: &[&str] = &["body_with_offsets", "step", "smpl"];
+/// Stages that run the Chebyshev convolutions: the decoder and the full step.
+const DECODER_STAGES: &[&str] = &["decoder", "step"];
+/// Both (SMPL alone with 16-bit pose blend shapes is the `-f16pbs` row).
+const FAST_STAGES: &[&str] = &["decoder", "body_with_offsets", "step"];
 
 /// The reduced-precision modes, benchmarked at the best kernel level only (f32 runs at every
 /// level). Ids get the suffix, e.g. `demo_z8/step/avx512-f16pbs`. Every mode is checked at load
@@ -88,6 +93,21 @@ const PRECISIONS: &[Precision] = &[
         dense_weights: WeightStorage::AsStored,
         decoder_compute: DecoderCompute::F32,
         stages: PBS_STAGES,
+    },
+    Precision {
+        suffix: "-bf16dec",
+        pose_blend_shapes: WeightStorage::AsStored,
+        dense_weights: WeightStorage::AsStored,
+        decoder_compute: DecoderCompute::Bf16,
+        stages: DECODER_STAGES,
+    },
+    // The fast mode of issue 4: 16-bit pose blend shapes and the bf16 decoder compute.
+    Precision {
+        suffix: "-f16pbs-bf16dec",
+        pose_blend_shapes: WeightStorage::F16,
+        dense_weights: WeightStorage::AsStored,
+        decoder_compute: DecoderCompute::Bf16,
+        stages: FAST_STAGES,
     },
 ];
 
@@ -115,9 +135,18 @@ fn variants() -> Vec<Variant> {
     f32_levels.chain(modes).collect()
 }
 
-/// Panics unless `model` holds its pose blend shapes as `params` asks (the precision modes
-/// must really be loaded, not silently f32).
+/// Panics unless `model` holds its pose blend shapes and computes its decoder as `params` asks
+/// (a mode the loader ignored must not be timed as f32 under another name).
 fn check_precision(model: &Model, params: &ModelParams) {
+    if params.decoder_compute == DecoderCompute::Bf16 {
+        let decoder = model.dynamics().and_then(|d| d.decoder()).expect("a decoder");
+        let bf16 = decoder
+            .stages()
+            .iter()
+            .filter(|s| matches!(s, Stage::ChebConv(c) if c.compute() == DecoderCompute::Bf16))
+            .count();
+        assert!(bf16 > 0, "ModelParams::decoder_compute = Bf16 was not applied at load");
+    }
     let want = match params.pose_blend_shapes {
         WeightStorage::AsStored => return,
         WeightStorage::F32 => "F32",
