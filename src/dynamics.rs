@@ -30,6 +30,11 @@ pub const FORMAT_NAME: &str = "dsnet-dynamics";
 /// The `format_version` values this reader understands.
 pub const FORMAT_VERSIONS: &[&str] = &["1"];
 
+/// Lowest `frame_rate` a dynamics file may declare (frames per second).
+pub const MIN_FRAME_RATE: f64 = 1e-3;
+/// Highest `frame_rate` a dynamics file may declare (frames per second).
+pub const MAX_FRAME_RATE: f64 = 1e5;
+
 /// Largest size a layer field (`in`, `out`, `hidden`, `vertices`, ...) may give, so that products
 /// of sizes cannot overflow.
 pub const MAX_DIM: usize = 1 << 24;
@@ -107,8 +112,14 @@ impl DynamicsModel {
         let file = TensorFile::parse(bytes)?;
         file.check_format(FORMAT_NAME, FORMAT_VERSIONS)?;
         let frame_rate = file.metadata_f64("frame_rate")?;
-        if frame_rate <= 0.0 {
-            return Err(Error::metadata("frame_rate", format!("{frame_rate} must be positive")));
+        if !(MIN_FRAME_RATE..=MAX_FRAME_RATE).contains(&frame_rate) {
+            return Err(Error::metadata(
+                "frame_rate",
+                format!(
+                    "{} is outside [{MIN_FRAME_RATE}, {MAX_FRAME_RATE}] frames per second",
+                    file.metadata("frame_rate")?.trim()
+                ),
+            ));
         }
         let body = match file.metadata_opt("body") {
             Some(_) => Some(parse_body(&file.metadata_json("body")?)?),
@@ -796,7 +807,11 @@ fn parse_block(index: usize, j: &Json, default_dt: f64) -> Result<FeatureBlock> 
             FeatureBlock::ResearchAngularVelocity { joints: f.count("joints")?, dt: dt()? }
         }
         "research_root_terms" => {
-            FeatureBlock::ResearchRootTerms { divisor: f.number_opt("divisor")?.unwrap_or(60.0) }
+            let divisor = f.number_opt("divisor")?.unwrap_or(60.0);
+            if !(divisor.is_finite() && divisor > 0.0) {
+                return Err(f.err(format!("divisor {divisor} must be positive")));
+            }
+            FeatureBlock::ResearchRootTerms { divisor }
         }
         "research_angular_acceleration" => {
             FeatureBlock::ResearchAngularAcceleration { joints: f.count("joints")?, dt: dt()? }
@@ -861,21 +876,38 @@ fn in_layer(prefix: &str, e: Error) -> Error {
     }
 }
 
+/// The bias of a layer whose `"bias"` field says whether it has one; a bias tensor in the file
+/// that the layer would ignore is refused (it means the exporter and the metadata disagree).
+fn optional_bias(
+    file: &TensorFile<'_>,
+    f: &Fields<'_>,
+    prefix: &str,
+    width: usize,
+) -> Result<Option<Vec<f32>>> {
+    let name = format!("{prefix}.bias");
+    if f.flag("bias")? {
+        Ok(Some(file.f32_tensor(&name, &[width])?))
+    } else if file.has_tensor(&name) {
+        Err(Error::tensor(name, "present, but the layer declares \"bias\": false"))
+    } else {
+        Ok(None)
+    }
+}
+
 fn parse_dense(file: &TensorFile<'_>, f: &Fields<'_>, prefix: &str) -> Result<Dense> {
     let (i, o) = (f.count("in")?, f.count("out")?);
     let activation = f.activation()?;
     let weight = file.weights_tensor(&format!("{prefix}.weight"), &[o, i])?;
-    let bias = if f.flag("bias")? {
-        Some(file.f32_tensor(&format!("{prefix}.bias"), &[o])?)
-    } else {
-        None
-    };
+    let bias = optional_bias(file, f, prefix, o)?;
     Dense::new(i, o, weight, bias, activation).map_err(|e| in_layer(prefix, e))
 }
 
 fn parse_batch_norm(file: &TensorFile<'_>, f: &Fields<'_>, prefix: &str) -> Result<BatchNorm> {
     let n = f.count("features")?;
     let eps = f.number_opt("epsilon")?.ok_or_else(|| f.err("field `epsilon` missing"))?;
+    if !(0.0..=1.0).contains(&eps) {
+        return Err(f.err(format!("epsilon {eps} is outside [0, 1]")));
+    }
     let t = |name: &str| file.f32_tensor(&format!("{prefix}.{name}"), &[n]);
     BatchNorm::new(&t("gamma")?, &t("beta")?, &t("mean")?, &t("var")?, eps)
         .map_err(|e| in_layer(prefix, e))
@@ -941,7 +973,7 @@ fn parse_decoder_stage(file: &TensorFile<'_>, index: usize, j: &Json) -> Result<
             let (v, i, o, k) = (f.count("vertices")?, f.count("in")?, f.count("out")?, f.count("order")?);
             let activation = f.activation()?;
             let weight = file.weights_tensor(&format!("{prefix}.weight"), &[k, i, o])?.to_f32_vec();
-            let bias = if f.flag("bias")? { Some(file.f32_tensor(&format!("{prefix}.bias"), &[o])?) } else { None };
+            let bias = optional_bias(file, &f, &prefix, o)?;
             let laplacian = file.csr(&format!("{prefix}.laplacian"), v, v)?;
             let conv = ChebConv::new(v, i, o, k, weight, bias, activation, laplacian);
             Stage::ChebConv(conv.map_err(|e| in_layer(&prefix, e))?)

@@ -342,6 +342,24 @@ fn malformed_files_are_refused_with_the_problem_named() {
     let mut s = base.clone();
     s.meta.insert("frame_rate".into(), "-60".into());
     refused(&s, &["frame_rate"]);
+    for absurd in ["1e-300", "1e9"] {
+        let mut s = base.clone();
+        s.meta.insert("frame_rate".into(), absurd.into());
+        refused(&s, &["frame_rate", absurd]);
+    }
+    for divisor in ["-1", "0"] {
+        let mut s = base.clone();
+        s.edit(
+            "input",
+            r#"{"type": "research_root_terms"}"#,
+            &format!(r#"{{"type": "research_root_terms", "divisor": {divisor}}}"#),
+        );
+        refused(&s, &["feature block 1", "divisor"]);
+    }
+    // A bias tensor the layer would ignore means the metadata and the tensors disagree.
+    let mut s = base.clone();
+    s.f32("decoder.8.bias", &[3], vec![0.0; 3]);
+    refused(&s, &["decoder.8.bias", "\"bias\": false"]);
     let mut s = base.clone();
     s.meta.remove("network");
     refused(&s, &["network", "missing"]);
