@@ -450,3 +450,18 @@ fn dense_weight_storage_reaches_the_model() {
         assert!(d <= bound_um, "{storage:?} dense weights: {d} um > {bound_um} um");
     }
 }
+
+#[test]
+fn bf16_decoder_compute_reaches_the_model() {
+    // bf16 Chebyshev convolutions move the demo's dynamic offsets by at most 200 um per coordinate
+    // (tests/decoder_cheb.rs, measured over a vigorous motion); skinning rotates them, so a
+    // vertex moves by at most sqrt(3) x 200 um.
+    let p = dsnet_model_params {
+        decoder_compute: dsnet_decoder_compute::Bf16 as c_int,
+        ..dsnet_model_default_params()
+    };
+    let d = demo_walk_difference(&p) * 1e6;
+    eprintln!("bf16 decoder compute: largest vertex difference {d:.2} um");
+    assert!(d > 0.0, "bf16 decoder compute changed nothing: the option did not reach the model");
+    assert!(d <= 200.0 * 3f64.sqrt(), "bf16 decoder compute: {d} um");
+}
