@@ -63,6 +63,24 @@ fn kernels_for(params: &ModelParams) -> Result<Kernels> {
     Kernels::select(params.isa)
 }
 
+/// `body` with its pose blend shapes (`pose_dirs`, the memory-bound per-frame product) kept in
+/// `storage` (`ModelParams::pose_blend_shapes`; round to nearest even for 16 bits). The shape
+/// directions stay as stored: they are read once per `set_betas`, not per frame, so 16 bits would
+/// cost shape accuracy and save no frame time.
+///
+/// # Errors
+/// A tensor error naming `pose_dirs` when a value does not fit the 16-bit range (f16 above
+/// 65504 becomes infinite).
+fn with_pose_blend_shape_storage(mut body: BodyModel, storage: WeightStorage) -> Result<BodyModel> {
+    let converted = body.pose_dirs.to_storage(storage);
+    if converted.dtype_name() != body.pose_dirs.dtype_name() {
+        let name = format!("pose_dirs (as {})", converted.dtype_name());
+        crate::format::check_finite_tensor(&name, (0..converted.len()).map(|i| converted.get(i)))?;
+        body.pose_dirs = converted;
+    }
+    Ok(body)
+}
+
 /// Where a model's dynamics came from, for its identity (see [`Model::identity`]).
 enum DynamicsOrigin<'a> {
     /// No dynamics.
@@ -152,8 +170,11 @@ impl Model {
             check_dynamics_for_body(d, &body)?;
         }
         let kernels = kernels_for(params)?;
-        let dynamics = dynamics.map(|d| d.with_decoder_compute(params.decoder_compute));
         let dynamics = dynamics.map(|d| d.with_dense_weights(params.dense_weights)).transpose()?;
+        let dynamics = dynamics.map(|d| d.with_decoder_compute(params.decoder_compute));
+        // (The identity below covers topology, template and shape count: the storage of the
+        // pose blend shapes does not change it, so state blobs move between precisions.)
+        let body = with_pose_blend_shape_storage(body, params.pose_blend_shapes)?;
         let origin = match (&dynamics, file) {
             (None, _) => DynamicsOrigin::None,
             (Some(_), Some(bytes)) => DynamicsOrigin::File(bytes),
