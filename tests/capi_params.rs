@@ -465,3 +465,27 @@ fn bf16_decoder_compute_reaches_the_model() {
     assert!(d > 0.0, "bf16 decoder compute changed nothing: the option did not reach the model");
     assert!(d <= 200.0 * 3f64.sqrt(), "bf16 decoder compute: {d} um");
 }
+#[test]
+fn pose_blend_shape_storage_reaches_the_model() {
+    // The demo body stores f32; asking for 16 bits converts at load (dsnet_model_pose_blend_shapes_storage
+    // reports it) and moves the walk's vertices by f16/bf16 rounding of the pose blend shapes, within
+    // docs/KERNELS.md's demo-walk bounds (measured x 2: f16 3 um, bf16 21 um).
+    for (storage, bound_um) in
+        [(dsnet_weight_storage::F16, 3.0), (dsnet_weight_storage::Bf16, 21.0)]
+    {
+        let p = dsnet_model_params {
+            pose_blend_shapes: storage as c_int,
+            ..dsnet_model_default_params()
+        };
+        let mut m = null_mut();
+        // SAFETY: NULL (the demo body alone), valid params and out-pointer.
+        assert_eq!(unsafe { dsnet_model_load_demo(null(), &p, &mut m) }, dsnet_status::Ok);
+        // SAFETY: a live model.
+        assert_eq!(unsafe { dsnet_model_pose_blend_shapes_storage(m) }, storage);
+        free(m);
+        let d = demo_walk_difference(&p) * 1e6;
+        eprintln!("{storage:?} pose blend shapes: largest vertex difference {d:.2} um");
+        assert!(d > 0.0, "{storage:?} pose blend shapes changed nothing");
+        assert!(d <= bound_um, "{storage:?} pose blend shapes: {d} um > {bound_um} um");
+    }
+}

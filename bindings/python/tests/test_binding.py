@@ -623,3 +623,12 @@ def test_bf16_decoder_compute_reaches_the_model():
     # Bound: tests/decoder_cheb.rs (demo offsets <= 200 um per coordinate), sqrt(3) x for a vertex.
     d = np.linalg.norm(_demo_walk(decoder_compute="bf16") - _demo_walk(), axis=-1).max() * 1e6
     assert 0.0 < d <= 200.0 * 3**0.5, d
+
+
+@needs_library
+@pytest.mark.parametrize("storage,bound_um", [("f16", 3.0), ("bf16", 21.0)])
+def test_pose_blend_shape_storage_reaches_the_model(storage, bound_um):
+    # Bounds: docs/KERNELS.md (demo walk, measured x 2); the demo body stores f32.
+    assert dsnet.Model(pose_blend_shapes=storage).pose_blend_shapes_storage == storage
+    d = np.linalg.norm(_demo_walk(pose_blend_shapes=storage) - _demo_walk(), axis=-1).max() * 1e6
+    assert 0.0 < d <= bound_um, d
