@@ -97,10 +97,12 @@ fn demo_decoder_layer_loop() {
     let mut scratch = vec![0.0; c.scratch_len()];
     let t = median_us(2000, || c.forward(&kernels, &x, &mut scratch, &mut y));
     println!(
-        "{} {}x{}->{} {compute:?}: {t:.1} us",
+        "{} {}x{}->{} K={} nnz={} {compute:?}: {t:.1} us",
         kernels.isa(),
         c.vertices(),
         c.inputs(),
-        c.outputs()
+        c.outputs(),
+        c.order(),
+        c.laplacian().nnz()
     );
 }

@@ -434,6 +434,19 @@ fn scalar_series(args: SerArgs<'_, '_>, ci: usize, co: usize) {
     }
 }
 
+/// `body` 16 times with `$q` bound to 0, 1, .., 15 (a constant in each copy).
+macro_rules! unroll16 {
+    ($q:ident, $body:block) => {
+        unroll16!(@ $q, $body, 0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15)
+    };
+    (@ $q:ident, $body:block, $($n:literal)*) => {
+        $({
+            let $q: usize = $n;
+            $body
+        })*
+    };
+}
+
 /// The fused kernels of one SIMD level; the level module defines `V`, `L`, `zero`, `splat`,
 /// `load`, `store`, `fma`, `mul`, `sub`, `add`, `max` and `dense_bf16` (the bf16 pair step)
 /// and invokes this with its feature string.
@@ -552,10 +565,178 @@ macro_rules! cheb_level {
             }
         }
 
+        /// `R` rows of one degree group at once, f32 weights (their sparse sums, `t` and dense
+        /// products interleave: independent chains per row). `rows` are the row ids, `cols` /
+        /// `vals` the rows' `R * deg` entries; `tbuf` holds `R * MAX_CH` values.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn rec_block<const CI: usize, const CO: usize, const R: usize, const D: usize>(
+            rows: *const u32,
+            cols: *const u32,
+            vals: *const f32,
+            deg: usize,
+            p1: *const f32,
+            p2: Option<*const f32>,
+            cur: Option<*mut f32>,
+            av: V,
+            w: *const f32,
+            wreg: &[V; WREG],
+            tbuf: *mut f32,
+            yp: *mut f32,
+            relu: bool,
+        ) {
+            // A fixed degree (`D > 0`) unrolls the entry loop.
+            let deg = if D > 0 { D } else { deg };
+            let mut r = [0usize; R];
+            for (i, ri) in r.iter_mut().enumerate() {
+                *ri = *rows.add(i) as usize;
+            }
+            // Sparse sums, two partial sums (even and odd entries) per row.
+            let mut s = [[zero(); MAX_CH / L]; R];
+            let mut so = [[zero(); MAX_CH / L]; R];
+            let mut e = 0;
+            while e + 2 <= deg {
+                for i in 0..R {
+                    let (c, v) = (cols.add(i * deg + e), vals.add(i * deg + e));
+                    let (u0, u1) = (*c as usize * CI, *c.add(1) as usize * CI);
+                    let (a0, a1) = (splat(*v), splat(*v.add(1)));
+                    for j in 0..CI / L {
+                        s[i][j] = fma(a0, load(p1.add(u0 + j * L)), s[i][j]);
+                        so[i][j] = fma(a1, load(p1.add(u1 + j * L)), so[i][j]);
+                    }
+                }
+                e += 2;
+            }
+            if e < deg {
+                for i in 0..R {
+                    let u = *cols.add(i * deg + e) as usize * CI;
+                    let a = splat(*vals.add(i * deg + e));
+                    for j in 0..CI / L {
+                        s[i][j] = fma(a, load(p1.add(u + j * L)), s[i][j]);
+                    }
+                }
+            }
+            // t = a (L p1) - p2, stored to `cur` (or `tbuf`): the dense product broadcasts it
+            // from memory.
+            let mut tp = [tbuf; R];
+            for i in 0..R {
+                tp[i] = match cur {
+                    Some(c) => c.add(r[i] * CI),
+                    None => tbuf.add(i * MAX_CH),
+                };
+                for j in 0..CI / L {
+                    let sum = add(s[i][j], so[i][j]);
+                    let t = match p2 {
+                        Some(p2) => fma(av, sum, sub(zero(), load(p2.add(r[i] * CI + j * L)))),
+                        None => mul(av, sum),
+                    };
+                    if cur.is_some() {
+                        store(tp[i].add(j * L), t);
+                    } else {
+                        // Volatile: LLVM would otherwise forward the buffer into shuffles
+                        // (port 5, measured slower than broadcast loads). `tbuf` is a vector
+                        // array and `i * MAX_CH` floats a whole number of vectors: aligned.
+                        core::ptr::write_volatile(tp[i].add(j * L) as *mut V, t);
+                    }
+                }
+            }
+            // y += t W: two accumulators per row (even / odd input channels).
+            let mut acc = [[zero(); MAX_CH / L]; R];
+            let mut part = [[zero(); MAX_CH / L]; R];
+            for i in 0..R {
+                for j in 0..CO / L {
+                    acc[i][j] = load(yp.add(r[i] * CO + j * L));
+                }
+            }
+            for base in (0..CI).step_by(16) {
+                // Unrolled by hand (LLVM keeps the loop otherwise, and `wreg` on the stack).
+                unroll16!(q, {
+                    let c = base + q;
+                    for i in 0..R {
+                        let b = splat(*tp[i].add(c));
+                        for j in 0..CO / L {
+                            let wv = if CI * CO / L <= WREG {
+                                wreg[c * (CO / L) + j]
+                            } else {
+                                load(w.add(c * CO + j * L))
+                            };
+                            if q % 2 == 0 {
+                                acc[i][j] = fma(b, wv, acc[i][j]);
+                            } else {
+                                part[i][j] = fma(b, wv, part[i][j]);
+                            }
+                        }
+                    }
+                });
+            }
+            for i in 0..R {
+                for j in 0..CO / L {
+                    let v = add(acc[i][j], part[i][j]);
+                    let v = if relu { max(v, zero()) } else { v };
+                    store(yp.add(r[i] * CO + j * L), v);
+                }
+            }
+        }
+
+        /// `recurrence` with f32 weights, `ROWS` rows per step (then one at a time).
+        #[target_feature(enable = $feat)]
+        unsafe fn recurrence_rows<const CI: usize, const CO: usize>(args: RecArgs<'_, '_>) {
+            let RecArgs { op, a, p1, p2, cur, w, y, relu } = args;
+            let DenseWeights::F32(w) = w else { return };
+            let (p1, yp) = (p1.as_ptr(), y.as_mut_ptr());
+            let p2 = p2.map(|p| p.as_ptr());
+            let cur = cur.map(|c| c.as_mut_ptr());
+            let (cols, vals, order) = (op.cols.as_ptr(), op.vals.as_ptr(), op.order.as_ptr());
+            let av = splat(a);
+            let wreg = preload::<CI, CO>(DenseWeights::F32(w));
+            let w = w.as_ptr();
+            // Vectors, so that each row's part is aligned for the volatile stores.
+            let mut tbuf = [zero(); MAX_CH / L * ROWS];
+            let tb = tbuf.as_mut_ptr() as *mut f32;
+            for g in &op.groups {
+                let d = g.degree;
+                let mut pos = g.start;
+                macro_rules! blocks {
+                    ($r:expr, $d:expr) => {
+                        while g.end - pos >= $r {
+                            let e = g.first + (pos - g.start) * d;
+                            let (c, v) = (cols.add(e), vals.add(e));
+                            rec_block::<CI, CO, { $r }, { $d }>(
+                                order.add(pos),
+                                c,
+                                v,
+                                d,
+                                p1,
+                                p2,
+                                cur,
+                                av,
+                                w,
+                                &wreg,
+                                tb,
+                                yp,
+                                relu,
+                            );
+                            pos += $r;
+                        }
+                    };
+                }
+                // Mesh operators: mostly 5 to 7 entries per row (the diagonal included).
+                match d {
+                    5 => blocks!(ROWS, 5),
+                    6 => blocks!(ROWS, 6),
+                    7 => blocks!(ROWS, 7),
+                    _ => blocks!(ROWS, 0),
+                }
+                blocks!(1, 0);
+            }
+        }
+
         /// See `super::recurrence_step`.
         #[target_feature(enable = $feat)]
         pub(super) unsafe fn recurrence<const CI: usize, const CO: usize>(args: RecArgs<'_, '_>) {
             match args.w {
+                DenseWeights::F32(_) if ROWS > 1 => recurrence_rows::<CI, CO>(args),
                 DenseWeights::F32(_) => recurrence_w::<CI, CO, false>(args),
                 DenseWeights::Bf16Pairs(_) => recurrence_w::<CI, CO, true>(args),
             }
@@ -759,6 +940,8 @@ mod avx512 {
         let hi = _mm512_and_si512(v, _mm512_set1_epi32(0xffff_0000u32 as i32));
         (_mm512_castsi512_ps(hi), _mm512_castsi512_ps(_mm512_slli_epi32::<16>(v)))
     }
+    /// Rows per step of the f32 recurrence (1: the one-row loop).
+    const ROWS: usize = 4;
     emulated_dense_bf16!("avx512f,avx512bw,avx512vl");
     cheb_level!("avx512f,avx512bw,avx512vl");
 }
@@ -853,6 +1036,8 @@ mod avx512bf16 {
             }
         }
     }
+    /// Rows per step of the f32 recurrence (1: the one-row loop).
+    const ROWS: usize = 1;
     cheb_level!("avx512f,avx512bw,avx512vl,avx512bf16");
 }
 
@@ -915,6 +1100,8 @@ mod avx2 {
         let hi = _mm256_and_si256(v, _mm256_set1_epi32(0xffff_0000u32 as i32));
         (_mm256_castsi256_ps(hi), _mm256_castsi256_ps(_mm256_slli_epi32::<16>(v)))
     }
+    /// Rows per step of the f32 recurrence (1: the one-row loop).
+    const ROWS: usize = 2;
     emulated_dense_bf16!("avx2,fma,f16c");
     cheb_level!("avx2,fma,f16c");
 }
@@ -979,6 +1166,8 @@ mod neon {
         let hi = vandq_u32(v, vdupq_n_u32(0xffff_0000));
         (vreinterpretq_f32_u32(hi), vreinterpretq_f32_u32(vshlq_n_u32::<16>(v)))
     }
+    /// Rows per step of the f32 recurrence (1: the one-row loop).
+    const ROWS: usize = 1;
     emulated_dense_bf16!("neon");
     cheb_level!("neon");
 }
