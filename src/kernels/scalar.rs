@@ -1,6 +1,7 @@
 //! Scalar reference kernels: plain loops, always compiled, the ground truth for the SIMD levels.
 
-use super::{Csr, Weights};
+use super::{Csr, GateKind, PackedGates, Weights, PACK_CHUNK};
+use half::{bf16, f16};
 
 /// `y = W x`, `W` row-major `[rows, cols]`.
 pub fn gemv(w: &Weights, rows: usize, cols: usize, x: &[f32], y: &mut [f32]) {
@@ -125,6 +126,109 @@ pub fn gru_cell(gx: &[f32], gh: &[f32], bias_ih: &[f32], bias_hh: &[f32], h: &mu
         let cand =
             (gx[2 * n + j] + bias_ih[2 * n + j] + r * (gh[2 * n + j] + bias_hh[2 * n + j])).tanh();
         h[j] = (1.0 - z) * cand + z * h[j];
+    }
+}
+
+/// Gate pre-activations of chunk `chunk` of a packed layer into `acc` (`acc_slots * PACK_CHUNK`
+/// values, slot-major): bias, then every input row in order (`x` then `h`), plain multiply and
+/// add. `slot_of(stored slot, recurrent row)` maps a row's stored slot to its accumulator slot.
+fn packed_chunk(
+    p: &PackedGates,
+    chunk: usize,
+    x: &[f32],
+    h: &[f32],
+    acc: &mut [f32],
+    slot_of: impl Fn(usize, bool) -> usize,
+) {
+    let stride = p.row_stride();
+    let slots = stride / PACK_CHUNK;
+    let nacc = acc.len() / PACK_CHUNK;
+    acc.copy_from_slice(&p.bias()[chunk * nacc * PACK_CHUNK..(chunk + 1) * nacc * PACK_CHUNK]);
+    match p.weights() {
+        Weights::F32(w) => packed_rows(w, |v| v, p, slots, chunk, x, h, acc, slot_of),
+        Weights::F16(w) => packed_rows(w, f16::to_f32, p, slots, chunk, x, h, acc, slot_of),
+        Weights::Bf16(w) => packed_rows(w, bf16::to_f32, p, slots, chunk, x, h, acc, slot_of),
+    }
+}
+
+/// The row loop of [`packed_chunk`] over one storage type (`widen` to f32).
+#[allow(clippy::too_many_arguments)]
+fn packed_rows<T: Copy>(
+    w: &[T],
+    widen: impl Fn(T) -> f32,
+    p: &PackedGates,
+    slots: usize,
+    chunk: usize,
+    x: &[f32],
+    h: &[f32],
+    acc: &mut [f32],
+    slot_of: impl Fn(usize, bool) -> usize,
+) {
+    for (j, &v) in x.iter().chain(h).enumerate() {
+        let base = chunk * p.chunk_len() + j * p.row_stride();
+        for s in 0..slots {
+            let a = slot_of(s, j >= x.len()) * PACK_CHUNK;
+            let row = &w[base + s * PACK_CHUNK..base + (s + 1) * PACK_CHUNK];
+            for (o, &wu) in acc[a..a + PACK_CHUNK].iter_mut().zip(row) {
+                *o += v * widen(wu);
+            }
+        }
+    }
+}
+
+/// One fused LSTM step from packed gates (see `Kernels::lstm_step`): per chunk of
+/// [`PACK_CHUNK`] hidden units, the gates accumulated in order (bias, then `[x; h]`), then
+/// the cell with libm sigmoid and tanh; `c` updated, the new `h` written to `h_out`.
+pub fn lstm_step(p: &PackedGates, x: &[f32], h: &[f32], c: &mut [f32], h_out: &mut [f32]) {
+    p.check(GateKind::Lstm);
+    let n = p.hidden();
+    assert!(x.len() == p.inputs() && h.len() == n && c.len() == n && h_out.len() == n);
+    let mut acc = [0.0f32; 4 * PACK_CHUNK];
+    for chunk in 0..p.chunks() {
+        packed_chunk(p, chunk, x, h, &mut acc, |s, _| s);
+        for u in 0..PACK_CHUNK.min(n - chunk * PACK_CHUNK) {
+            let j = chunk * PACK_CHUNK + u;
+            let i = sigmoid(acc[u]);
+            let f = sigmoid(acc[PACK_CHUNK + u]);
+            let g = acc[2 * PACK_CHUNK + u].tanh();
+            let o = sigmoid(acc[3 * PACK_CHUNK + u]);
+            let cj = f * c[j] + i * g;
+            c[j] = cj;
+            h_out[j] = o * cj.tanh();
+        }
+    }
+}
+
+/// One fused GRU step from packed gates (see `Kernels::gru_step`): per chunk, r, z, n_x and
+/// n_h accumulated in order, then `n = tanh(n_x + r n_h)`, `h_out = (1 - z) n + z h`.
+pub fn gru_step(p: &PackedGates, x: &[f32], h: &[f32], h_out: &mut [f32]) {
+    p.check(GateKind::Gru);
+    let n = p.hidden();
+    assert!(x.len() == p.inputs() && h.len() == n && h_out.len() == n);
+    let mut acc = [0.0f32; 4 * PACK_CHUNK];
+    for chunk in 0..p.chunks() {
+        packed_chunk(p, chunk, x, h, &mut acc, |s, rec| if rec && s == 2 { 3 } else { s });
+        for u in 0..PACK_CHUNK.min(n - chunk * PACK_CHUNK) {
+            let j = chunk * PACK_CHUNK + u;
+            let r = sigmoid(acc[u]);
+            let z = sigmoid(acc[PACK_CHUNK + u]);
+            let cand = (acc[2 * PACK_CHUNK + u] + r * acc[3 * PACK_CHUNK + u]).tanh();
+            h_out[j] = (1.0 - z) * cand + z * h[j];
+        }
+    }
+}
+
+/// `y = W x + b` from a packed dense layer: per chunk of outputs, bias then `x` in order.
+pub fn dense_packed(p: &PackedGates, x: &[f32], y: &mut [f32]) {
+    p.check(GateKind::Dense);
+    let n = p.hidden();
+    assert!(x.len() == p.inputs() && y.len() == n);
+    let mut acc = [0.0f32; PACK_CHUNK];
+    for chunk in 0..p.chunks() {
+        packed_chunk(p, chunk, x, &[], &mut acc, |s, _| s);
+        let u0 = chunk * PACK_CHUNK;
+        let m = PACK_CHUNK.min(n - u0);
+        y[u0..u0 + m].copy_from_slice(&acc[..m]);
     }
 }
 

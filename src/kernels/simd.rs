@@ -39,7 +39,7 @@ pub(crate) mod coef {
 macro_rules! simd_kernels {
     ($feat:literal) => {
         use super::simd::coef;
-        use $crate::kernels::{Csr, Weights};
+        use $crate::kernels::{Csr, GateKind, PackedGates, Weights, PACK_CHUNK};
 
         /// Loads `n <= L` values of `p` (a full vector when `n == L`), zero-filled.
         #[target_feature(enable = $feat)]
@@ -497,6 +497,301 @@ macro_rules! simd_kernels {
                 // (1 - z) n + z h = n + z (h - n)
                 st(phid.add(j), cnt, fma(z, sub(hj, cand), cand));
                 j += cnt;
+            }
+        }
+
+        /// Vectors per [`PACK_CHUNK`] units.
+        const CV: usize = PACK_CHUNK / L;
+        /// Accumulator vectors per register block of the packed kernels (16 zmm of 32 at
+        /// AVX-512, 8 ymm of 16 at AVX2, 16 q of 32 at NEON).
+        const PACK_VECS: usize = if L == 8 { 8 } else { 16 };
+        /// Chunks per register block of the LSTM/GRU kernels (4 accumulator slots per chunk).
+        const GATE_CB: usize = if PACK_VECS / (4 * CV) == 0 { 1 } else { PACK_VECS / (4 * CV) };
+
+        /// `acc += v[j] * row_j` over the packed rows at `w` (this block's first chunk, the
+        /// segment's first row; chunks `cs` values apart, rows `G * PACK_CHUNK`), `G` stored slots per chunk mapped to
+        /// accumulator slots `0..G` (slot 2 to 3 when `NH`: a GRU's recurrent n part), `AS`
+        /// accumulator slots per chunk. Small blocks (fewer than 8 vectors) accumulate even and
+        /// odd rows in two sets to hide the FMA latency.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn packed_acc<
+            T: Elem,
+            const NV: usize,
+            const AS: usize,
+            const G: usize,
+            const NH: bool,
+        >(
+            acc: &mut [V; NV],
+            w: *const T,
+            cs: usize,
+            v: &[f32],
+        ) {
+            let stride = G * PACK_CHUNK;
+            let cb = NV / (AS * CV);
+            let slot = |s: usize| if NH && s == 2 { 3 } else { s };
+            let mut b = [zero(); NV];
+            let split = NV < 8;
+            let n = v.len();
+            let vp = v.as_ptr();
+            let mut j = 0;
+            if split {
+                while j + 2 <= n {
+                    let (xa, xb) = (splat(*vp.add(j)), splat(*vp.add(j + 1)));
+                    let (ra, rb) = (w.add(j * stride), w.add((j + 1) * stride));
+                    for c in 0..cb {
+                        for s in 0..G {
+                            for t in 0..CV {
+                                let k = (c * AS + slot(s)) * CV + t;
+                                let o = c * cs + s * PACK_CHUNK + t * L;
+                                acc[k] = fma(xa, T::loadw(ra.add(o)), acc[k]);
+                                b[k] = fma(xb, T::loadw(rb.add(o)), b[k]);
+                            }
+                        }
+                    }
+                    j += 2;
+                }
+            }
+            while j < n {
+                let xa = splat(*vp.add(j));
+                let ra = w.add(j * stride);
+                for c in 0..cb {
+                    for s in 0..G {
+                        for t in 0..CV {
+                            let k = (c * AS + slot(s)) * CV + t;
+                            let o = c * cs + s * PACK_CHUNK + t * L;
+                            acc[k] = fma(xa, T::loadw(ra.add(o)), acc[k]);
+                        }
+                    }
+                }
+                j += 1;
+            }
+            if split {
+                for (a, b) in acc.iter_mut().zip(&b) {
+                    *a = add(*a, *b);
+                }
+            }
+        }
+
+        /// Loads `NV` accumulator vectors of the packed bias starting at value `o`.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn packed_bias<const NV: usize>(bias: *const f32, o: usize) -> [V; NV] {
+            let mut acc = [zero(); NV];
+            for (k, a) in acc.iter_mut().enumerate() {
+                *a = load(bias.add(o + k * L));
+            }
+            acc
+        }
+
+        /// Fused LSTM step (see `Kernels::lstm_step`).
+        #[target_feature(enable = $feat)]
+        pub unsafe fn lstm_step(
+            p: &PackedGates,
+            x: &[f32],
+            h: &[f32],
+            c: &mut [f32],
+            h_out: &mut [f32],
+        ) {
+            p.check(GateKind::Lstm);
+            let n = p.hidden();
+            assert!(x.len() == p.inputs() && h.len() == n && c.len() == n && h_out.len() == n);
+            match p.weights() {
+                Weights::F32(w) => lstm_step_t(p, w, x, h, c, h_out),
+                Weights::F16(w) => lstm_step_t(p, w, x, h, c, h_out),
+                Weights::Bf16(w) => lstm_step_t(p, w, x, h, c, h_out),
+            }
+        }
+
+        #[target_feature(enable = $feat)]
+        unsafe fn lstm_step_t<T: Elem>(
+            p: &PackedGates,
+            w: &[T],
+            x: &[f32],
+            h: &[f32],
+            c: &mut [f32],
+            h_out: &mut [f32],
+        ) {
+            let mut c0 = 0;
+            while c0 < p.chunks() {
+                let cb = (p.chunks() - c0).min(GATE_CB);
+                match cb {
+                    4 => lstm_block::<T, { 4 * 4 * CV }>(p, w, c0, x, h, c, h_out),
+                    3 => lstm_block::<T, { 3 * 4 * CV }>(p, w, c0, x, h, c, h_out),
+                    2 => lstm_block::<T, { 2 * 4 * CV }>(p, w, c0, x, h, c, h_out),
+                    _ => lstm_block::<T, { 4 * CV }>(p, w, c0, x, h, c, h_out),
+                }
+                c0 += cb.clamp(1, 4);
+            }
+        }
+
+        /// Chunks `c0 .. c0 + NV / (4 CV)` of an LSTM step: gates in registers, then the cell.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn lstm_block<T: Elem, const NV: usize>(
+            p: &PackedGates,
+            w: &[T],
+            c0: usize,
+            x: &[f32],
+            h: &[f32],
+            c: &mut [f32],
+            h_out: &mut [f32],
+        ) {
+            let (n, cs) = (p.hidden(), p.chunk_len());
+            let mut acc = packed_bias::<NV>(p.bias().as_ptr(), c0 * 4 * PACK_CHUNK);
+            let wp = w.as_ptr().add(c0 * cs);
+            packed_acc::<T, NV, 4, 4, false>(&mut acc, wp, cs, x);
+            packed_acc::<T, NV, 4, 4, false>(&mut acc, wp.add(x.len() * p.row_stride()), cs, h);
+            let (pc, po) = (c.as_mut_ptr(), h_out.as_mut_ptr());
+            for q in 0..NV / (4 * CV) {
+                for t in 0..CV {
+                    let u = (c0 + q) * PACK_CHUNK + t * L;
+                    if u >= n {
+                        break;
+                    }
+                    let cnt = L.min(n - u);
+                    let k = q * 4 * CV + t;
+                    let i = sigmoid_v(acc[k]);
+                    let f = sigmoid_v(acc[k + CV]);
+                    let g = tanh_v(acc[k + 2 * CV]);
+                    let o = sigmoid_v(acc[k + 3 * CV]);
+                    let cj = fma(f, ld(pc.add(u), cnt), mul(i, g));
+                    st(pc.add(u), cnt, cj);
+                    st(po.add(u), cnt, mul(o, tanh_v(cj)));
+                }
+            }
+        }
+
+        /// Fused GRU step (see `Kernels::gru_step`).
+        #[target_feature(enable = $feat)]
+        pub unsafe fn gru_step(p: &PackedGates, x: &[f32], h: &[f32], h_out: &mut [f32]) {
+            p.check(GateKind::Gru);
+            let n = p.hidden();
+            assert!(x.len() == p.inputs() && h.len() == n && h_out.len() == n);
+            match p.weights() {
+                Weights::F32(w) => gru_step_t(p, w, x, h, h_out),
+                Weights::F16(w) => gru_step_t(p, w, x, h, h_out),
+                Weights::Bf16(w) => gru_step_t(p, w, x, h, h_out),
+            }
+        }
+
+        #[target_feature(enable = $feat)]
+        unsafe fn gru_step_t<T: Elem>(
+            p: &PackedGates,
+            w: &[T],
+            x: &[f32],
+            h: &[f32],
+            h_out: &mut [f32],
+        ) {
+            let mut c0 = 0;
+            while c0 < p.chunks() {
+                let cb = (p.chunks() - c0).min(GATE_CB);
+                match cb {
+                    4 => gru_block::<T, { 4 * 4 * CV }>(p, w, c0, x, h, h_out),
+                    3 => gru_block::<T, { 3 * 4 * CV }>(p, w, c0, x, h, h_out),
+                    2 => gru_block::<T, { 2 * 4 * CV }>(p, w, c0, x, h, h_out),
+                    _ => gru_block::<T, { 4 * CV }>(p, w, c0, x, h, h_out),
+                }
+                c0 += cb.clamp(1, 4);
+            }
+        }
+
+        /// Chunks `c0 .. c0 + NV / (4 CV)` of a GRU step: r, z, n_x, n_h in registers, then
+        /// the update.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn gru_block<T: Elem, const NV: usize>(
+            p: &PackedGates,
+            w: &[T],
+            c0: usize,
+            x: &[f32],
+            h: &[f32],
+            h_out: &mut [f32],
+        ) {
+            let (n, cs) = (p.hidden(), p.chunk_len());
+            let mut acc = packed_bias::<NV>(p.bias().as_ptr(), c0 * 4 * PACK_CHUNK);
+            let wp = w.as_ptr().add(c0 * cs);
+            packed_acc::<T, NV, 4, 3, false>(&mut acc, wp, cs, x);
+            packed_acc::<T, NV, 4, 3, true>(&mut acc, wp.add(x.len() * p.row_stride()), cs, h);
+            let (ph, po) = (h.as_ptr(), h_out.as_mut_ptr());
+            for q in 0..NV / (4 * CV) {
+                for t in 0..CV {
+                    let u = (c0 + q) * PACK_CHUNK + t * L;
+                    if u >= n {
+                        break;
+                    }
+                    let cnt = L.min(n - u);
+                    let k = q * 4 * CV + t;
+                    let r = sigmoid_v(acc[k]);
+                    let z = sigmoid_v(acc[k + CV]);
+                    let cand = tanh_v(fma(r, acc[k + 3 * CV], acc[k + 2 * CV]));
+                    let hj = ld(ph.add(u), cnt);
+                    // (1 - z) n + z h = n + z (h - n)
+                    st(po.add(u), cnt, fma(z, sub(hj, cand), cand));
+                }
+            }
+        }
+
+        /// Packed dense product (see `Kernels::dense_packed`).
+        #[target_feature(enable = $feat)]
+        pub unsafe fn dense_packed(p: &PackedGates, x: &[f32], y: &mut [f32]) {
+            p.check(GateKind::Dense);
+            assert!(x.len() == p.inputs() && y.len() == p.hidden());
+            match p.weights() {
+                Weights::F32(w) => dense_packed_t(p, w, x, y),
+                Weights::F16(w) => dense_packed_t(p, w, x, y),
+                Weights::Bf16(w) => dense_packed_t(p, w, x, y),
+            }
+        }
+
+        #[target_feature(enable = $feat)]
+        unsafe fn dense_packed_t<T: Elem>(p: &PackedGates, w: &[T], x: &[f32], y: &mut [f32]) {
+            // Blocks of PACK_VECS vectors, then halves down to one chunk.
+            const FULL: usize = PACK_VECS / CV;
+            let mut c0 = 0;
+            while c0 < p.chunks() {
+                let left = p.chunks() - c0;
+                let cb = if left >= FULL {
+                    dense_block::<T, { FULL * CV }>(p, w, c0, x, y);
+                    FULL
+                } else if FULL >= 16 && left >= 8 {
+                    dense_block::<T, { 8 * CV }>(p, w, c0, x, y);
+                    8
+                } else if FULL >= 8 && left >= 4 {
+                    dense_block::<T, { 4 * CV }>(p, w, c0, x, y);
+                    4
+                } else if FULL >= 4 && left >= 2 {
+                    dense_block::<T, { 2 * CV }>(p, w, c0, x, y);
+                    2
+                } else {
+                    dense_block::<T, CV>(p, w, c0, x, y);
+                    1
+                };
+                c0 += cb;
+            }
+        }
+
+        /// Outputs of chunks `c0 .. c0 + NV / CV` of a packed dense product.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn dense_block<T: Elem, const NV: usize>(
+            p: &PackedGates,
+            w: &[T],
+            c0: usize,
+            x: &[f32],
+            y: &mut [f32],
+        ) {
+            let (n, cs) = (p.hidden(), p.chunk_len());
+            let col = c0 * PACK_CHUNK;
+            let mut acc = packed_bias::<NV>(p.bias().as_ptr(), col);
+            packed_acc::<T, NV, 1, 1, false>(&mut acc, w.as_ptr().add(c0 * cs), cs, x);
+            let py = y.as_mut_ptr();
+            for (k, a) in acc.iter().enumerate() {
+                let u = col + k * L;
+                if u >= n {
+                    break;
+                }
+                st(py.add(u), L.min(n - u), *a);
             }
         }
 

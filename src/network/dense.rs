@@ -2,7 +2,7 @@
 
 use super::activation::Activation;
 use crate::error::{check_finite, Error, Result};
-use crate::kernels::{Kernels, Weights};
+use crate::kernels::{Kernels, PackedGates, Weights};
 
 /// A dense layer with weight `[outputs, inputs]` (row-major, f32 or 16-bit), optional bias and an
 /// activation.
@@ -13,6 +13,8 @@ pub struct Dense {
     weight: Weights,
     bias: Option<Vec<f32>>,
     activation: Activation,
+    /// `W^T` and the bias packed input-major once at construction (the one-pass product).
+    packed: PackedGates,
 }
 
 impl Dense {
@@ -48,7 +50,8 @@ impl Dense {
             }
             check_finite("dense bias", b)?;
         }
-        Ok(Dense { inputs, outputs, weight, bias, activation })
+        let packed = PackedGates::dense(inputs, outputs, &weight, bias.as_deref());
+        Ok(Dense { inputs, outputs, weight, bias, activation, packed })
     }
 
     /// Input width.
@@ -67,16 +70,31 @@ impl Dense {
     pub fn bias(&self) -> Option<&[f32]> {
         self.bias.as_deref()
     }
+    /// The weight and bias packed input-major for [`Kernels::dense_packed`].
+    pub fn packed(&self) -> &PackedGates {
+        &self.packed
+    }
     /// The activation.
     pub fn activation(&self) -> Activation {
         self.activation
     }
 
-    /// `y = act(W x + b)`.
+    /// `y = act(W x + b)`: one input-major pass over the packed weights
+    /// ([`Kernels::dense_packed`]: broadcast `x[j]`, fused multiply-adds across the outputs).
     ///
     /// # Panics
     /// If `x` is not `inputs` long or `y` not `outputs` long.
     pub fn forward(&self, kernels: &Kernels, x: &[f32], y: &mut [f32]) {
+        kernels.dense_packed(&self.packed, x, y);
+        self.activation.apply(y);
+    }
+
+    /// `y = act(W x + b)` on the row-major weight ([`Kernels::gemv`], then the bias): the
+    /// reference [`Dense::forward`] is tested against.
+    ///
+    /// # Panics
+    /// As [`Dense::forward`].
+    pub fn forward_reference(&self, kernels: &Kernels, x: &[f32], y: &mut [f32]) {
         kernels.gemv(&self.weight, self.outputs, self.inputs, x, y);
         if let Some(b) = &self.bias {
             for (v, b) in y.iter_mut().zip(b) {

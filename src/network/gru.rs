@@ -1,7 +1,7 @@
 //! GRU layer (one layer of a stack) with PyTorch semantics, gate order r, z, n.
 
 use crate::error::{check_finite, Error, Result};
-use crate::kernels::{Kernels, Weights};
+use crate::kernels::{Kernels, PackedGates, Weights};
 
 /// One GRU layer: `weight_ih` `[3H, inputs]`, `weight_hh` `[3H, H]`, `bias_ih`, `bias_hh` `[3H]`;
 /// `n = tanh(W_n x + b_in + r (U_n h + b_hn))`, `h' = (1 - z) n + z h`. Keras `reset_after=True`
@@ -14,6 +14,9 @@ pub struct Gru {
     weight_hh: Weights,
     bias_ih: Vec<f32>,
     bias_hh: Vec<f32>,
+    /// `[W_ih | W_hh]` and the biases packed input-major once at construction (the fused
+    /// step; n's recurrent part accumulated apart).
+    packed: PackedGates,
 }
 
 impl Gru {
@@ -48,7 +51,8 @@ impl Gru {
         check("bias_hh", bias_hh.len(), g)?;
         check_finite("gru bias_ih", &bias_ih)?;
         check_finite("gru bias_hh", &bias_hh)?;
-        Ok(Gru { inputs, hidden, weight_ih, weight_hh, bias_ih, bias_hh })
+        let packed = PackedGates::gru(inputs, hidden, &weight_ih, &weight_hh, &bias_ih, &bias_hh);
+        Ok(Gru { inputs, hidden, weight_ih, weight_hh, bias_ih, bias_hh, packed })
     }
 
     /// Input-to-gate weights `[3H, in]` (gate order r, z, n).
@@ -67,6 +71,10 @@ impl Gru {
     pub fn bias_hh(&self) -> &[f32] {
         &self.bias_hh
     }
+    /// The gate weights and biases packed input-major for [`Kernels::gru_step`].
+    pub fn packed(&self) -> &PackedGates {
+        &self.packed
+    }
     /// Input width.
     pub fn inputs(&self) -> usize {
         self.inputs
@@ -84,11 +92,31 @@ impl Gru {
         6 * self.hidden
     }
 
-    /// One time step: updates `state` (`h`) from input `x` and writes `h` to `y`.
+    /// One time step: updates `state` (`h`) from input `x` and writes `h` to `y`: one fused
+    /// pass over the packed `[W_ih | W_hh]` ([`Kernels::gru_step`]). `scratch` is not used by
+    /// this path (kept for [`Gru::forward_reference`] and callers sizing it).
     ///
     /// # Panics
     /// If a slice has the wrong length (`x`: inputs, `state`: H, `scratch`: at least 6H, `y`: H).
     pub fn forward(
+        &self,
+        kernels: &Kernels,
+        x: &[f32],
+        state: &mut [f32],
+        scratch: &mut [f32],
+        y: &mut [f32],
+    ) {
+        assert!(scratch.len() >= 6 * self.hidden, "gru scratch length");
+        kernels.gru_step(&self.packed, x, state, y);
+        state.copy_from_slice(y);
+    }
+
+    /// The unfused step on the row-major weights (two [`Kernels::gemv`] products, then
+    /// [`Kernels::gru_cell`]): the reference the fused step is tested against.
+    ///
+    /// # Panics
+    /// As [`Gru::forward`].
+    pub fn forward_reference(
         &self,
         kernels: &Kernels,
         x: &[f32],

@@ -1,7 +1,7 @@
 //! LSTM layer (one layer of a stack), PyTorch gate order i, f, g, o with one combined bias.
 
 use crate::error::{check_finite, Error, Result};
-use crate::kernels::{Kernels, Weights};
+use crate::kernels::{Kernels, PackedGates, Weights};
 
 /// One LSTM layer: `weight_ih` `[4H, inputs]`, `weight_hh` `[4H, H]`, `bias` `[4H]`
 /// (`bias_ih + bias_hh` for PyTorch). Its state is `h` then `c` (`2H` values); its output is `h`.
@@ -12,6 +12,8 @@ pub struct Lstm {
     weight_ih: Weights,
     weight_hh: Weights,
     bias: Vec<f32>,
+    /// `[W_ih | W_hh]` and the bias packed input-major once at construction (the fused step).
+    packed: PackedGates,
 }
 
 impl Lstm {
@@ -43,7 +45,8 @@ impl Lstm {
         check("weight_hh", weight_hh.len(), g * hidden)?;
         check("bias", bias.len(), g)?;
         check_finite("lstm bias", &bias)?;
-        Ok(Lstm { inputs, hidden, weight_ih, weight_hh, bias })
+        let packed = PackedGates::lstm(inputs, hidden, &weight_ih, &weight_hh, &bias);
+        Ok(Lstm { inputs, hidden, weight_ih, weight_hh, bias, packed })
     }
 
     /// Input-to-gate weights `[4H, in]` (gate order i, f, g, o).
@@ -57,6 +60,10 @@ impl Lstm {
     /// Gate bias `[4H]` (input and recurrent biases summed).
     pub fn bias(&self) -> &[f32] {
         &self.bias
+    }
+    /// The gate weights and bias packed input-major for [`Kernels::lstm_step`].
+    pub fn packed(&self) -> &PackedGates {
+        &self.packed
     }
     /// Input width.
     pub fn inputs(&self) -> usize {
@@ -75,11 +82,33 @@ impl Lstm {
         8 * self.hidden
     }
 
-    /// One time step: updates `state` (`h` then `c`) from input `x` and writes `h` to `y`.
+    /// One time step: updates `state` (`h` then `c`) from input `x` and writes `h` to `y`:
+    /// one fused pass over the packed `[W_ih | W_hh]` ([`Kernels::lstm_step`]). `scratch` is
+    /// not used by this path (kept for [`Lstm::forward_reference`] and callers sizing it).
     ///
     /// # Panics
     /// If a slice has the wrong length (`x`: inputs, `state`: 2H, `scratch`: at least 8H, `y`: H).
     pub fn forward(
+        &self,
+        kernels: &Kernels,
+        x: &[f32],
+        state: &mut [f32],
+        scratch: &mut [f32],
+        y: &mut [f32],
+    ) {
+        let n = self.hidden;
+        assert!(scratch.len() >= 8 * n, "lstm scratch length");
+        let (h, c) = state.split_at_mut(n);
+        kernels.lstm_step(&self.packed, x, h, c, y);
+        h.copy_from_slice(y);
+    }
+
+    /// The unfused step on the row-major weights (two [`Kernels::gemv`] products, then
+    /// [`Kernels::lstm_cell`]): the reference the fused step is tested against.
+    ///
+    /// # Panics
+    /// As [`Lstm::forward`].
+    pub fn forward_reference(
         &self,
         kernels: &Kernels,
         x: &[f32],
