@@ -12,7 +12,8 @@
 //! - the cell's own roundings add a few `eps` of its magnitudes (see `lstm_bounds`,
 //!   `gru_bound`).
 
-use dsnet::kernels::{scalar, Isa, Kernels, PackedGates, Weights, PACK_CHUNK};
+use dsnet::kernels::{scalar, Isa, Kernels, PackedGates, PackedView, Weights, PACK_CHUNK};
+use dsnet::model::{ModelParams, Network};
 use dsnet::network::{Activation, Dense, Gru, Lstm};
 use half::{bf16, f16};
 use std::time::Instant;
@@ -359,7 +360,12 @@ fn timing_fused_vs_reference() {
         let mut y = vec![0.0; 128];
         let f = time(2000, || lstm.forward(k, &x[..64], &mut s, &mut scratch, &mut y));
         let r = time(2000, || lstm.forward_reference(k, &x[..64], &mut s, &mut scratch, &mut y));
-        eprintln!("{:>6} lstm 64->128: fused {f:7.0} ns, reference {r:7.0} ns", k.isa());
+        let PackedView::F32(pw) = lstm.packed().values() else { unreachable!() };
+        let align = pw.as_ptr() as usize % 64;
+        eprintln!(
+            "{:>6} lstm 64->128: fused {f:7.0} ns, reference {r:7.0} ns (packed at {align} mod 64)",
+            k.isa()
+        );
         for (i, o) in [(82, 64), (128, 60), (60, 100), (204, 16)] {
             let d = Dense::new(
                 i,
@@ -374,5 +380,17 @@ fn timing_fused_vs_reference() {
             let r = time(5000, || d.forward_reference(k, &x[..i], &mut y));
             eprintln!("{:>6} dense {i}->{o}: fused {f:7.0} ns, reference {r:7.0} ns", k.isa());
         }
+        let d = Dense::new(128, 60, Weights::F32(pseudo(6, 7680, 0.1)), None, Activation::Tanh)
+            .unwrap();
+        let mut y = vec![0.0; 60];
+        let f = time(5000, || d.forward(k, &x[..128], &mut y));
+        eprintln!("{:>6} dense 128->60 tanh: fused {f:7.0} ns", k.isa());
+        let path =
+            concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/keras_small.dsnet.safetensors");
+        let params = ModelParams { isa: Some(k.isa()), ..Default::default() };
+        let mut net = Network::load(path, &params).unwrap();
+        let mut y = vec![0.0; 100];
+        let f = time(2000, || net.step(&x[..82], &mut y).unwrap());
+        eprintln!("{:>6} slides network step: {f:7.0} ns", k.isa());
     }
 }

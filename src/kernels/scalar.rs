@@ -1,6 +1,6 @@
 //! Scalar reference kernels: plain loops, always compiled, the ground truth for the SIMD levels.
 
-use super::{Csr, GateKind, PackedGates, Weights, PACK_CHUNK};
+use super::{Csr, GateKind, PackedGates, PackedView, Weights, PACK_CHUNK};
 use half::{bf16, f16};
 
 /// `y = W x`, `W` row-major `[rows, cols]`.
@@ -144,10 +144,10 @@ fn packed_chunk(
     let slots = stride / PACK_CHUNK;
     let nacc = acc.len() / PACK_CHUNK;
     acc.copy_from_slice(&p.bias()[chunk * nacc * PACK_CHUNK..(chunk + 1) * nacc * PACK_CHUNK]);
-    match p.weights() {
-        Weights::F32(w) => packed_rows(w, |v| v, p, slots, chunk, x, h, acc, slot_of),
-        Weights::F16(w) => packed_rows(w, f16::to_f32, p, slots, chunk, x, h, acc, slot_of),
-        Weights::Bf16(w) => packed_rows(w, bf16::to_f32, p, slots, chunk, x, h, acc, slot_of),
+    match p.values() {
+        PackedView::F32(w) => packed_rows(w, |v| v, p, slots, chunk, x, h, acc, slot_of),
+        PackedView::F16(w) => packed_rows(w, f16::to_f32, p, slots, chunk, x, h, acc, slot_of),
+        PackedView::Bf16(w) => packed_rows(w, bf16::to_f32, p, slots, chunk, x, h, acc, slot_of),
     }
 }
 

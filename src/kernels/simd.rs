@@ -39,7 +39,7 @@ pub(crate) mod coef {
 macro_rules! simd_kernels {
     ($feat:literal) => {
         use super::simd::coef;
-        use $crate::kernels::{Csr, GateKind, PackedGates, Weights, PACK_CHUNK};
+        use $crate::kernels::{Csr, GateKind, PackedGates, PackedView, Weights, PACK_CHUNK};
 
         /// Loads `n <= L` values of `p` (a full vector when `n == L`), zero-filled.
         #[target_feature(enable = $feat)]
@@ -596,10 +596,10 @@ macro_rules! simd_kernels {
             p.check(GateKind::Lstm);
             let n = p.hidden();
             assert!(x.len() == p.inputs() && h.len() == n && c.len() == n && h_out.len() == n);
-            match p.weights() {
-                Weights::F32(w) => lstm_step_t(p, w, x, h, c, h_out),
-                Weights::F16(w) => lstm_step_t(p, w, x, h, c, h_out),
-                Weights::Bf16(w) => lstm_step_t(p, w, x, h, c, h_out),
+            match p.values() {
+                PackedView::F32(w) => lstm_step_t(p, w, x, h, c, h_out),
+                PackedView::F16(w) => lstm_step_t(p, w, x, h, c, h_out),
+                PackedView::Bf16(w) => lstm_step_t(p, w, x, h, c, h_out),
             }
         }
 
@@ -668,10 +668,10 @@ macro_rules! simd_kernels {
             p.check(GateKind::Gru);
             let n = p.hidden();
             assert!(x.len() == p.inputs() && h.len() == n && h_out.len() == n);
-            match p.weights() {
-                Weights::F32(w) => gru_step_t(p, w, x, h, h_out),
-                Weights::F16(w) => gru_step_t(p, w, x, h, h_out),
-                Weights::Bf16(w) => gru_step_t(p, w, x, h, h_out),
+            match p.values() {
+                PackedView::F32(w) => gru_step_t(p, w, x, h, h_out),
+                PackedView::F16(w) => gru_step_t(p, w, x, h, h_out),
+                PackedView::Bf16(w) => gru_step_t(p, w, x, h, h_out),
             }
         }
 
@@ -737,10 +737,10 @@ macro_rules! simd_kernels {
         pub unsafe fn dense_packed(p: &PackedGates, x: &[f32], y: &mut [f32]) {
             p.check(GateKind::Dense);
             assert!(x.len() == p.inputs() && y.len() == p.hidden());
-            match p.weights() {
-                Weights::F32(w) => dense_packed_t(p, w, x, y),
-                Weights::F16(w) => dense_packed_t(p, w, x, y),
-                Weights::Bf16(w) => dense_packed_t(p, w, x, y),
+            match p.values() {
+                PackedView::F32(w) => dense_packed_t(p, w, x, y),
+                PackedView::F16(w) => dense_packed_t(p, w, x, y),
+                PackedView::Bf16(w) => dense_packed_t(p, w, x, y),
             }
         }
 

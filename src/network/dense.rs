@@ -80,17 +80,25 @@ impl Dense {
     }
 
     /// `y = act(W x + b)`: one input-major pass over the packed weights
-    /// ([`Kernels::dense_packed`]: broadcast `x[j]`, fused multiply-adds across the outputs).
+    /// ([`Kernels::dense_packed`]: broadcast `x[j]`, fused multiply-adds across the outputs);
+    /// tanh and sigmoid by [`Kernels::tanh`] / [`Kernels::sigmoid`].
     ///
     /// # Panics
     /// If `x` is not `inputs` long or `y` not `outputs` long.
     pub fn forward(&self, kernels: &Kernels, x: &[f32], y: &mut [f32]) {
         kernels.dense_packed(&self.packed, x, y);
-        self.activation.apply(y);
+        // tanh and sigmoid through the level's vector kernels (libm at scalar; within 1.5e-7
+        // of the exact function elsewhere, docs/KERNELS.md): libm's scalar tanh over 60
+        // outputs costs more than the whole product.
+        match self.activation {
+            Activation::Tanh => kernels.tanh(y),
+            Activation::Sigmoid => kernels.sigmoid(y),
+            a => a.apply(y),
+        }
     }
 
-    /// `y = act(W x + b)` on the row-major weight ([`Kernels::gemv`], then the bias): the
-    /// reference [`Dense::forward`] is tested against.
+    /// `y = act(W x + b)` on the row-major weight ([`Kernels::gemv`], then the bias, then
+    /// [`Activation::apply`], libm): the reference [`Dense::forward`] is tested against.
     ///
     /// # Panics
     /// As [`Dense::forward`].
