@@ -6,20 +6,21 @@ use dsnet::character::Character;
 use dsnet::model::Model;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
 struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
 thread_local! {
     /// Counting is on only in the measuring thread (the harness's other threads may allocate).
     static ACTIVE: Cell<bool> = const { Cell::new(false) };
+    /// Allocations counted on this thread: the tests of this file run in parallel, and a shared
+    /// counter would see the other test's allocations.
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
 }
 
 fn count() {
     if ACTIVE.try_with(|a| a.get()).unwrap_or(false) {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
     }
 }
 
@@ -54,10 +55,10 @@ fn step_set_betas_and_normals_allocate_nothing() {
     let mut out = vec![0.0f32; 3 * model.num_vertices()];
     // The counter sees allocations of this thread.
     ACTIVE.with(|a| a.set(true));
-    let probe = ALLOCATIONS.load(Ordering::SeqCst);
+    let probe = ALLOCATIONS.with(Cell::get);
     drop(std::hint::black_box(vec![0u8; 16]));
-    assert!(ALLOCATIONS.load(Ordering::SeqCst) > probe, "the counting allocator is not active");
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    assert!(ALLOCATIONS.with(Cell::get) > probe, "the counting allocator is not active");
+    let before = ALLOCATIONS.with(Cell::get);
     for (t, pose) in poses.iter().enumerate() {
         let v = ch.step(pose, &[0.0, 0.01 * t as f32, 0.0]).unwrap();
         assert!(v[0].is_finite());
@@ -67,7 +68,7 @@ fn step_set_betas_and_normals_allocate_nothing() {
     ch.set_betas(&[0.1, 0.2]).unwrap();
     ch.reset();
     ACTIVE.with(|a| a.set(false));
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    let after = ALLOCATIONS.with(Cell::get);
     assert_eq!(after - before, 0, "allocations during per-frame work");
 }
 

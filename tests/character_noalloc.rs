@@ -8,20 +8,21 @@ use dsnet::model::{Model, ModelParams, Network};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
 struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
 thread_local! {
     /// Counting is on only in the measuring thread (the harness's other threads may allocate).
     static ACTIVE: Cell<bool> = const { Cell::new(false) };
+    /// Allocations counted on this thread: the tests of this file run in parallel, and a shared
+    /// counter would see the other test's allocations.
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
 }
 
 fn count() {
     if ACTIVE.try_with(|a| a.get()).unwrap_or(false) {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
     }
 }
 
@@ -53,12 +54,12 @@ fn fixture(name: &str) -> PathBuf {
 /// Runs `f` with counting on and returns the number of allocations it made.
 fn allocations(f: impl FnOnce()) -> usize {
     ACTIVE.with(|a| a.set(true));
-    let probe = ALLOCATIONS.load(Ordering::SeqCst);
+    let probe = ALLOCATIONS.with(Cell::get);
     drop(std::hint::black_box(vec![0u8; 16]));
-    assert!(ALLOCATIONS.load(Ordering::SeqCst) > probe, "the counting allocator is not active");
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    assert!(ALLOCATIONS.with(Cell::get) > probe, "the counting allocator is not active");
+    let before = ALLOCATIONS.with(Cell::get);
     f();
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    let after = ALLOCATIONS.with(Cell::get);
     ACTIVE.with(|a| a.set(false));
     after - before
 }
