@@ -1,6 +1,6 @@
 //! GRU layer (one layer of a stack) with PyTorch semantics, gate order r, z, n.
 
-use crate::error::{check_finite, Error, Result};
+use crate::error::Result;
 use crate::kernels::{Kernels, PackedGates, Weights};
 
 /// One GRU layer: `weight_ih` `[3H, inputs]`, `weight_hh` `[3H, H]`, `bias_ih`, `bias_hh` `[3H]`;
@@ -29,28 +29,8 @@ impl Gru {
         bias_ih: Vec<f32>,
         bias_hh: Vec<f32>,
     ) -> Result<Gru> {
-        if inputs == 0 || hidden == 0 {
-            return Err(Error::InvalidArgument(format!(
-                "gru layer {inputs} -> {hidden}: widths must be positive"
-            )));
-        }
-        let g = 3 * hidden;
-        let check = |name: &str, got: usize, want: usize| -> Result<()> {
-            if got == want {
-                Ok(())
-            } else {
-                Err(Error::tensor(
-                    name,
-                    format!("gru {inputs} -> {hidden} needs {want} values, got {got}"),
-                ))
-            }
-        };
-        check("weight_ih", weight_ih.len(), g * inputs)?;
-        check("weight_hh", weight_hh.len(), g * hidden)?;
-        check("bias_ih", bias_ih.len(), g)?;
-        check("bias_hh", bias_hh.len(), g)?;
-        check_finite("gru bias_ih", &bias_ih)?;
-        check_finite("gru bias_hh", &bias_hh)?;
+        let biases: [(&str, &[f32]); 2] = [("bias_ih", &bias_ih), ("bias_hh", &bias_hh)];
+        super::check_gate_shapes("gru", 3, inputs, hidden, &weight_ih, &weight_hh, &biases)?;
         let packed = PackedGates::gru(inputs, hidden, &weight_ih, &weight_hh, &bias_ih, &bias_hh);
         Ok(Gru { inputs, hidden, weight_ih, weight_hh, bias_ih, bias_hh, packed })
     }
@@ -124,11 +104,8 @@ impl Gru {
         scratch: &mut [f32],
         y: &mut [f32],
     ) {
-        let (n, g) = (self.hidden, 3 * self.hidden);
-        let (gx, rest) = scratch.split_at_mut(g);
-        let gh = &mut rest[..g];
-        kernels.gemv(&self.weight_ih, g, self.inputs, x, gx);
-        kernels.gemv(&self.weight_hh, g, n, state, gh);
+        let (gx, gh) =
+            super::gate_products(kernels, &self.weight_ih, &self.weight_hh, 3, x, state, scratch);
         kernels.gru_cell(gx, gh, &self.bias_ih, &self.bias_hh, state);
         y.copy_from_slice(state);
     }

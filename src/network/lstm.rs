@@ -1,6 +1,6 @@
 //! LSTM layer (one layer of a stack), PyTorch gate order i, f, g, o with one combined bias.
 
-use crate::error::{check_finite, Error, Result};
+use crate::error::Result;
 use crate::kernels::{Kernels, PackedGates, Weights};
 
 /// One LSTM layer: `weight_ih` `[4H, inputs]`, `weight_hh` `[4H, H]`, `bias` `[4H]`
@@ -25,26 +25,8 @@ impl Lstm {
         weight_hh: Weights,
         bias: Vec<f32>,
     ) -> Result<Lstm> {
-        if inputs == 0 || hidden == 0 {
-            return Err(Error::InvalidArgument(format!(
-                "lstm layer {inputs} -> {hidden}: widths must be positive"
-            )));
-        }
-        let g = 4 * hidden;
-        let check = |name: &str, got: usize, want: usize| -> Result<()> {
-            if got == want {
-                Ok(())
-            } else {
-                Err(Error::tensor(
-                    name,
-                    format!("lstm {inputs} -> {hidden} needs {want} values, got {got}"),
-                ))
-            }
-        };
-        check("weight_ih", weight_ih.len(), g * inputs)?;
-        check("weight_hh", weight_hh.len(), g * hidden)?;
-        check("bias", bias.len(), g)?;
-        check_finite("lstm bias", &bias)?;
+        let biases: [(&str, &[f32]); 1] = [("bias", &bias)];
+        super::check_gate_shapes("lstm", 4, inputs, hidden, &weight_ih, &weight_hh, &biases)?;
         let packed = PackedGates::lstm(inputs, hidden, &weight_ih, &weight_hh, &bias);
         Ok(Lstm { inputs, hidden, weight_ih, weight_hh, bias, packed })
     }
@@ -116,12 +98,9 @@ impl Lstm {
         scratch: &mut [f32],
         y: &mut [f32],
     ) {
-        let (n, g) = (self.hidden, 4 * self.hidden);
-        let (gx, rest) = scratch.split_at_mut(g);
-        let gh = &mut rest[..g];
-        let (h, c) = state.split_at_mut(n);
-        kernels.gemv(&self.weight_ih, g, self.inputs, x, gx);
-        kernels.gemv(&self.weight_hh, g, n, h, gh);
+        let (h, c) = state.split_at_mut(self.hidden);
+        let (gx, gh) =
+            super::gate_products(kernels, &self.weight_ih, &self.weight_hh, 4, x, h, scratch);
         kernels.lstm_cell(gx, gh, &self.bias, c, h);
         y.copy_from_slice(h);
     }

@@ -17,8 +17,8 @@ pub use dense::Dense;
 pub use gru::Gru;
 pub use lstm::Lstm;
 
-use crate::error::{Error, Result};
-use crate::kernels::Kernels;
+use crate::error::{check_finite, Error, Result};
+use crate::kernels::{Kernels, Weights};
 
 /// One layer of a network.
 #[derive(Clone, Debug, PartialEq)]
@@ -106,6 +106,70 @@ impl Layer {
             }
         }
     }
+}
+
+/// The construction checks shared by [`Lstm::new`] and [`Gru::new`]: both widths positive, then
+/// the lengths of `weight_ih` (`gates * hidden * inputs`), `weight_hh` (`gates * hidden * hidden`)
+/// and each named bias (`gates * hidden`), then every bias finite. `kind` (`"lstm"`, `"gru"`)
+/// starts the messages and the bias names in non-finite errors (`"lstm bias"`).
+fn check_gate_shapes(
+    kind: &str,
+    gates: usize,
+    inputs: usize,
+    hidden: usize,
+    weight_ih: &Weights,
+    weight_hh: &Weights,
+    biases: &[(&str, &[f32])],
+) -> Result<()> {
+    if inputs == 0 || hidden == 0 {
+        return Err(Error::InvalidArgument(format!(
+            "{kind} layer {inputs} -> {hidden}: widths must be positive"
+        )));
+    }
+    let g = gates * hidden;
+    let check = |name: &str, got: usize, want: usize| -> Result<()> {
+        if got == want {
+            Ok(())
+        } else {
+            Err(Error::tensor(
+                name,
+                format!("{kind} {inputs} -> {hidden} needs {want} values, got {got}"),
+            ))
+        }
+    };
+    check("weight_ih", weight_ih.len(), g * inputs)?;
+    check("weight_hh", weight_hh.len(), g * hidden)?;
+    for (name, bias) in biases {
+        check(name, bias.len(), g)?;
+    }
+    for (name, bias) in biases {
+        check_finite(&format!("{kind} {name}"), bias)?;
+    }
+    Ok(())
+}
+
+/// The two row-major gate products of a recurrent layer's unfused reference step (the
+/// `forward_reference` of [`Lstm`] and [`Gru`]): `gx = W_ih x` and `gh = W_hh h` for a layer of
+/// `gates` gates per hidden unit (`h` holds the H hidden values), each `gates * H` long, written to
+/// the front of `scratch` and returned.
+///
+/// # Panics
+/// If `scratch` is shorter than `2 * gates * H` or a weight's length does not match the shape.
+fn gate_products<'s>(
+    kernels: &Kernels,
+    weight_ih: &Weights,
+    weight_hh: &Weights,
+    gates: usize,
+    x: &[f32],
+    h: &[f32],
+    scratch: &'s mut [f32],
+) -> (&'s mut [f32], &'s mut [f32]) {
+    let g = gates * h.len();
+    let (gx, rest) = scratch.split_at_mut(g);
+    let gh = &mut rest[..g];
+    kernels.gemv(weight_ih, g, x.len(), x, gx);
+    kernels.gemv(weight_hh, g, h.len(), h, gh);
+    (gx, gh)
 }
 
 /// Folds every batch norm into the next layer when it is a dense layer with f32 weights, else into
