@@ -2,17 +2,19 @@
 //! an f64 evaluation of the same formula, over odd vertex counts and every channel
 //! specialization; the bf16 compute mode's dense products identical on every level; the layer's
 //! fast paths (structure, Clenshaw, fused) against its plain recurrence on the demo's layers;
+//! the up-sampled evaluation (dense products on the coarse mesh) against up-sampling first;
 //! and the bf16 mode's offset error on the research_small golden and the demo model, within the
 //! bounds documented in docs/KERNELS.md.
 
 mod dyn_support;
 
 use dsnet::character::Character;
-use dsnet::decoder::{ChebConv, Stage};
+use dsnet::decoder::{ChebConv, Stage, Upsample};
 use dsnet::dynamics::demo::DemoLatent;
-use dsnet::kernels::cheb::{self, ChebOperator, DenseWeights};
+use dsnet::kernels::cheb::{self, ChebOperator, DenseWeights, UpsampleOperator};
 use dsnet::kernels::{Csr, DecoderCompute, Isa, Kernels};
 use dsnet::model::{Model, ModelParams};
+use dsnet::network::Activation;
 use dyn_support::Fixture;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -186,6 +188,161 @@ fn fused_kernels_match_an_f64_evaluation_on_every_level() {
             }
         }
     }
+}
+
+/// A random up-sampling `[v, coarse]` with 0..=`max` entries per row (some rows empty).
+fn random_upsampling(rng: &mut Rng, v: usize, coarse: usize, max: usize) -> Csr {
+    let mut indptr = vec![0u32];
+    let (mut indices, mut values) = (vec![], vec![]);
+    for _ in 0..v {
+        for _ in 0..rng.below(max + 1) {
+            indices.push(rng.below(coarse) as u32);
+            values.push(rng.next());
+        }
+        indptr.push(indices.len() as u32);
+    }
+    Csr { rows: v, cols: coarse, indptr, indices, values }
+}
+
+#[test]
+fn upsampled_kernel_matches_an_f64_evaluation_on_every_level() {
+    // out = a (L n1) - n2 + (U z) + bias: operators with 0..=12 entries per row (the rows of
+    // degree 5, 6, 7 take the unrolled blocks when U has at most 3 entries per row, the others
+    // the generic ones), up-samplings with 0..=3 (padded to 3) and 0..=5 entries per row.
+    let mut rng = Rng(19);
+    for kernels in levels() {
+        for v in [0usize, 1, 2, 3, 5, 15, 16, 17, 31, 37, 100] {
+            let l = random_operator(&mut rng, v);
+            let op = ChebOperator::from_csr(&l).unwrap();
+            for (coarse, max_up) in [(1usize, 3usize), (v / 3 + 1, 3), (v / 2 + 2, 5)] {
+                let u = random_upsampling(&mut rng, v, coarse, max_up);
+                let up = UpsampleOperator::new(&op, &u).unwrap();
+                assert_eq!((up.rows(), up.coarse(), up.nnz()), (v, coarse, u.nnz()));
+                for co in [16usize, 32] {
+                    let (n1, n2, z, bias) =
+                        (rng.vec(v * co), rng.vec(v * co), rng.vec(coarse * co), rng.vec(co));
+                    for (with_n1, with_n2, with_bias, relu) in [
+                        (false, false, false, false),
+                        (true, false, false, false),
+                        (true, true, false, false),
+                        (true, true, true, true),
+                    ] {
+                        let a = if with_n2 { 2.0f32 } else { 1.0 };
+                        let mut out = vec![f32::NAN; v * co];
+                        cheb::upsampled_series_step(
+                            &kernels,
+                            &op,
+                            &up,
+                            co,
+                            a,
+                            with_n1.then_some(&n1[..]),
+                            with_n2.then_some(&n2[..]),
+                            with_bias.then_some(&bias[..]),
+                            &z,
+                            &mut out,
+                            relu,
+                        );
+                        for r in 0..v {
+                            let (s, m) = if with_n1 {
+                                sparse64(&l, &n1, co, r)
+                            } else {
+                                (vec![0.0; co], vec![0.0; co])
+                            };
+                            let (su, mu) = sparse64(&u, &z, co, r);
+                            for o in 0..co {
+                                let n2v = if with_n2 { n2[r * co + o] as f64 } else { 0.0 };
+                                let b = if with_bias { bias[o] as f64 } else { 0.0 };
+                                let mut e = a as f64 * s[o] - n2v + su[o] + b;
+                                if relu {
+                                    e = e.max(0.0);
+                                }
+                                // At most 12 + 5 rounded terms and 5 rounded additions.
+                                let mag = a as f64 * m[o] + n2v.abs() + mu[o] + b.abs();
+                                let tol = 24.0 * EPS * mag;
+                                let got = out[r * co + o] as f64;
+                                assert!(
+                                    (got - e).abs() <= tol,
+                                    "{} v={v} coarse={coarse} co={co} n1={with_n1} n2={with_n2} \
+                                     row {r} out {o}: {got} vs {e}",
+                                    kernels.isa()
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn upsampled_layer_matches_upsampling_first() {
+    // Random layers (every fused channel shape, K = 1..6, relu and linear) and the demo's
+    // up-sampling + convolution pairs: the up-sampled evaluation against up-sampling first and
+    // the plain recurrence, both at the scalar level.
+    let mut rng = Rng(23);
+    let mut cases: Vec<(Upsample, ChebConv)> = Vec::new();
+    for (v, coarse) in [(1usize, 1usize), (17, 6), (40, 12), (100, 31)] {
+        for (ci, co) in [(16, 16), (16, 32), (32, 16), (32, 32)] {
+            for order in [1usize, 2, 3, 6] {
+                let mut l = random_operator(&mut rng, v);
+                // Every vertex connected (a self entry), so the layer has no isolated part.
+                for r in 0..v {
+                    let at = l.indptr[r] as usize + (r % 2);
+                    if at <= l.indptr[r + 1] as usize {
+                        l.indices.insert(at, r as u32);
+                        l.values.insert(at, 0.2);
+                        l.indptr[r + 1..].iter_mut().for_each(|p| *p += 1);
+                    }
+                }
+                let u =
+                    Upsample::new(coarse, v, random_upsampling(&mut rng, v, coarse, 3)).unwrap();
+                let act = if order % 2 == 0 { Activation::Relu } else { Activation::Linear };
+                let w = rng.vec(order * ci * co).iter().map(|x| x * 0.3).collect();
+                let conv = ChebConv::new(v, ci, co, order, w, Some(rng.vec(co)), act, l).unwrap();
+                cases.push((u, conv));
+            }
+        }
+    }
+    let model = Model::demo_with_dynamics(DemoLatent::Z8, &ModelParams::default()).unwrap();
+    let dec = model.dynamics().unwrap().decoder().unwrap();
+    for pair in dec.stages().windows(2) {
+        if let (Stage::Upsample(u), Stage::ChebConv(c)) = (&pair[0], &pair[1]) {
+            cases.push((u.clone(), c.clone()));
+        }
+    }
+    // The demo decoder fuses all four of its up-sampling + convolution pairs.
+    assert_eq!(dec.fused_upsamplings(), 4);
+    let mut fused = 0;
+    for kernels in levels() {
+        for (u, c) in &cases {
+            let Some(op) = c.upsampled_operator(u) else { continue };
+            fused += 1;
+            let xc = rng.vec(u.from() * c.inputs());
+            let mut y = vec![f32::NAN; c.vertices() * c.outputs()];
+            let mut s = vec![0.0; c.upsampled_scratch_len(&op)];
+            c.forward_upsampled(&kernels, &op, &xc, &mut s, &mut y);
+            let mut xf = vec![0.0; u.to() * c.inputs()];
+            u.forward(&Kernels::scalar(), &xc, c.inputs(), &mut xf);
+            let mut y_ref = vec![0.0; c.vertices() * c.outputs()];
+            let mut s = vec![0.0; c.reference_scratch_len()];
+            c.forward_reference(&Kernels::scalar(), &xf, &mut s, &mut y_ref);
+            let scale = y_ref.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            let err = y.iter().zip(&y_ref).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+            // Another association of the same sums (~K (in + 7 + 3) terms per value, f32)
+            // through a recurrence whose terms stay O(|x|): relative 1e-5 of the output scale.
+            assert!(
+                err <= 1e-5 * scale.max(1.0),
+                "{} {}x{}->{} K={}: {err:e} (scale {scale:e})",
+                kernels.isa(),
+                c.vertices(),
+                c.inputs(),
+                c.outputs(),
+                c.order()
+            );
+        }
+    }
+    assert!(fused > 40, "only {fused} cases took the up-sampled path");
 }
 
 #[test]

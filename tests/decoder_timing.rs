@@ -10,6 +10,7 @@
 use dsnet::character::Character;
 use dsnet::decoder::Stage;
 use dsnet::dynamics::demo::DemoLatent;
+use dsnet::kernels::aligned::AlignedVec;
 use dsnet::kernels::{DecoderCompute, Isa, Kernels};
 use dsnet::model::{Model, ModelParams};
 use std::sync::Arc;
@@ -66,6 +67,43 @@ fn demo_decoder_timing() {
                 }
             }
             println!("{line}");
+            // Each up-sampling + convolution pair: up-sampled first, then the layer, against
+            // the fused evaluation on the coarse signal (when the layer takes it).
+            let mut line = format!("{isa:>6} {compute:?}: up+cheb separate / fused (us) |");
+            for pair in dec.stages().windows(2) {
+                let (Stage::Upsample(u), Stage::ChebConv(c)) = (&pair[0], &pair[1]) else {
+                    continue;
+                };
+                let mut xc = AlignedVec::zeros(u.from() * c.inputs());
+                xc.iter_mut()
+                    .enumerate()
+                    .for_each(|(i, v)| *v = ((i * 7919 % 1013) as f32 / 1013.0) - 0.5);
+                let mut xf = AlignedVec::zeros(u.to() * c.inputs());
+                let mut y = AlignedVec::zeros(c.vertices() * c.outputs());
+                let mut scratch = AlignedVec::zeros(c.scratch_len());
+                let separate = median_us(200, || {
+                    u.forward(&kernels, &xc, c.inputs(), &mut xf);
+                    c.forward(&kernels, &xf, &mut scratch, &mut y);
+                });
+                let fused = match c.upsampled_operator(u) {
+                    Some(op) => {
+                        let mut scratch = AlignedVec::zeros(c.upsampled_scratch_len(&op));
+                        let t = median_us(200, || {
+                            c.forward_upsampled(&kernels, &op, &xc, &mut scratch, &mut y)
+                        });
+                        format!("{t:.1}")
+                    }
+                    None => "-".into(),
+                };
+                line += &format!(
+                    " {}->{} {}->{} {separate:.1} / {fused} |",
+                    u.from(),
+                    u.to(),
+                    c.inputs(),
+                    c.outputs()
+                );
+            }
+            println!("{line}");
         }
     }
 }
@@ -91,13 +129,32 @@ fn demo_decoder_layer_loop() {
         .filter_map(|s| if let Stage::ChebConv(c) = s { Some(c) } else { None })
         .collect();
     let c = convs[which];
-    let x: Vec<f32> =
-        (0..c.vertices() * c.inputs()).map(|i| ((i * 7919 % 1013) as f32 / 1013.0) - 0.5).collect();
-    let mut y = vec![0.0; c.vertices() * c.outputs()];
-    let mut scratch = vec![0.0; c.scratch_len()];
-    let t = median_us(2000, || c.forward(&kernels, &x, &mut scratch, &mut y));
+    let fill = |n: usize| {
+        let mut v = AlignedVec::zeros(n);
+        v.iter_mut().enumerate().for_each(|(i, x)| *x = ((i * 7919 % 1013) as f32 / 1013.0) - 0.5);
+        v
+    };
+    let x = fill(c.vertices() * c.inputs());
+    let mut y = AlignedVec::zeros(c.vertices() * c.outputs());
+    // DSNET_TIMING_FUSED: the layer fused with the up-sampling before it, from the coarse signal.
+    let upsample = dec.stages().windows(2).find_map(|p| match (&p[0], &p[1]) {
+        (Stage::Upsample(u), Stage::ChebConv(cc)) if std::ptr::eq(cc, c) => Some(u),
+        _ => None,
+    });
+    let fused = std::env::var("DSNET_TIMING_FUSED").is_ok();
+    let t = match upsample.and_then(|u| c.upsampled_operator(u).map(|op| (u, op))) {
+        Some((u, op)) if fused => {
+            let xc = fill(u.from() * c.inputs());
+            let mut scratch = AlignedVec::zeros(c.upsampled_scratch_len(&op));
+            median_us(2000, || c.forward_upsampled(&kernels, &op, &xc, &mut scratch, &mut y))
+        }
+        _ => {
+            let mut scratch = AlignedVec::zeros(c.scratch_len());
+            median_us(2000, || c.forward(&kernels, &x, &mut scratch, &mut y))
+        }
+    };
     println!(
-        "{} {}x{}->{} K={} nnz={} {compute:?}: {t:.1} us",
+        "{} {}x{}->{} K={} nnz={} {compute:?} fused={fused}: {t:.1} us",
         kernels.isa(),
         c.vertices(),
         c.inputs(),

@@ -10,14 +10,20 @@
 //!   proved from the operator's pattern, not taken from a flag;
 //! - **side**: with fewer output than input channels the series is evaluated by Clenshaw's
 //!   recurrence on the output side, `b_k = x W_k + 2 L b_{k+1} - b_{k+2}`,
-//!   `y = x W_0 + L b_1 - b_2`, so the sparse products run on the narrower signal.
+//!   `y = x W_0 + L b_1 - b_2`, so the sparse products run on the narrower signal;
+//! - **up-sampled input**: when the layer's input is `x = U x_c`, an up-sampling of a coarser
+//!   signal (the CoMA decoder's up-sampling stage before each convolution), the dense products
+//!   move to the coarse mesh: `z_k = x_c W_k`, then Clenshaw with `U z_k` in place of `x W_k`
+//!   ([`ChebConv::forward_upsampled`]; the decoder fuses the two stages when this does less
+//!   work).
 //!
 //! [`ChebConv::forward_reference`] keeps the plain recurrence on the whole operator as the
 //! reference the fast paths are tested against.
 
 use super::upsample::check_csr;
+use super::upsample::Upsample;
 use crate::error::{check_finite, Error, Result};
-use crate::kernels::cheb::{self, ChebOperator, DenseWeights};
+use crate::kernels::cheb::{self, ChebOperator, DenseWeights, UpsampleOperator};
 use crate::kernels::{Csr, DecoderCompute, Kernels};
 use crate::network::Activation;
 
@@ -311,6 +317,93 @@ impl ChebConv {
                     self.activation.apply(yr);
                 }
             }
+        }
+    }
+
+    /// The up-sampling `up` laid out for [`ChebConv::forward_upsampled`], when this layer can
+    /// take its input that way and it does fewer multiply-adds than up-sampling first: `up`
+    /// maps to this layer's vertices, the operator has no isolated vertices, the channel shape
+    /// has a fused kernel and the layer computes in f32. Counted per frame: dense
+    /// `V_c in out K` + sparse `(K - 1) nnz(L) out + K nnz(U) out`, against the layer's own
+    /// plan plus the up-sampling `nnz(U) in`.
+    pub fn upsampled_operator(&self, up: &Upsample) -> Option<UpsampleOperator> {
+        let plan = &self.plan;
+        let op = plan.fused.as_ref()?;
+        if up.to() != self.vertices
+            || plan.split.is_some()
+            || plan.bf16_pairs.is_some()
+            || !matches!(self.outputs, 16 | 32)
+        {
+            return None;
+        }
+        let (v, vc, ci, co, k) = (self.vertices, up.from(), self.inputs, self.outputs, self.order);
+        let (nnz_l, nnz_u) = (self.laplacian.nnz(), up.matrix().nnz());
+        let side = if plan.clenshaw { co } else { ci };
+        let direct = v * ci * co * k + (k - 1) * nnz_l * side + nnz_u * ci;
+        let upsampled = vc * ci * co * k + (k - 1) * nnz_l * co + k * nnz_u * co;
+        if upsampled >= direct {
+            return None;
+        }
+        UpsampleOperator::new(op, up.matrix()).ok()
+    }
+
+    /// Scratch length [`ChebConv::forward_upsampled`] needs with `up`: the `K` coarse products
+    /// `x_c W_k` and three Clenshaw buffers `[V, out]`.
+    pub fn upsampled_scratch_len(&self, up: &UpsampleOperator) -> usize {
+        self.order * up.coarse() * self.outputs + 3 * self.vertices * self.outputs
+    }
+
+    /// `y [V, out] = act(sum_k T_k (U x_c) W_k + b)` for the coarse signal `x_c` `[V_c, in]`,
+    /// without forming `U x_c`: `z_k = x_c W_k` on the coarse mesh, then
+    /// `b_k = U z_k + 2 L b_{k+1} - b_{k+2}`, `y = U z_0 + L b_1 - b_2 + b`. `up` comes from
+    /// [`ChebConv::upsampled_operator`] of this layer; `scratch` holds at least
+    /// [`ChebConv::upsampled_scratch_len`] values.
+    ///
+    /// # Panics
+    /// If `up` does not fit this layer or a slice has the wrong length.
+    pub fn forward_upsampled(
+        &self,
+        kernels: &Kernels,
+        up: &UpsampleOperator,
+        coarse: &[f32],
+        scratch: &mut [f32],
+        y: &mut [f32],
+    ) {
+        let op = self.plan.fused.as_ref().expect("forward_upsampled: layer has no fused kernel");
+        let (v, vc, ci, co, kk) =
+            (self.vertices, up.coarse(), self.inputs, self.outputs, self.order);
+        assert!(
+            up.rows() == v,
+            "forward_upsampled: up-sampling to {} vertices, not {v}",
+            up.rows()
+        );
+        assert!(coarse.len() == vc * ci && y.len() == v * co, "forward_upsampled: lengths");
+        assert!(scratch.len() >= self.upsampled_scratch_len(up), "forward_upsampled: scratch");
+        let (zs, rest) = scratch.split_at_mut(kk * vc * co);
+        let block = ci * co;
+        for (k, zk) in zs.chunks_exact_mut(vc * co).enumerate() {
+            zk.fill(0.0);
+            kernels.matmul_acc(coarse, vc, ci, &self.weight[k * block..(k + 1) * block], co, zk);
+        }
+        let z = |k: usize| &zs[k * vc * co..(k + 1) * vc * co];
+        let n = v * co;
+        let (s0, rest) = rest[..3 * n].split_at_mut(n);
+        let (s1, s2) = rest.split_at_mut(n);
+        let mut slots: [&mut [f32]; 3] = [s0, s1, s2];
+        for k in (1..kk).rev() {
+            let (cur, next1, next2) = pick(&mut slots, k % 3, (k + 1) % 3, (k + 2) % 3);
+            let n1 = (k + 1 < kk).then_some(next1);
+            let n2 = (k + 2 < kk).then_some(next2);
+            cheb::upsampled_series_step(kernels, op, up, co, 2.0, n1, n2, None, z(k), cur, false);
+        }
+        let (_, b1, b2) = pick(&mut slots, 0, 1, 2);
+        let n1 = (kk > 1).then_some(b1);
+        let n2 = (kk > 2).then_some(b2);
+        let relu = self.activation == Activation::Relu;
+        let bias = self.bias.as_deref();
+        cheb::upsampled_series_step(kernels, op, up, co, 1.0, n1, n2, bias, z(0), y, relu);
+        if !relu {
+            self.activation.apply(y);
         }
     }
 

@@ -2,7 +2,9 @@
 //! up-sampling, Chebyshev graph convolution, plus activation and batch norm) turning the latent
 //! into per-vertex values, with widths checked at construction.
 //!
-//! The stages ([`Decoder`]) are immutable and shared; the ping-pong and Chebyshev buffers
+//! An up-sampling stage directly followed by a Chebyshev convolution runs as one fused stage
+//! when that does less work ([`ChebConv::upsampled_operator`]): the convolution's dense
+//! products then run on the coarse mesh. The stages ([`Decoder`]) are immutable and shared; the ping-pong and Chebyshev buffers
 //! ([`DecoderScratch`]) are allocated once per character, so [`Decoder::forward`] never allocates.
 
 pub mod cheb_conv;
@@ -13,6 +15,8 @@ pub use cheb_conv::ChebConv;
 pub use upsample::{check_csr, Upsample};
 
 use crate::error::{Error, Result};
+use crate::kernels::aligned::AlignedVec;
+use crate::kernels::cheb::UpsampleOperator;
 use crate::kernels::{DecoderCompute, Kernels};
 use crate::network::{Activation, BatchNorm, Dense};
 
@@ -74,6 +78,9 @@ pub struct Decoder {
     output_width: usize,
     max_width: usize,
     scratch_len: usize,
+    /// Per stage: for a Chebyshev convolution fused with the up-sampling stage before it, that
+    /// up-sampling laid out for the convolution (the up-sampling stage is then skipped).
+    upsampled: Vec<Option<UpsampleOperator>>,
 }
 
 impl Decoder {
@@ -152,15 +159,48 @@ impl Decoder {
         }
         let max_width =
             plans.iter().map(|p| p.output).chain([input_width]).max().unwrap_or(input_width);
-        let scratch_len = stages
+        let mut decoder = Decoder {
+            stages,
+            plans,
+            input_width,
+            output_width: width,
+            max_width,
+            scratch_len: 0,
+            upsampled: Vec::new(),
+        };
+        decoder.plan_fusion();
+        Ok(decoder)
+    }
+
+    /// Decides which up-sampling + convolution pairs run fused, and sizes the scratch.
+    fn plan_fusion(&mut self) {
+        let n = self.stages.len();
+        self.upsampled = (0..n)
+            .map(|i| match (i.checked_sub(1).map(|p| &self.stages[p]), &self.stages[i]) {
+                (Some(Stage::Upsample(u)), Stage::ChebConv(c))
+                    if self.plans[i].channels == c.inputs() =>
+                {
+                    c.upsampled_operator(u)
+                }
+                _ => None,
+            })
+            .collect();
+        self.scratch_len = self
+            .stages
             .iter()
-            .map(|s| match s {
-                Stage::ChebConv(c) => c.scratch_len(),
+            .zip(&self.upsampled)
+            .map(|(s, up)| match (s, up) {
+                (Stage::ChebConv(c), Some(up)) => c.upsampled_scratch_len(up),
+                (Stage::ChebConv(c), None) => c.scratch_len(),
                 _ => 0,
             })
             .max()
             .unwrap_or(0);
-        Ok(Decoder { stages, plans, input_width, output_width: width, max_width, scratch_len })
+    }
+
+    /// Number of Chebyshev convolutions that run fused with the up-sampling before them.
+    pub fn fused_upsamplings(&self) -> usize {
+        self.upsampled.iter().filter(|u| u.is_some()).count()
     }
 
     /// The same decoder with its Chebyshev convolutions computing in `compute`
@@ -175,6 +215,7 @@ impl Decoder {
                 other => other,
             })
             .collect();
+        self.plan_fusion();
         self
     }
 
@@ -194,9 +235,9 @@ impl Decoder {
     /// Fresh per-character buffers for [`Decoder::forward`].
     pub fn new_scratch(&self) -> DecoderScratch {
         DecoderScratch {
-            ping: vec![0.0; self.max_width],
-            pong: vec![0.0; self.max_width],
-            cheb: vec![0.0; self.scratch_len],
+            ping: AlignedVec::zeros(self.max_width),
+            pong: AlignedVec::zeros(self.max_width),
+            cheb: AlignedVec::zeros(self.scratch_len),
         }
     }
 
@@ -232,7 +273,18 @@ impl Decoder {
         let DecoderScratch { ping, pong, cheb } = scratch;
         let (mut a, mut b) = (&mut ping[..], &mut pong[..]);
         a[..self.input_width].copy_from_slice(z);
-        for (stage, plan) in self.stages.iter().zip(&self.plans) {
+        let n = self.stages.len();
+        for (i, (stage, plan)) in self.stages.iter().zip(&self.plans).enumerate() {
+            if i + 1 < n && self.upsampled[i + 1].is_some() {
+                // Up-sampling fused into the next stage: `a` keeps the coarse signal.
+                continue;
+            }
+            if let (Stage::ChebConv(c), Some(up)) = (stage, &self.upsampled[i]) {
+                let coarse = &a[..self.plans[i - 1].input];
+                c.forward_upsampled(kernels, up, coarse, cheb, &mut b[..plan.output]);
+                std::mem::swap(&mut a, &mut b);
+                continue;
+            }
             let (x, y) = (&a[..plan.input], &mut b[..plan.output]);
             match stage {
                 Stage::Dense(d) => d.forward(kernels, x, y),
@@ -253,12 +305,13 @@ impl Decoder {
 }
 
 /// Per-character buffers of a [`Decoder`]: two ping-pong buffers of the widest stage output and
-/// the three Chebyshev `T` buffers.
+/// the Chebyshev buffers, each on a cache-line boundary (the kernels' per-vertex rows of 16
+/// channels are then whole cache lines).
 #[derive(Clone, Debug, PartialEq)]
 pub struct DecoderScratch {
-    ping: Vec<f32>,
-    pong: Vec<f32>,
-    cheb: Vec<f32>,
+    ping: AlignedVec,
+    pong: AlignedVec,
+    cheb: AlignedVec,
 }
 
 #[cfg(test)]

@@ -9,7 +9,11 @@
 //! - [`recurrence_step`] (input side): `t = a (L p1)[v] - p2[v]`, optionally stored as `T_k[v]`,
 //!   and `y[v] += t W` (relu optional on the last order);
 //! - [`series_step`] (output side, Clenshaw, and the `x W_0` term): `out[v] = a (L n1)[v] - n2[v]
-//!   + bias + x[v] W` (each term optional).
+//!   + bias + x[v] W` (each term optional);
+//! - [`upsampled_series_step`] (output side of a convolution whose input is an up-sampled signal
+//!   `x = U x_c`): `out[v] = a (L n1)[v] - n2[v] + (U z)[v] + bias`, where `z = x_c W_k` was
+//!   formed on the coarse mesh, so the dense products run on the coarse vertices
+//!   (`sum_k T_k(L) U x_c W_k = sum_k T_k(L) U (x_c W_k)`).
 //!
 //! The operator is laid out at load as [`ChebOperator`]: rows grouped by their number of entries,
 //! so that the inner loop over a row's entries has the same trip count for a whole group
@@ -104,6 +108,76 @@ impl ChebOperator {
     /// Number of stored entries.
     pub fn nnz(&self) -> usize {
         self.vals.len()
+    }
+}
+
+/// An up-sampling matrix `U` `[rows, coarse]` laid out for [`upsampled_series_step`]: its rows
+/// in the processing order of one [`ChebOperator`], every row padded to the same number of
+/// entries (the longest row's; padding entries have value 0 and repeat a column of the row),
+/// so that the kernels' entry loop has one trip count.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UpsampleOperator {
+    rows: usize,
+    coarse: usize,
+    /// Entries per row (after padding).
+    degree: usize,
+    /// Coarse column of each entry, `rows * degree` (all `< coarse`, checked at construction).
+    cols: Vec<u32>,
+    /// Value of each entry, `rows * degree`.
+    vals: Vec<f32>,
+    /// Stored entries before padding.
+    nnz: usize,
+}
+
+impl UpsampleOperator {
+    /// Lays out `u` (`[op.rows(), coarse]`) in `op`'s row order (entry order within a row is
+    /// kept, padding appended).
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] when `u` does not have `op.rows()` rows or is malformed.
+    pub fn new(op: &ChebOperator, u: &Csr) -> Result<UpsampleOperator> {
+        let bad = |what: &str| Err(Error::InvalidArgument(format!("up-sampling operator: {what}")));
+        if u.rows != op.rows {
+            return bad(&format!("{} rows for a {}-vertex operator", u.rows, op.rows));
+        }
+        if u.indptr.len() != u.rows + 1
+            || u.indptr[0] != 0
+            || u.indptr[u.rows] as usize != u.values.len()
+            || u.indices.len() != u.values.len()
+            || u.indptr.windows(2).any(|w| w[0] > w[1])
+        {
+            return bad("malformed CSR structure");
+        }
+        if u.indices.iter().any(|&c| c as usize >= u.cols) {
+            return bad("column out of range");
+        }
+        let degree = u.indptr.windows(2).map(|w| (w[1] - w[0]) as usize).max().unwrap_or(0);
+        let mut cols = Vec::with_capacity(u.rows * degree);
+        let mut vals = Vec::with_capacity(u.rows * degree);
+        for &r in &op.order {
+            let (c, v) = u.row(r as usize);
+            cols.extend_from_slice(c);
+            vals.extend_from_slice(v);
+            // Zero weights on a column the row already reads (column 0 for an empty row: some
+            // row has an entry when `degree > 0`, so the matrix has columns).
+            let pad = c.first().copied().unwrap_or(0);
+            cols.extend(std::iter::repeat_n(pad, degree - c.len()));
+            vals.extend(std::iter::repeat_n(0.0, degree - c.len()));
+        }
+        Ok(UpsampleOperator { rows: u.rows, coarse: u.cols, degree, cols, vals, nnz: u.nnz() })
+    }
+
+    /// Fine vertex count (rows).
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+    /// Coarse vertex count (columns).
+    pub fn coarse(&self) -> usize {
+        self.coarse
+    }
+    /// Stored entries of the matrix (padding not counted).
+    pub fn nnz(&self) -> usize {
+        self.nnz
     }
 }
 
@@ -299,6 +373,73 @@ pub fn series_step(
     }
 }
 
+/// One output-side pass of a convolution whose input is up-sampled, fused: for every row `v`,
+/// `out[v] = a (L n1)[v] - n2[v] + (U z)[v] + bias` (`n1`, `n2`, `bias` optional), clamped at 0
+/// with `relu`. `n1`, `n2`, `out` are `[V, out]`; `z` is `[coarse, out]` (`x_c W_k` on the
+/// coarse mesh); `up` must be laid out for `op` ([`UpsampleOperator::new`]).
+///
+/// # Panics
+/// If `outputs` has no specialization (16 or 32), `up` has another row count than `op`, or a
+/// length does not match.
+#[allow(clippy::too_many_arguments)]
+pub fn upsampled_series_step(
+    kernels: &Kernels,
+    op: &ChebOperator,
+    up: &UpsampleOperator,
+    outputs: usize,
+    a: f32,
+    n1: Option<&[f32]>,
+    n2: Option<&[f32]>,
+    bias: Option<&[f32]>,
+    z: &[f32],
+    out: &mut [f32],
+    relu: bool,
+) {
+    let v = op.rows;
+    assert!(matches!(outputs, 16 | 32), "fused cheb: no up-sampled kernel for {outputs} outputs");
+    assert!(up.rows == v && up.cols.len() == v * up.degree, "fused cheb: up-sampling rows");
+    assert!(z.len() == up.coarse * outputs && out.len() == v * outputs, "fused cheb: z or out");
+    assert!(n1.is_none_or(|p| p.len() == v * outputs), "fused cheb: n1 length");
+    assert!(n2.is_none_or(|p| p.len() == v * outputs), "fused cheb: n2 length");
+    assert!(bias.is_none_or(|b| b.len() == outputs), "fused cheb: bias length");
+    let args = UpArgs { op, up, a, n1, n2, bias, z, out, relu };
+    macro_rules! go {
+        ($m:ident) => {
+            match outputs {
+                16 => $m::upsampled_series::<16>(args),
+                _ => $m::upsampled_series::<32>(args),
+            }
+        };
+    }
+    match kernels.isa() {
+        // SAFETY: see `recurrence_step` (same detection); lengths were checked above,
+        // `ChebOperator` guarantees its columns are < rows and `UpsampleOperator` its columns
+        // are < coarse, with `rows * degree` entries.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { go!(avx512) },
+        // SAFETY: as above.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { go!(avx2) },
+        // SAFETY: as above.
+        #[cfg(target_arch = "aarch64")]
+        Isa::Neon => unsafe { go!(neon) },
+        _ => scalar_upsampled_series(args, outputs),
+    }
+}
+
+/// Arguments of [`upsampled_series_step`] after the checks.
+struct UpArgs<'a, 'b> {
+    op: &'a ChebOperator,
+    up: &'a UpsampleOperator,
+    a: f32,
+    n1: Option<&'a [f32]>,
+    n2: Option<&'a [f32]>,
+    bias: Option<&'a [f32]>,
+    z: &'a [f32],
+    out: &'b mut [f32],
+    relu: bool,
+}
+
 /// Arguments of [`recurrence_step`] after the checks.
 struct RecArgs<'a, 'b> {
     op: &'a ChebOperator,
@@ -434,6 +575,46 @@ fn scalar_series(args: SerArgs<'_, '_>, ci: usize, co: usize) {
     }
 }
 
+fn scalar_upsampled_series(args: UpArgs<'_, '_>, co: usize) {
+    let UpArgs { op, up, a, n1, n2, bias, z, out, relu } = args;
+    let (mut acc, mut lifted) = ([0.0f32; MAX_CH], [0.0f32; MAX_CH]);
+    for g in &op.groups {
+        for (i, &r) in op.order[g.start..g.end].iter().enumerate() {
+            let (r, pos) = (r as usize, g.start + i);
+            match n1 {
+                Some(n1) => {
+                    scalar_sparse(op, g.first + i * g.degree, g.degree, n1, co, &mut acc);
+                    acc[..co].iter_mut().for_each(|v| *v *= a);
+                }
+                None => acc[..co].fill(0.0),
+            }
+            if let Some(n2) = n2 {
+                for (v, p) in acc[..co].iter_mut().zip(&n2[r * co..(r + 1) * co]) {
+                    *v -= p;
+                }
+            }
+            lifted[..co].fill(0.0);
+            for e in pos * up.degree..(pos + 1) * up.degree {
+                let (u, val) = (up.cols[e] as usize, up.vals[e]);
+                for (o, zi) in lifted[..co].iter_mut().zip(&z[u * co..(u + 1) * co]) {
+                    *o += val * zi;
+                }
+            }
+            for (v, l) in acc[..co].iter_mut().zip(&lifted[..co]) {
+                *v += l;
+            }
+            if let Some(b) = bias {
+                for (v, p) in acc[..co].iter_mut().zip(b) {
+                    *v += p;
+                }
+            }
+            for (o, v) in out[r * co..(r + 1) * co].iter_mut().zip(&acc[..co]) {
+                *o = if relu { v.max(0.0) } else { *v };
+            }
+        }
+    }
+}
+
 /// `body` 16 times with `$q` bound to 0, 1, .., 15 (a constant in each copy).
 macro_rules! unroll16 {
     ($q:ident, $body:block) => {
@@ -452,7 +633,7 @@ macro_rules! unroll16 {
 /// and invokes this with its feature string.
 macro_rules! cheb_level {
     ($feat:literal) => {
-        use super::{DenseWeights, RecArgs, SerArgs, MAX_CH};
+        use super::{DenseWeights, RecArgs, SerArgs, UpArgs, MAX_CH};
 
         /// Sparse row sum of `NV` vectors per row of `s` (`CH` channels).
         #[target_feature(enable = $feat)]
@@ -838,6 +1019,145 @@ macro_rules! cheb_level {
                         store(orow.add(j * L), v);
                     }
                 }
+            }
+        }
+
+        /// `R` rows of one degree group of `upsampled_series`: `D` (fixed when > 0, else `deg`)
+        /// operator entries and `DU` (likewise, else `du`) up-sampling entries per row.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        #[allow(clippy::too_many_arguments, dead_code)]
+        unsafe fn up_block<const CO: usize, const R: usize, const D: usize, const DU: usize>(
+            rows: *const u32,
+            cols: *const u32,
+            vals: *const f32,
+            deg: usize,
+            ucols: *const u32,
+            uvals: *const f32,
+            du: usize,
+            n1: Option<*const f32>,
+            n2: Option<*const f32>,
+            z: *const f32,
+            av: V,
+            bv: &[V; MAX_CH / L],
+            out: *mut f32,
+            relu: bool,
+        ) {
+            let deg = if n1.is_none() {
+                0
+            } else if D > 0 {
+                D
+            } else {
+                deg
+            };
+            let du = if DU > 0 { DU } else { du };
+            let mut r = [0usize; R];
+            for (i, ri) in r.iter_mut().enumerate() {
+                *ri = *rows.add(i) as usize;
+            }
+            // Operator sums in two partial sums (even and odd entries), up-sampling in a third.
+            let mut s = [[zero(); MAX_CH / L]; R];
+            let mut so = [[zero(); MAX_CH / L]; R];
+            let mut su = [[zero(); MAX_CH / L]; R];
+            if let Some(n1) = n1 {
+                let mut e = 0;
+                while e + 2 <= deg {
+                    for i in 0..R {
+                        let (c, v) = (cols.add(i * deg + e), vals.add(i * deg + e));
+                        let (u0, u1) = (*c as usize * CO, *c.add(1) as usize * CO);
+                        let (a0, a1) = (splat(*v), splat(*v.add(1)));
+                        for j in 0..CO / L {
+                            s[i][j] = fma(a0, load(n1.add(u0 + j * L)), s[i][j]);
+                            so[i][j] = fma(a1, load(n1.add(u1 + j * L)), so[i][j]);
+                        }
+                    }
+                    e += 2;
+                }
+                if e < deg {
+                    for i in 0..R {
+                        let u = *cols.add(i * deg + e) as usize * CO;
+                        let a = splat(*vals.add(i * deg + e));
+                        for j in 0..CO / L {
+                            s[i][j] = fma(a, load(n1.add(u + j * L)), s[i][j]);
+                        }
+                    }
+                }
+            }
+            for e in 0..du {
+                for i in 0..R {
+                    let u = *ucols.add(i * du + e) as usize * CO;
+                    let a = splat(*uvals.add(i * du + e));
+                    for j in 0..CO / L {
+                        su[i][j] = fma(a, load(z.add(u + j * L)), su[i][j]);
+                    }
+                }
+            }
+            for i in 0..R {
+                let orow = out.add(r[i] * CO);
+                for j in 0..CO / L {
+                    let mut acc = mul(av, add(s[i][j], so[i][j]));
+                    if let Some(n2) = n2 {
+                        acc = sub(acc, load(n2.add(r[i] * CO + j * L)));
+                    }
+                    let v = add(add(acc, su[i][j]), bv[j]);
+                    let v = if relu { max(v, zero()) } else { v };
+                    store(orow.add(j * L), v);
+                }
+            }
+        }
+
+        /// See `super::upsampled_series_step`: `ROWS` rows per step (then one at a time).
+        #[target_feature(enable = $feat)]
+        // The avx512bf16 module never runs f32-only kernels.
+        #[allow(dead_code)]
+        pub(super) unsafe fn upsampled_series<const CO: usize>(args: UpArgs<'_, '_>) {
+            let UpArgs { op, up, a, n1, n2, bias, z, out, relu } = args;
+            let (zp, op_out) = (z.as_ptr(), out.as_mut_ptr());
+            let (n1, n2) = (n1.map(|p| p.as_ptr()), n2.map(|p| p.as_ptr()));
+            let (cols, vals, order) = (op.cols.as_ptr(), op.vals.as_ptr(), op.order.as_ptr());
+            let (ucols, uvals, du) = (up.cols.as_ptr(), up.vals.as_ptr(), up.degree);
+            let av = splat(a);
+            let mut bv = [zero(); MAX_CH / L];
+            if let Some(b) = bias {
+                for j in 0..CO / L {
+                    bv[j] = load(b.as_ptr().add(j * L));
+                }
+            }
+            for g in &op.groups {
+                let d = g.degree;
+                let mut pos = g.start;
+                macro_rules! blocks {
+                    ($r:expr, $d:expr, $du:expr) => {
+                        while g.end - pos >= $r {
+                            let e = g.first + (pos - g.start) * d;
+                            up_block::<CO, { $r }, { $d }, { $du }>(
+                                order.add(pos),
+                                cols.add(e),
+                                vals.add(e),
+                                d,
+                                ucols.add(pos * du),
+                                uvals.add(pos * du),
+                                du,
+                                n1,
+                                n2,
+                                zp,
+                                av,
+                                &bv,
+                                op_out,
+                                relu,
+                            );
+                            pos += $r;
+                        }
+                    };
+                }
+                // Mesh operators: mostly 5 to 7 entries per row; barycentric up-sampling: 3.
+                match (d, du) {
+                    (5, 3) => blocks!(ROWS, 5, 3),
+                    (6, 3) => blocks!(ROWS, 6, 3),
+                    (7, 3) => blocks!(ROWS, 7, 3),
+                    _ => blocks!(ROWS, 0, 0),
+                }
+                blocks!(1, 0, 0);
             }
         }
     };

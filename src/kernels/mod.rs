@@ -8,6 +8,7 @@
 
 #[macro_use]
 mod simd;
+pub mod aligned;
 pub mod cheb;
 pub mod scalar;
 
