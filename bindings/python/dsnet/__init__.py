@@ -29,7 +29,7 @@ from __future__ import annotations
 import ctypes
 import os
 import threading
-from typing import List, Union
+from typing import List, Optional, Union
 
 from ._library import Error
 
@@ -140,7 +140,24 @@ def _name_of(table: dict, code: int) -> str:
     return f"unknown({code})"
 
 
-class Model:
+class _Closing:
+    """Calls ``close()`` (which each subclass defines) when the object is collected or leaves a
+    ``with`` block."""
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: the library may be gone
+            pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class Model(_Closing):
     """A loaded body model and optional dynamics (immutable, shareable between threads and
     characters).
 
@@ -383,18 +400,6 @@ class Model:
         if handle is not None and handle.value is not None:
             self._lib.dsnet_model_free(handle)
 
-    def __del__(self):
-        try:
-            self.close()
-        except Exception:  # interpreter shutdown: the library may be gone
-            pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
     def __repr__(self) -> str:
         return (
             f"dsnet.Model(num_vertices={self.num_vertices}, num_joints={self.num_joints}, "
@@ -402,12 +407,59 @@ class Model:
         )
 
 
-class Character:
+class _Handle(_Closing):
+    """A library object (character or network) used by one thread at a time: calls on it are
+    serialized by ``self._lock``, and every call first checks that it is still open. Subclasses
+    set ``_handle``, ``_lib`` and ``_lock`` in ``__init__`` and name themselves below."""
+
+    #: What the object is called in errors (``"character is closed"``).
+    _kind = "object"
+    #: The C function that frees the handle.
+    _free = ""
+    #: The ``code`` of the error a call on a closed object raises (as each class has done so far:
+    #: ``None`` for a character, INVALID_ARGUMENT's 2 for a network).
+    _closed_code: Optional[int] = 2
+
+    def _call(self, name: str, *args) -> None:
+        """Calls the C function ``name(handle, *args)`` under the lock and raises its failure."""
+        from . import _library
+
+        with self._lock:
+            if self._handle is None:
+                raise Error("INVALID_ARGUMENT", f"{self._kind} is closed", self._closed_code)
+            _library.check(self._lib, getattr(self._lib, name)(self._handle, *args))
+
+    def _get(self, name: str, shape, *args):
+        """A new float32 array of ``shape`` filled by ``name(handle, *args, out, out_len)``: the
+        out-buffer calls (getters, steps, stage calls)."""
+        out = _np().empty(shape, dtype=_np().float32)
+        self._call(name, *args, _ptr(out), out.size)
+        return out
+
+    def _clone(self, name: str):
+        """The handle of a copy made by ``name(handle, &copy)``."""
+        handle = ctypes.c_void_p()
+        self._call(name, ctypes.byref(handle))
+        return handle
+
+    def close(self) -> None:
+        """Releases the object now; later calls on it raise ``INVALID_ARGUMENT``."""
+        with self._lock:
+            handle, self._handle = self._handle, None
+        if handle is not None and handle.value is not None:
+            getattr(self._lib, self._free)(handle)
+
+
+class Character(_Handle):
     """One character's streaming state: its shape and the outputs of its last step.
 
     Made by :meth:`Model.character`. Every call validates its inputs before changing anything: a
     call that raises leaves the character as it was.
     """
+
+    _kind = "character"
+    _free = "dsnet_character_free"
+    _closed_code = None
 
     def __init__(self, model: Model, betas=None, *, _handle=None):
         from . import _library
@@ -429,14 +481,6 @@ class Character:
         """The model this character poses."""
         return self._model
 
-    def _call(self, name: str, *args) -> None:
-        from . import _library
-
-        with self._lock:
-            if self._handle is None:
-                raise Error("INVALID_ARGUMENT", "character is closed")
-            _library.check(self._lib, getattr(self._lib, name)(self._handle, *args))
-
     def set_betas(self, betas) -> None:
         """Sets new shape coefficients (up to ``num_betas`` values, the rest zero)."""
         b = _f32(betas, "betas")
@@ -450,14 +494,7 @@ class Character:
         t = _f32(transl, "transl")
         if t.size != 3:  # the C API reads exactly 3 values
             raise Error("WRONG_LENGTH", f"transl: expected 3 values, got {t.size}", 3)
-        out = _np().empty((self._v, 3), dtype=_np().float32)
-        self._call("dsnet_character_step", _ptr(p), p.size, _ptr(t), _ptr(out), out.size)
-        return out
-
-    def _get(self, name: str, shape):
-        out = _np().empty(shape, dtype=_np().float32)
-        self._call(name, _ptr(out), out.size)
-        return out
+        return self._get("dsnet_character_step", (self._v, 3), _ptr(p), p.size, _ptr(t))
 
     @property
     def vertices(self):
@@ -536,17 +573,13 @@ class Character:
         """Stage call that advances the recurrent state: the network on ``features``
         (``feature_width`` values); returns the latent ``(latent_width,)`` float32."""
         x = _f32(features, "features")
-        out = _np().empty(self._model.latent_width, dtype=_np().float32)
-        self._call("dsnet_character_network_step", _ptr(x), x.size, _ptr(out), out.size)
-        return out
+        return self._get("dsnet_character_network_step", (self._model.latent_width,), _ptr(x), x.size)
 
     def decode(self, latent):
         """Stage call, no state change: the decoder on ``latent``; returns the dynamic offsets
         ``(V, 3)`` float32."""
         z = _f32(latent, "latent")
-        out = _np().empty((self._v, 3), dtype=_np().float32)
-        self._call("dsnet_character_decode", _ptr(z), z.size, _ptr(out), out.size)
-        return out
+        return self._get("dsnet_character_decode", (self._v, 3), _ptr(z), z.size)
 
     def pose_with_offsets(self, pose, transl, offsets):
         """Stage call: the body alone with given dynamic offsets ``(V, 3)``; sets the outputs but
@@ -556,9 +589,7 @@ class Character:
         o = _f32(offsets, "offsets")
         if t.size != 3:
             raise Error("WRONG_LENGTH", f"transl: expected 3 values, got {t.size}", 3)
-        out = _np().empty((self._v, 3), dtype=_np().float32)
-        self._call("dsnet_character_pose_with_offsets", _ptr(p), p.size, _ptr(t), _ptr(o), o.size, _ptr(out), out.size)
-        return out
+        return self._get("dsnet_character_pose_with_offsets", (self._v, 3), _ptr(p), p.size, _ptr(t), _ptr(o), o.size)
 
     @property
     def frame_index(self) -> int:
@@ -572,41 +603,15 @@ class Character:
 
     def copy(self) -> "Character":
         """An independent copy of this character (shape, outputs and streaming state)."""
-        from . import _library
-
-        handle = ctypes.c_void_p()
-        with self._lock:
-            if self._handle is None:
-                raise Error("INVALID_ARGUMENT", "character is closed")
-            _library.check(self._lib, self._lib.dsnet_character_clone(self._handle, ctypes.byref(handle)))
-        return Character(self._model, _handle=handle)
+        return Character(self._model, _handle=self._clone("dsnet_character_clone"))
 
     __copy__ = copy
-
-    def close(self) -> None:
-        """Releases the character now."""
-        with self._lock:
-            handle, self._handle = self._handle, None
-        if handle is not None and handle.value is not None:
-            self._lib.dsnet_character_free(handle)
-
-    def __del__(self):
-        try:
-            self.close()
-        except Exception:  # interpreter shutdown: the library may be gone
-            pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
     def __repr__(self) -> str:
         return f"dsnet.Character(num_vertices={self._v}, frame_index={self.frame_index})"
 
 
-class Network:
+class Network(_Handle):
     """A dynamics file run on given input vectors, one frame at a time, with its recurrent state
     carried: for raw-input files (``{"kind": "raw"}``), e.g. a trained sequence network checked on
     its own. Used by one thread at a time (calls are serialized by a lock).
@@ -616,6 +621,9 @@ class Network:
         isa: kernel level, as for :class:`Model`.
         dense_weights: storage of the dense weight matrices, as for :class:`Model`.
     """
+
+    _kind = "network"
+    _free = "dsnet_network_free"
 
     def __init__(self, source, *, isa: str = "auto", dense_weights: str = "as_stored", _handle=None, _lib=None):
         from . import _library
@@ -644,21 +652,11 @@ class Network:
         self.latent_width: int = lib.dsnet_network_latent_width(_handle)
         """Width of the latent (the network's output before the decoder)."""
 
-    def _call(self, name: str, *args) -> None:
-        from . import _library
-
-        with self._lock:
-            if self._handle is None:
-                raise Error("INVALID_ARGUMENT", "network is closed", 2)
-            _library.check(self._lib, getattr(self._lib, name)(self._handle, *args))
-
     def step(self, x):
         """One frame: ``x`` holds ``input_width`` values; returns ``(output_width,)`` float32.
         Advances the recurrent state."""
         a = _f32(x, "input")
-        out = _np().empty(self.output_width, dtype=_np().float32)
-        self._call("dsnet_network_step", _ptr(a), a.size, _ptr(out), out.size)
-        return out
+        return self._get("dsnet_network_step", (self.output_width,), _ptr(a), a.size)
 
     def run(self, xs):
         """Several frames: ``xs`` is ``(frames, input_width)``; returns ``(frames, output_width)``
@@ -668,16 +666,12 @@ class Network:
         a = np.asarray(xs, dtype=np.float32)
         frames = a.shape[0] if a.ndim >= 2 else (a.size // self.input_width if self.input_width else 0)
         a = _f32(a, "inputs")
-        out = np.empty((frames, self.output_width), dtype=np.float32)
-        self._call("dsnet_network_run", _ptr(a), a.size, frames, _ptr(out), out.size)
-        return out
+        return self._get("dsnet_network_run", (frames, self.output_width), _ptr(a), a.size, frames)
 
     @property
     def latent(self):
         """The latent of the last frame (the network's output before the decoder), float32."""
-        out = _np().empty(self.latent_width, dtype=_np().float32)
-        self._call("dsnet_network_get_latent", _ptr(out), out.size)
-        return out
+        return self._get("dsnet_network_get_latent", (self.latent_width,))
 
     def reset(self) -> None:
         """Clears the recurrent state: the next step starts a new sequence."""
@@ -685,35 +679,9 @@ class Network:
 
     def copy(self) -> "Network":
         """An independent copy, recurrent state included."""
-        from . import _library
-
-        handle = ctypes.c_void_p()
-        with self._lock:
-            if self._handle is None:
-                raise Error("INVALID_ARGUMENT", "network is closed", 2)
-            _library.check(self._lib, self._lib.dsnet_network_clone(self._handle, ctypes.byref(handle)))
-        return Network(None, _handle=handle, _lib=self._lib)
+        return Network(None, _handle=self._clone("dsnet_network_clone"), _lib=self._lib)
 
     __copy__ = copy
-
-    def close(self) -> None:
-        """Releases the network now."""
-        with self._lock:
-            handle, self._handle = self._handle, None
-        if handle is not None and handle.value is not None:
-            self._lib.dsnet_network_free(handle)
-
-    def __del__(self):
-        try:
-            self.close()
-        except Exception:  # interpreter shutdown: the library may be gone
-            pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
     def __repr__(self) -> str:
         return f"dsnet.Network(input_width={self.input_width}, output_width={self.output_width}, is_raw={self.is_raw})"
