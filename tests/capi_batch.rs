@@ -99,6 +99,76 @@ fn handles(chars: &[Char]) -> Vec<*mut dsnet_character> {
     chars.iter().map(|c| c.0).collect()
 }
 
+/// The twelve arguments of one `dsnet_batch_step` call, as C passes them, so that a call that
+/// differs from another in one argument says just that (`BatchCall { statuses_len: 2, ..call }`).
+#[derive(Clone, Copy)]
+struct BatchCall {
+    batch: *mut dsnet_batch,
+    characters: *const *mut dsnet_character,
+    count: usize,
+    poses: *const f32,
+    poses_len: usize,
+    transls: *const f32,
+    transls_len: usize,
+    statuses: *mut dsnet_status,
+    statuses_len: usize,
+    vertices: *mut f32,
+    vertices_len: usize,
+    stepped: *mut usize,
+}
+
+impl BatchCall {
+    /// A call on `b` with `chars`, `poses` and `transls` (their lengths given) writing `statuses`
+    /// (its length given) and neither vertices nor a stepped count (NULL, 0).
+    fn new(
+        b: *mut dsnet_batch,
+        chars: &[*mut dsnet_character],
+        poses: &[f32],
+        transls: &[f32],
+        statuses: &mut [dsnet_status],
+    ) -> BatchCall {
+        BatchCall {
+            batch: b,
+            characters: chars.as_ptr(),
+            count: chars.len(),
+            poses: poses.as_ptr(),
+            poses_len: poses.len(),
+            transls: transls.as_ptr(),
+            transls_len: transls.len(),
+            statuses: statuses.as_mut_ptr(),
+            statuses_len: statuses.len(),
+            vertices: null_mut(),
+            vertices_len: 0,
+            stepped: null_mut(),
+        }
+    }
+
+    /// Calls `dsnet_batch_step` with these arguments.
+    ///
+    /// # Safety
+    /// As `dsnet_batch_step`: each pointer is NULL or valid for its length (the buffers the call
+    /// was made from are still alive and not otherwise borrowed).
+    unsafe fn call(self) -> dsnet_status {
+        // SAFETY: the caller's promise.
+        unsafe {
+            dsnet_batch_step(
+                self.batch,
+                self.characters,
+                self.count,
+                self.poses,
+                self.poses_len,
+                self.transls,
+                self.transls_len,
+                self.statuses,
+                self.statuses_len,
+                self.vertices,
+                self.vertices_len,
+                self.stepped,
+            )
+        }
+    }
+}
+
 /// One batch step; returns (status, statuses, vertices, stepped).
 fn step(
     b: &BatchHandle,
@@ -110,23 +180,14 @@ fn step(
     let mut statuses = vec![dsnet_status::Panic; n];
     let mut vertices = vec![-7.0f32; n * 3 * V];
     let mut stepped = usize::MAX;
-    // SAFETY: live handles; arrays with their lengths; a valid out-pointer.
-    let s = unsafe {
-        dsnet_batch_step(
-            b.0,
-            chars.as_ptr(),
-            n,
-            poses.as_ptr(),
-            poses.len(),
-            transls.as_ptr(),
-            transls.len(),
-            statuses.as_mut_ptr(),
-            n,
-            vertices.as_mut_ptr(),
-            vertices.len(),
-            &mut stepped,
-        )
+    let call = BatchCall {
+        vertices: vertices.as_mut_ptr(),
+        vertices_len: vertices.len(),
+        stepped: &mut stepped,
+        ..BatchCall::new(b.0, chars, poses, transls, &mut statuses)
     };
+    // SAFETY: live handles; arrays with their lengths; a valid out-pointer.
+    let s = unsafe { call.call() };
     (s, statuses, vertices, stepped)
 }
 
@@ -313,103 +374,39 @@ fn bad_calls_fail_whole_and_change_nothing() {
     // Small output buffers, NULL batch, NULL array.
     let mut statuses = [dsnet_status::Panic; N];
     let mut vertices = vec![0.0f32; N * 3 * V - 1];
+    let valid = BatchCall::new(b.0, &h, &poses, &transls, &mut statuses);
     // SAFETY: live handles; arrays with their (too small) lengths; NULLs are reported.
     unsafe {
-        let s = dsnet_batch_step(
-            b.0,
-            h.as_ptr(),
-            N,
-            poses.as_ptr(),
-            poses.len(),
-            transls.as_ptr(),
-            transls.len(),
-            statuses.as_mut_ptr(),
-            N - 1,
-            null_mut(),
-            0,
-            null_mut(),
-        );
+        let s = BatchCall { statuses_len: N - 1, ..valid }.call();
         assert_status(s, dsnet_status::BufferTooSmall, &["out_statuses", "3 needed"]);
-        let s = dsnet_batch_step(
-            b.0,
-            h.as_ptr(),
-            N,
-            poses.as_ptr(),
-            poses.len(),
-            transls.as_ptr(),
-            transls.len(),
-            statuses.as_mut_ptr(),
-            N,
-            vertices.as_mut_ptr(),
-            vertices.len(),
-            null_mut(),
-        );
+        let s =
+            BatchCall { vertices: vertices.as_mut_ptr(), vertices_len: vertices.len(), ..valid }
+                .call();
         assert_status(
             s,
             dsnet_status::BufferTooSmall,
             &["out_vertices", &format!("{} needed", N * 3 * V)],
         );
-        let s = dsnet_batch_step(
-            null_mut(),
-            h.as_ptr(),
-            N,
-            poses.as_ptr(),
-            poses.len(),
-            transls.as_ptr(),
-            transls.len(),
-            statuses.as_mut_ptr(),
-            N,
-            null_mut(),
-            0,
-            null_mut(),
-        );
+        let s = BatchCall { batch: null_mut(), ..valid }.call();
         assert_status(s, dsnet_status::NullPointer, &["batch is NULL"]);
-        let s = dsnet_batch_step(
-            b.0,
-            null(),
-            N,
-            poses.as_ptr(),
-            poses.len(),
-            transls.as_ptr(),
-            transls.len(),
-            statuses.as_mut_ptr(),
-            N,
-            null_mut(),
-            0,
-            null_mut(),
-        );
+        let s = BatchCall { characters: null(), ..valid }.call();
         assert_status(s, dsnet_status::NullPointer, &["characters is NULL"]);
         // Without vertex output or a stepped count: fine, read the getters.
-        let s = dsnet_batch_step(
-            b.0,
-            h.as_ptr(),
-            N,
-            poses.as_ptr(),
-            poses.len(),
-            transls.as_ptr(),
-            transls.len(),
-            statuses.as_mut_ptr(),
-            N,
-            null_mut(),
-            0,
-            null_mut(),
-        );
+        let s = valid.call();
         assert_eq!(s, dsnet_status::Ok, "{}", last_error());
         // An empty batch is a no-op.
-        let s = dsnet_batch_step(
-            b.0,
-            null(),
-            0,
-            null(),
-            0,
-            null(),
-            0,
-            null_mut(),
-            0,
-            null_mut(),
-            0,
-            null_mut(),
-        );
+        let s = BatchCall {
+            characters: null(),
+            count: 0,
+            poses: null(),
+            poses_len: 0,
+            transls: null(),
+            transls_len: 0,
+            statuses: null_mut(),
+            statuses_len: 0,
+            ..valid
+        }
+        .call();
         assert_eq!(s, dsnet_status::Ok, "{}", last_error());
         let mut out = null_mut();
         assert_status(dsnet_batch_new(null(), 4, &mut out), dsnet_status::NullPointer, &["model"]);
