@@ -346,6 +346,43 @@ fn upsampled_layer_matches_upsampling_first() {
 }
 
 #[test]
+fn vertex_map_matches_an_f64_evaluation_on_every_level() {
+    // y = x W + b: the 16 -> 3 shape has an AVX-512 block kernel (16 vertices at a time, the
+    // rest through matmul_acc), the others go through matmul_acc everywhere.
+    let mut rng = Rng(29);
+    for kernels in levels() {
+        for n in [0usize, 1, 15, 16, 17, 32, 33, 100, 6890] {
+            for (ci, co) in [(16usize, 3usize), (16, 16), (4, 3), (32, 3)] {
+                let (x, w, b) = (rng.vec(n * ci), rng.vec(ci * co), rng.vec(co));
+                for bias in [None, Some(&b[..])] {
+                    let mut y = vec![f32::NAN; n * co];
+                    cheb::vertex_map(&kernels, &x, n, ci, &w, co, bias, &mut y);
+                    for r in 0..n {
+                        for o in 0..co {
+                            let bo = bias.map_or(0.0, |b| b[o] as f64);
+                            let (mut e, mut mag) = (bo, bo.abs());
+                            for c in 0..ci {
+                                let t = x[r * ci + c] as f64 * w[c * co + o] as f64;
+                                e += t;
+                                mag += t.abs();
+                            }
+                            // ci + 1 rounded additions (any order) of terms bounded by `mag`.
+                            let tol = (ci as f64 + 2.0) * EPS * mag;
+                            let got = y[r * co + o] as f64;
+                            assert!(
+                                (got - e).abs() <= tol,
+                                "{} n={n} {ci}->{co} row {r} out {o}: {got} vs {e}",
+                                kernels.isa()
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
 fn bf16_dense_products_are_identical_on_every_level() {
     // Dense-only passes (no sparse term) take their operand straight from memory, so the bf16
     // products must agree to the bit between the scalar emulation, the SIMD emulations and

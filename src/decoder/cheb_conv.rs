@@ -311,9 +311,9 @@ impl ChebConv {
                     y[d..d + cout].copy_from_slice(src);
                 }
                 for &(s, e) in &split.isolated {
-                    let yr = &mut y[s * cout..e * cout];
-                    self.init_bias(yr);
-                    kernels.matmul_acc(&x[s * cin..e * cin], e - s, cin, &split.w_eff, cout, yr);
+                    let (xr, yr) = (&x[s * cin..e * cin], &mut y[s * cout..e * cout]);
+                    let bias = self.bias.as_deref();
+                    cheb::vertex_map(kernels, xr, e - s, cin, &split.w_eff, cout, bias, yr);
                     self.activation.apply(yr);
                 }
             }

@@ -440,6 +440,46 @@ struct UpArgs<'a, 'b> {
     relu: bool,
 }
 
+/// The per-vertex linear map of a layer's isolated vertices: `y = x W + bias` for `x` `[n, in]`,
+/// `W` `[in, out]`, `y` `[n, out]` (overwritten; zero bias without one). With 16 inputs and 3
+/// outputs (a mesh decoder's last layer) the AVX-512 level transposes blocks of 16 vertices so
+/// that each vector holds one channel of 16 vertices (no lanes wasted on a 3-wide output);
+/// elsewhere (and for the last `n mod 16` vertices) the level's `matmul_acc` onto the bias.
+/// The AVX-512 block adds the products in channel order onto the bias.
+///
+/// # Panics
+/// If a length does not match the shape.
+#[allow(clippy::too_many_arguments)]
+pub fn vertex_map(
+    kernels: &Kernels,
+    x: &[f32],
+    n: usize,
+    inputs: usize,
+    w: &[f32],
+    outputs: usize,
+    bias: Option<&[f32]>,
+    y: &mut [f32],
+) {
+    assert!(x.len() == n * inputs && y.len() == n * outputs, "vertex_map: x or y length");
+    assert!(w.len() == inputs * outputs, "vertex_map: weight length");
+    assert!(bias.is_none_or(|b| b.len() == outputs), "vertex_map: bias length");
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if kernels.isa() == Isa::Avx512 && inputs == 16 && outputs == 3 {
+        let b = bias.map_or([0.0; 3], |b| [b[0], b[1], b[2]]);
+        done = n / 16 * 16;
+        // SAFETY: `Isa::Avx512` is only held after detection of AVX-512F/BW/VL; `x` holds
+        // `done * 16` and `y` `done * 3` values (checked above), `w` 48.
+        unsafe { avx512::vertex_map_16x3(x.as_ptr(), done / 16, w.as_ptr(), b, y.as_mut_ptr()) };
+    }
+    let (x, y) = (&x[done * inputs..], &mut y[done * outputs..]);
+    match bias {
+        Some(b) => y.chunks_exact_mut(outputs).for_each(|row| row.copy_from_slice(b)),
+        None => y.fill(0.0),
+    }
+    kernels.matmul_acc(x, n - done, inputs, w, outputs, y);
+}
+
 /// Arguments of [`recurrence_step`] after the checks.
 struct RecArgs<'a, 'b> {
     op: &'a ChebOperator,
@@ -1264,6 +1304,89 @@ mod avx512 {
     const ROWS: usize = 4;
     emulated_dense_bf16!("avx512f,avx512bw,avx512vl");
     cheb_level!("avx512f,avx512bw,avx512vl");
+
+    /// `y = x W + b` for `blocks` blocks of 16 vertices, `x` `[16 blocks, 16]`, `W` `[16, 3]`,
+    /// `y` `[16 blocks, 3]`: each block's 16x16 values are transposed in registers (channel `c`
+    /// of the 16 vertices in one vector), the three outputs accumulated per vertex lane in
+    /// channel order, and interleaved back to `[vertex, 3]`.
+    ///
+    /// # Safety
+    /// AVX-512F/BW/VL must be available; `x` must hold `256 blocks`, `y` `48 blocks` values and
+    /// `w` 48.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    pub(super) unsafe fn vertex_map_16x3(
+        x: *const f32,
+        blocks: usize,
+        w: *const f32,
+        b: [f32; 3],
+        y: *mut f32,
+    ) {
+        // Output vector q, lane l holds flat value f = 16 q + l = 3 v + o: vertex v of output
+        // o. First pick outputs 0 and 1 (acc0 lane v, acc1 lane 16 + v), then output 2.
+        let mut first = [[0i32; 16]; 3];
+        let mut second = [[0i32; 16]; 3];
+        for q in 0..3 {
+            for l in 0..16 {
+                let f = 16 * q + l;
+                let (v, o) = ((f / 3) as i32, f % 3);
+                first[q][l] = if o == 1 { 16 + v } else { v };
+                second[q][l] = if o == 2 { 16 + v } else { l as i32 };
+            }
+        }
+        let load_idx = |a: &[i32; 16]| _mm512_loadu_si512(a.as_ptr() as *const _);
+        let (f0, f1, f2) = (load_idx(&first[0]), load_idx(&first[1]), load_idx(&first[2]));
+        let (s0, s1, s2) = (load_idx(&second[0]), load_idx(&second[1]), load_idx(&second[2]));
+        for blk in 0..blocks {
+            let xb = x.add(blk * 256);
+            let mut r = [_mm512_setzero_ps(); 16];
+            for (i, ri) in r.iter_mut().enumerate() {
+                *ri = _mm512_loadu_ps(xb.add(16 * i));
+            }
+            // Stage 1-2: within 128-bit lanes; t2[4g + m] lane k = column 4k + m of rows
+            // 4g .. 4g + 3.
+            let mut t1 = [_mm512_setzero_ps(); 16];
+            for i in 0..8 {
+                t1[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+                t1[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+            }
+            let mut t2 = [_mm512_setzero_ps(); 16];
+            for g in 0..4 {
+                let pd = |v: __m512| _mm512_castps_pd(v);
+                let (a0, a1) = (pd(t1[4 * g]), pd(t1[4 * g + 1]));
+                let (a2, a3) = (pd(t1[4 * g + 2]), pd(t1[4 * g + 3]));
+                t2[4 * g] = _mm512_castpd_ps(_mm512_unpacklo_pd(a0, a2));
+                t2[4 * g + 1] = _mm512_castpd_ps(_mm512_unpackhi_pd(a0, a2));
+                t2[4 * g + 2] = _mm512_castpd_ps(_mm512_unpacklo_pd(a1, a3));
+                t2[4 * g + 3] = _mm512_castpd_ps(_mm512_unpackhi_pd(a1, a3));
+            }
+            // Stage 3-4: across 128-bit lanes; col[c] = channel c of the 16 vertices.
+            let mut col = [_mm512_setzero_ps(); 16];
+            for m in 0..4 {
+                let e01_02 = _mm512_shuffle_f32x4::<0x88>(t2[m], t2[4 + m]);
+                let e01_13 = _mm512_shuffle_f32x4::<0xdd>(t2[m], t2[4 + m]);
+                let e23_02 = _mm512_shuffle_f32x4::<0x88>(t2[8 + m], t2[12 + m]);
+                let e23_13 = _mm512_shuffle_f32x4::<0xdd>(t2[8 + m], t2[12 + m]);
+                col[m] = _mm512_shuffle_f32x4::<0x88>(e01_02, e23_02);
+                col[8 + m] = _mm512_shuffle_f32x4::<0xdd>(e01_02, e23_02);
+                col[4 + m] = _mm512_shuffle_f32x4::<0x88>(e01_13, e23_13);
+                col[12 + m] = _mm512_shuffle_f32x4::<0xdd>(e01_13, e23_13);
+            }
+            let mut acc = [_mm512_set1_ps(b[0]), _mm512_set1_ps(b[1]), _mm512_set1_ps(b[2])];
+            for (c, cv) in col.iter().enumerate() {
+                for (o, a) in acc.iter_mut().enumerate() {
+                    *a = _mm512_fmadd_ps(*cv, _mm512_set1_ps(*w.add(3 * c + o)), *a);
+                }
+            }
+            let yb = y.add(blk * 48);
+            let out = |fi, si| {
+                let p = _mm512_permutex2var_ps(acc[0], fi, acc[1]);
+                _mm512_permutex2var_ps(p, si, acc[2])
+            };
+            _mm512_storeu_ps(yb, out(f0, s0));
+            _mm512_storeu_ps(yb.add(16), out(f1, s1));
+            _mm512_storeu_ps(yb.add(32), out(f2, s2));
+        }
+    }
 }
 
 /// AVX-512 with `vdpbf16ps` for the bf16 mode (the f32 mode never reaches this module).
