@@ -11,7 +11,7 @@ mod dyn_support;
 use dsnet::character::Character;
 use dsnet::decoder::{ChebConv, Stage, Upsample};
 use dsnet::dynamics::demo::DemoLatent;
-use dsnet::kernels::cheb::{self, ChebOperator, DenseWeights, UpsampleOperator};
+use dsnet::kernels::cheb::{self, ChebOperator, DenseWeights, Subtract, UpsampleOperator};
 use dsnet::kernels::{Csr, DecoderCompute, Isa, Kernels};
 use dsnet::model::{Model, ModelParams};
 use dsnet::network::Activation;
@@ -221,14 +221,24 @@ fn upsampled_kernel_matches_an_f64_evaluation_on_every_level() {
                 for co in [16usize, 32] {
                     let (n1, n2, z, bias) =
                         (rng.vec(v * co), rng.vec(v * co), rng.vec(coarse * co), rng.vec(co));
-                    for (with_n1, with_n2, with_bias, relu) in [
-                        (false, false, false, false),
-                        (true, false, false, false),
-                        (true, true, false, false),
-                        (true, true, true, true),
+                    // n2: 0 none, 1 a separate signal, 2 `out` itself (in place).
+                    for (with_n1, n2_kind, with_bias, relu) in [
+                        (false, 0, false, false),
+                        (true, 0, false, false),
+                        (true, 1, false, false),
+                        (true, 2, false, false),
+                        (true, 1, true, true),
+                        (false, 2, true, true),
                     ] {
+                        let with_n2 = n2_kind > 0;
                         let a = if with_n2 { 2.0f32 } else { 1.0 };
-                        let mut out = vec![f32::NAN; v * co];
+                        let mut out =
+                            if n2_kind == 2 { n2.clone() } else { vec![f32::NAN; v * co] };
+                        let subtract = match n2_kind {
+                            0 => Subtract::Nothing,
+                            1 => Subtract::Signal(&n2),
+                            _ => Subtract::InPlace,
+                        };
                         cheb::upsampled_series_step(
                             &kernels,
                             &op,
@@ -236,7 +246,7 @@ fn upsampled_kernel_matches_an_f64_evaluation_on_every_level() {
                             co,
                             a,
                             with_n1.then_some(&n1[..]),
-                            with_n2.then_some(&n2[..]),
+                            subtract,
                             with_bias.then_some(&bias[..]),
                             &z,
                             &mut out,

@@ -23,7 +23,7 @@
 use super::upsample::check_csr;
 use super::upsample::Upsample;
 use crate::error::{check_finite, Error, Result};
-use crate::kernels::cheb::{self, ChebOperator, DenseWeights, UpsampleOperator};
+use crate::kernels::cheb::{self, ChebOperator, DenseWeights, Subtract, UpsampleOperator};
 use crate::kernels::{Csr, DecoderCompute, Kernels};
 use crate::network::Activation;
 
@@ -347,17 +347,17 @@ impl ChebConv {
         UpsampleOperator::new(op, up.matrix()).ok()
     }
 
-    /// Scratch length [`ChebConv::forward_upsampled`] needs with `up`: the `K` coarse products
-    /// `x_c W_k` and three Clenshaw buffers `[V, out]`.
+    /// Scratch length [`ChebConv::forward_upsampled`] needs with `up`: one coarse product
+    /// `x_c W_k` and two Clenshaw buffers `[V, out]`.
     pub fn upsampled_scratch_len(&self, up: &UpsampleOperator) -> usize {
-        self.order * up.coarse() * self.outputs + 3 * self.vertices * self.outputs
+        up.coarse() * self.outputs + 2 * self.vertices * self.outputs
     }
 
     /// `y [V, out] = act(sum_k T_k (U x_c) W_k + b)` for the coarse signal `x_c` `[V_c, in]`,
-    /// without forming `U x_c`: `z_k = x_c W_k` on the coarse mesh, then
-    /// `b_k = U z_k + 2 L b_{k+1} - b_{k+2}`, `y = U z_0 + L b_1 - b_2 + b`. `up` comes from
-    /// [`ChebConv::upsampled_operator`] of this layer; `scratch` holds at least
-    /// [`ChebConv::upsampled_scratch_len`] values.
+    /// without forming `U x_c`: per order `z_k = x_c W_k` on the coarse mesh, then
+    /// `b_k = U z_k + 2 L b_{k+1} - b_{k+2}` (in place over `b_{k+2}`: two fine buffers),
+    /// `y = U z_0 + L b_1 - b_2 + b`. `up` comes from [`ChebConv::upsampled_operator`] of this
+    /// layer; `scratch` holds at least [`ChebConv::upsampled_scratch_len`] values.
     ///
     /// # Panics
     /// If `up` does not fit this layer or a slice has the wrong length.
@@ -379,29 +379,31 @@ impl ChebConv {
         );
         assert!(coarse.len() == vc * ci && y.len() == v * co, "forward_upsampled: lengths");
         assert!(scratch.len() >= self.upsampled_scratch_len(up), "forward_upsampled: scratch");
-        let (zs, rest) = scratch.split_at_mut(kk * vc * co);
+        let (z, rest) = scratch.split_at_mut(vc * co);
         let block = ci * co;
-        for (k, zk) in zs.chunks_exact_mut(vc * co).enumerate() {
-            zk.fill(0.0);
-            kernels.matmul_acc(coarse, vc, ci, &self.weight[k * block..(k + 1) * block], co, zk);
-        }
-        let z = |k: usize| &zs[k * vc * co..(k + 1) * vc * co];
+        let coarse_product = |k: usize, z: &mut [f32]| {
+            z.fill(0.0);
+            kernels.matmul_acc(coarse, vc, ci, &self.weight[k * block..(k + 1) * block], co, z);
+        };
         let n = v * co;
-        let (s0, rest) = rest[..3 * n].split_at_mut(n);
-        let (s1, s2) = rest.split_at_mut(n);
-        let mut slots: [&mut [f32]; 3] = [s0, s1, s2];
+        let (s0, s1) = rest[..2 * n].split_at_mut(n);
+        // b_k lives in slot k % 2 and overwrites b_{k+2} there.
+        let mut slots: [&mut [f32]; 2] = [s0, s1];
         for k in (1..kk).rev() {
-            let (cur, next1, next2) = pick(&mut slots, k % 3, (k + 1) % 3, (k + 2) % 3);
-            let n1 = (k + 1 < kk).then_some(next1);
-            let n2 = (k + 2 < kk).then_some(next2);
-            cheb::upsampled_series_step(kernels, op, up, co, 2.0, n1, n2, None, z(k), cur, false);
+            coarse_product(k, z);
+            let [e, o] = &mut slots;
+            let (cur, next): (&mut [f32], &[f32]) = if k % 2 == 0 { (e, o) } else { (o, e) };
+            let n1 = (k + 1 < kk).then_some(next);
+            let n2 = if k + 2 < kk { Subtract::InPlace } else { Subtract::Nothing };
+            cheb::upsampled_series_step(kernels, op, up, co, 2.0, n1, n2, None, z, cur, false);
         }
-        let (_, b1, b2) = pick(&mut slots, 0, 1, 2);
-        let n1 = (kk > 1).then_some(b1);
-        let n2 = (kk > 2).then_some(b2);
+        coarse_product(0, z);
+        let [b2, b1] = &slots;
+        let n1 = (kk > 1).then_some(&b1[..]);
+        let n2 = if kk > 2 { Subtract::Signal(b2) } else { Subtract::Nothing };
         let relu = self.activation == Activation::Relu;
         let bias = self.bias.as_deref();
-        cheb::upsampled_series_step(kernels, op, up, co, 1.0, n1, n2, bias, z(0), y, relu);
+        cheb::upsampled_series_step(kernels, op, up, co, 1.0, n1, n2, bias, z, y, relu);
         if !relu {
             self.activation.apply(y);
         }

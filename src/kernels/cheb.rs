@@ -11,7 +11,8 @@
 //! - [`series_step`] (output side, Clenshaw, and the `x W_0` term): `out[v] = a (L n1)[v] - n2[v]
 //!   + bias + x[v] W` (each term optional);
 //! - [`upsampled_series_step`] (output side of a convolution whose input is an up-sampled signal
-//!   `x = U x_c`): `out[v] = a (L n1)[v] - n2[v] + (U z)[v] + bias`, where `z = x_c W_k` was
+//!   `x = U x_c`): `out[v] = a (L n1)[v] - n2[v] + (U z)[v] + bias` (`n2` may be `out` itself,
+//!   updated in place), where `z = x_c W_k` was
 //!   formed on the coarse mesh, so the dense products run on the coarse vertices
 //!   (`sum_k T_k(L) U x_c W_k = sum_k T_k(L) U (x_c W_k)`).
 //!
@@ -373,10 +374,23 @@ pub fn series_step(
     }
 }
 
+/// What [`upsampled_series_step`] subtracts per row.
+#[derive(Clone, Copy, Debug)]
+pub enum Subtract<'a> {
+    /// Nothing.
+    Nothing,
+    /// A separate `[V, out]` signal.
+    Signal(&'a [f32]),
+    /// `out`'s own previous contents (the update runs in place: Clenshaw's `b_k` can replace
+    /// `b_{k+2}`, so two fine buffers suffice).
+    InPlace,
+}
+
 /// One output-side pass of a convolution whose input is up-sampled, fused: for every row `v`,
-/// `out[v] = a (L n1)[v] - n2[v] + (U z)[v] + bias` (`n1`, `n2`, `bias` optional), clamped at 0
-/// with `relu`. `n1`, `n2`, `out` are `[V, out]`; `z` is `[coarse, out]` (`x_c W_k` on the
-/// coarse mesh); `up` must be laid out for `op` ([`UpsampleOperator::new`]).
+/// `out[v] = a (L n1)[v] - n2[v] + (U z)[v] + bias` (`n1`, `bias` optional, `n2` per
+/// [`Subtract`]), clamped at 0 with `relu`. `n1`, `n2`, `out` are `[V, out]`; `z` is
+/// `[coarse, out]` (`x_c W_k` on the coarse mesh); `up` must be laid out for `op`
+/// ([`UpsampleOperator::new`]).
 ///
 /// # Panics
 /// If `outputs` has no specialization (16 or 32), `up` has another row count than `op`, or a
@@ -389,7 +403,7 @@ pub fn upsampled_series_step(
     outputs: usize,
     a: f32,
     n1: Option<&[f32]>,
-    n2: Option<&[f32]>,
+    n2: Subtract<'_>,
     bias: Option<&[f32]>,
     z: &[f32],
     out: &mut [f32],
@@ -400,7 +414,9 @@ pub fn upsampled_series_step(
     assert!(up.rows == v && up.cols.len() == v * up.degree, "fused cheb: up-sampling rows");
     assert!(z.len() == up.coarse * outputs && out.len() == v * outputs, "fused cheb: z or out");
     assert!(n1.is_none_or(|p| p.len() == v * outputs), "fused cheb: n1 length");
-    assert!(n2.is_none_or(|p| p.len() == v * outputs), "fused cheb: n2 length");
+    if let Subtract::Signal(p) = n2 {
+        assert!(p.len() == v * outputs, "fused cheb: n2 length");
+    }
     assert!(bias.is_none_or(|b| b.len() == outputs), "fused cheb: bias length");
     let args = UpArgs { op, up, a, n1, n2, bias, z, out, relu };
     macro_rules! go {
@@ -433,7 +449,7 @@ struct UpArgs<'a, 'b> {
     up: &'a UpsampleOperator,
     a: f32,
     n1: Option<&'a [f32]>,
-    n2: Option<&'a [f32]>,
+    n2: Subtract<'a>,
     bias: Option<&'a [f32]>,
     z: &'a [f32],
     out: &'b mut [f32],
@@ -628,8 +644,13 @@ fn scalar_upsampled_series(args: UpArgs<'_, '_>, co: usize) {
                 }
                 None => acc[..co].fill(0.0),
             }
-            if let Some(n2) = n2 {
-                for (v, p) in acc[..co].iter_mut().zip(&n2[r * co..(r + 1) * co]) {
+            let n2row = match n2 {
+                Subtract::Nothing => None,
+                Subtract::Signal(n2) => Some(&n2[r * co..(r + 1) * co]),
+                Subtract::InPlace => Some(&out[r * co..(r + 1) * co]),
+            };
+            if let Some(n2row) = n2row {
+                for (v, p) in acc[..co].iter_mut().zip(n2row) {
                     *v -= p;
                 }
             }
@@ -1153,7 +1174,13 @@ macro_rules! cheb_level {
         pub(super) unsafe fn upsampled_series<const CO: usize>(args: UpArgs<'_, '_>) {
             let UpArgs { op, up, a, n1, n2, bias, z, out, relu } = args;
             let (zp, op_out) = (z.as_ptr(), out.as_mut_ptr());
-            let (n1, n2) = (n1.map(|p| p.as_ptr()), n2.map(|p| p.as_ptr()));
+            let n1 = n1.map(|p| p.as_ptr());
+            // In place, each row's previous value is read before the row is stored.
+            let n2 = match n2 {
+                super::Subtract::Nothing => None,
+                super::Subtract::Signal(p) => Some(p.as_ptr()),
+                super::Subtract::InPlace => Some(op_out as *const f32),
+            };
             let (cols, vals, order) = (op.cols.as_ptr(), op.vals.as_ptr(), op.order.as_ptr());
             let (ucols, uvals, du) = (up.cols.as_ptr(), up.vals.as_ptr(), up.degree);
             let av = splat(a);
