@@ -33,6 +33,8 @@ struct State {
     job: Option<Job>,
     /// Workers that have not yet finished the current generation.
     running: usize,
+    /// Workers that have started (see [`Pool::new`]).
+    started: usize,
     shutdown: bool,
 }
 
@@ -40,7 +42,7 @@ struct Shared {
     state: Mutex<State>,
     /// Signals a new generation (or shutdown) to the workers.
     wake: Condvar,
-    /// Signals the submitter that `running` reached zero.
+    /// Signals the submitter that `running` reached zero (and `Pool::new` that a worker started).
     done: Condvar,
     /// The next unclaimed chunk index of the current job.
     next: AtomicUsize,
@@ -90,7 +92,13 @@ impl Pool {
     /// (none for 0 or 1).
     pub(crate) fn new(threads: usize) -> std::io::Result<Pool> {
         let shared = Arc::new(Shared {
-            state: Mutex::new(State { generation: 0, job: None, running: 0, shutdown: false }),
+            state: Mutex::new(State {
+                generation: 0,
+                job: None,
+                running: 0,
+                started: 0,
+                shutdown: false,
+            }),
             wake: Condvar::new(),
             done: Condvar::new(),
             next: AtomicUsize::new(0),
@@ -105,6 +113,14 @@ impl Pool {
             // On an error above, dropping `pool` shuts down the workers started so far.
             pool.workers.push(handle);
         }
+        // Wait until every worker runs: a thread's start-up allocates (e.g. the standard
+        // library's thread-local bookkeeping), and it must not happen later, during a step,
+        // where "no allocation after warm-up" is promised (and tested by counting all threads).
+        let mut st = pool.shared.lock();
+        while st.started < pool.workers.len() {
+            st = pool.shared.done.wait(st).unwrap_or_else(PoisonError::into_inner);
+        }
+        drop(st);
         Ok(pool)
     }
 
@@ -175,6 +191,8 @@ impl Drop for Pool {
 }
 
 fn worker(shared: &Shared, id: usize) {
+    shared.lock().started += 1;
+    shared.done.notify_all();
     let mut seen = 0u64;
     loop {
         let job = {
