@@ -219,8 +219,11 @@ fn upsampled_kernel_matches_an_f64_evaluation_on_every_level() {
                 let up = UpsampleOperator::new(&op, &u).unwrap();
                 assert_eq!((up.rows(), up.coarse(), up.nnz()), (v, coarse, u.nnz()));
                 for co in [16usize, 32] {
-                    let (n1, n2, z, bias) =
-                        (rng.vec(v * co), rng.vec(v * co), rng.vec(coarse * co), rng.vec(co));
+                    let (n1, n2, bias) = (rng.vec(v * co), rng.vec(v * co), rng.vec(co));
+                    // z as the second of two orders side by side (row stride 2 co).
+                    let z_both = rng.vec(coarse * 2 * co);
+                    let z: Vec<f32> =
+                        z_both.chunks_exact(2 * co).flat_map(|row| row[co..].to_vec()).collect();
                     // n2: 0 none, 1 a separate signal, 2 `out` itself (in place).
                     for (with_n1, n2_kind, with_bias, relu) in [
                         (false, 0, false, false),
@@ -248,7 +251,8 @@ fn upsampled_kernel_matches_an_f64_evaluation_on_every_level() {
                             with_n1.then_some(&n1[..]),
                             subtract,
                             with_bias.then_some(&bias[..]),
-                            &z,
+                            &z_both[co..],
+                            2 * co,
                             &mut out,
                             relu,
                         );
@@ -353,6 +357,39 @@ fn upsampled_layer_matches_upsampling_first() {
         }
     }
     assert!(fused > 40, "only {fused} cases took the up-sampled path");
+}
+
+#[test]
+fn dense_product_matches_an_f64_evaluation_on_every_level() {
+    // y = x W with the fused kernels' dense step (every channel specialization) or matmul_acc
+    // (other shapes), over odd row counts.
+    let mut rng = Rng(31);
+    for kernels in levels() {
+        for n in [0usize, 1, 3, 17, 100] {
+            for (ci, co) in [(16usize, 16usize), (16, 32), (32, 16), (32, 32), (8, 16), (16, 3)] {
+                let (x, w) = (rng.vec(n * ci), rng.vec(ci * co));
+                let mut y = vec![f32::NAN; n * co];
+                cheb::dense_product(&kernels, &x, n, ci, &w, co, &mut y);
+                for r in 0..n {
+                    for o in 0..co {
+                        let (mut e, mut mag) = (0.0f64, 0.0f64);
+                        for c in 0..ci {
+                            let t = x[r * ci + c] as f64 * w[c * co + o] as f64;
+                            e += t;
+                            mag += t.abs();
+                        }
+                        let tol = (ci as f64 + 2.0) * EPS * mag;
+                        let got = y[r * co + o] as f64;
+                        assert!(
+                            (got - e).abs() <= tol,
+                            "{} n={n} {ci}->{co} row {r} out {o}: {got} vs {e}",
+                            kernels.isa()
+                        );
+                    }
+                }
+            }
+        }
+    }
 }
 
 #[test]

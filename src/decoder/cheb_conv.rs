@@ -382,8 +382,8 @@ impl ChebConv {
         let (z, rest) = scratch.split_at_mut(vc * co);
         let block = ci * co;
         let coarse_product = |k: usize, z: &mut [f32]| {
-            z.fill(0.0);
-            kernels.matmul_acc(coarse, vc, ci, &self.weight[k * block..(k + 1) * block], co, z);
+            let w = &self.weight[k * block..(k + 1) * block];
+            cheb::dense_product(kernels, coarse, vc, ci, w, co, z);
         };
         let n = v * co;
         let (s0, s1) = rest[..2 * n].split_at_mut(n);
@@ -395,7 +395,7 @@ impl ChebConv {
             let (cur, next): (&mut [f32], &[f32]) = if k % 2 == 0 { (e, o) } else { (o, e) };
             let n1 = (k + 1 < kk).then_some(next);
             let n2 = if k + 2 < kk { Subtract::InPlace } else { Subtract::Nothing };
-            cheb::upsampled_series_step(kernels, op, up, co, 2.0, n1, n2, None, z, cur, false);
+            cheb::upsampled_series_step(kernels, op, up, co, 2.0, n1, n2, None, z, co, cur, false);
         }
         coarse_product(0, z);
         let [b2, b1] = &slots;
@@ -403,7 +403,7 @@ impl ChebConv {
         let n2 = if kk > 2 { Subtract::Signal(b2) } else { Subtract::Nothing };
         let relu = self.activation == Activation::Relu;
         let bias = self.bias.as_deref();
-        cheb::upsampled_series_step(kernels, op, up, co, 1.0, n1, n2, bias, z, y, relu);
+        cheb::upsampled_series_step(kernels, op, up, co, 1.0, n1, n2, bias, z, co, y, relu);
         if !relu {
             self.activation.apply(y);
         }

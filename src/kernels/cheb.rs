@@ -388,8 +388,9 @@ pub enum Subtract<'a> {
 
 /// One output-side pass of a convolution whose input is up-sampled, fused: for every row `v`,
 /// `out[v] = a (L n1)[v] - n2[v] + (U z)[v] + bias` (`n1`, `bias` optional, `n2` per
-/// [`Subtract`]), clamped at 0 with `relu`. `n1`, `n2`, `out` are `[V, out]`; `z` is
-/// `[coarse, out]` (`x_c W_k` on the coarse mesh); `up` must be laid out for `op`
+/// [`Subtract`]), clamped at 0 with `relu`. `n1`, `n2`, `out` are `[V, out]`; `z` holds
+/// `x_c W_k` on the coarse mesh, coarse vertex `u`'s row at `z[u * z_stride..][..out]` (all
+/// orders' products can share one `[coarse, K out]` buffer); `up` must be laid out for `op`
 /// ([`UpsampleOperator::new`]).
 ///
 /// # Panics
@@ -406,19 +407,24 @@ pub fn upsampled_series_step(
     n2: Subtract<'_>,
     bias: Option<&[f32]>,
     z: &[f32],
+    z_stride: usize,
     out: &mut [f32],
     relu: bool,
 ) {
     let v = op.rows;
     assert!(matches!(outputs, 16 | 32), "fused cheb: no up-sampled kernel for {outputs} outputs");
     assert!(up.rows == v && up.cols.len() == v * up.degree, "fused cheb: up-sampling rows");
-    assert!(z.len() == up.coarse * outputs && out.len() == v * outputs, "fused cheb: z or out");
+    assert!(z_stride >= outputs && out.len() == v * outputs, "fused cheb: z stride or out");
+    assert!(
+        up.coarse == 0 || z.len() >= (up.coarse - 1) * z_stride + outputs,
+        "fused cheb: z length"
+    );
     assert!(n1.is_none_or(|p| p.len() == v * outputs), "fused cheb: n1 length");
     if let Subtract::Signal(p) = n2 {
         assert!(p.len() == v * outputs, "fused cheb: n2 length");
     }
     assert!(bias.is_none_or(|b| b.len() == outputs), "fused cheb: bias length");
-    let args = UpArgs { op, up, a, n1, n2, bias, z, out, relu };
+    let args = UpArgs { op, up, a, n1, n2, bias, z, z_stride, out, relu };
     macro_rules! go {
         ($m:ident) => {
             match outputs {
@@ -452,8 +458,70 @@ struct UpArgs<'a, 'b> {
     n2: Subtract<'a>,
     bias: Option<&'a [f32]>,
     z: &'a [f32],
+    z_stride: usize,
     out: &'b mut [f32],
     relu: bool,
+}
+
+/// `y = x W` for `x` `[n, in]`, `W` `[in, out]` f32, `y` `[n, out]` (overwritten): the dense
+/// per-order product of the fused kernels on its own, with `W` in registers (the coarse products
+/// `x_c W_k` of an up-sampled convolution). Shapes without a fused kernel ([`supports`]) go
+/// through the level's `matmul_acc`.
+///
+/// # Panics
+/// If a length does not match the shape.
+pub fn dense_product(
+    kernels: &Kernels,
+    x: &[f32],
+    n: usize,
+    inputs: usize,
+    w: &[f32],
+    outputs: usize,
+    y: &mut [f32],
+) {
+    assert!(x.len() == n * inputs && y.len() == n * outputs, "dense_product: x or y length");
+    assert!(w.len() == inputs * outputs, "dense_product: weight length");
+    if !supports(inputs, outputs) {
+        y.fill(0.0);
+        kernels.matmul_acc(x, n, inputs, w, outputs, y);
+        return;
+    }
+    let args = DenseArgs { x, n, w, y };
+    macro_rules! go {
+        ($m:ident) => {
+            match (inputs, outputs) {
+                (16, 16) => $m::dense_rows::<16, 16>(args),
+                (16, 32) => $m::dense_rows::<16, 32>(args),
+                (32, 16) => $m::dense_rows::<32, 16>(args),
+                _ => $m::dense_rows::<32, 32>(args),
+            }
+        };
+    }
+    match kernels.isa() {
+        // SAFETY: see `recurrence_step` (same detection); lengths were checked above.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { go!(avx512) },
+        // SAFETY: as above.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { go!(avx2) },
+        // SAFETY: as above.
+        #[cfg(target_arch = "aarch64")]
+        Isa::Neon => unsafe { go!(neon) },
+        _ => {
+            for (xr, yr) in x.chunks_exact(inputs).zip(y.chunks_exact_mut(outputs)) {
+                yr.fill(0.0);
+                scalar_dense(xr, DenseWeights::F32(w), inputs, outputs, yr);
+            }
+        }
+    }
+}
+
+/// Arguments of [`dense_product`] after the checks.
+struct DenseArgs<'a, 'b> {
+    x: &'a [f32],
+    n: usize,
+    w: &'a [f32],
+    y: &'b mut [f32],
 }
 
 /// The per-vertex linear map of a layer's isolated vertices: `y = x W + bias` for `x` `[n, in]`,
@@ -632,7 +700,7 @@ fn scalar_series(args: SerArgs<'_, '_>, ci: usize, co: usize) {
 }
 
 fn scalar_upsampled_series(args: UpArgs<'_, '_>, co: usize) {
-    let UpArgs { op, up, a, n1, n2, bias, z, out, relu } = args;
+    let UpArgs { op, up, a, n1, n2, bias, z, z_stride, out, relu } = args;
     let (mut acc, mut lifted) = ([0.0f32; MAX_CH], [0.0f32; MAX_CH]);
     for g in &op.groups {
         for (i, &r) in op.order[g.start..g.end].iter().enumerate() {
@@ -657,7 +725,7 @@ fn scalar_upsampled_series(args: UpArgs<'_, '_>, co: usize) {
             lifted[..co].fill(0.0);
             for e in pos * up.degree..(pos + 1) * up.degree {
                 let (u, val) = (up.cols[e] as usize, up.vals[e]);
-                for (o, zi) in lifted[..co].iter_mut().zip(&z[u * co..(u + 1) * co]) {
+                for (o, zi) in lifted[..co].iter_mut().zip(&z[u * z_stride..u * z_stride + co]) {
                     *o += val * zi;
                 }
             }
@@ -694,7 +762,7 @@ macro_rules! unroll16 {
 /// and invokes this with its feature string.
 macro_rules! cheb_level {
     ($feat:literal) => {
-        use super::{DenseWeights, RecArgs, SerArgs, UpArgs, MAX_CH};
+        use super::{DenseArgs, DenseWeights, RecArgs, SerArgs, UpArgs, MAX_CH};
 
         /// Sparse row sum of `NV` vectors per row of `s` (`CH` channels).
         #[target_feature(enable = $feat)]
@@ -1083,6 +1151,23 @@ macro_rules! cheb_level {
             }
         }
 
+        /// See `super::dense_product`: per row `dense` from zero, weights in registers.
+        #[target_feature(enable = $feat)]
+        // The avx512bf16 module never runs f32-only kernels.
+        #[allow(dead_code)]
+        pub(super) unsafe fn dense_rows<const CI: usize, const CO: usize>(args: DenseArgs<'_, '_>) {
+            let DenseArgs { x, n, w, y } = args;
+            let wreg = preload::<CI, CO>(DenseWeights::F32(w));
+            let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
+            for r in 0..n {
+                let mut acc = [zero(); MAX_CH / L];
+                dense::<CI, CO, false>(xp.add(r * CI), DenseWeights::F32(w), &wreg, &mut acc);
+                for j in 0..CO / L {
+                    store(yp.add(r * CO + j * L), acc[j]);
+                }
+            }
+        }
+
         /// `R` rows of one degree group of `upsampled_series`: `D` (fixed when > 0, else `deg`)
         /// operator entries and `DU` (likewise, else `du`) up-sampling entries per row.
         #[target_feature(enable = $feat)]
@@ -1099,6 +1184,7 @@ macro_rules! cheb_level {
             n1: Option<*const f32>,
             n2: Option<*const f32>,
             z: *const f32,
+            zs: usize,
             av: V,
             bv: &[V; MAX_CH / L],
             out: *mut f32,
@@ -1146,7 +1232,7 @@ macro_rules! cheb_level {
             }
             for e in 0..du {
                 for i in 0..R {
-                    let u = *ucols.add(i * du + e) as usize * CO;
+                    let u = *ucols.add(i * du + e) as usize * zs;
                     let a = splat(*uvals.add(i * du + e));
                     for j in 0..CO / L {
                         su[i][j] = fma(a, load(z.add(u + j * L)), su[i][j]);
@@ -1172,7 +1258,7 @@ macro_rules! cheb_level {
         // The avx512bf16 module never runs f32-only kernels.
         #[allow(dead_code)]
         pub(super) unsafe fn upsampled_series<const CO: usize>(args: UpArgs<'_, '_>) {
-            let UpArgs { op, up, a, n1, n2, bias, z, out, relu } = args;
+            let UpArgs { op, up, a, n1, n2, bias, z, z_stride, out, relu } = args;
             let (zp, op_out) = (z.as_ptr(), out.as_mut_ptr());
             let n1 = n1.map(|p| p.as_ptr());
             // In place, each row's previous value is read before the row is stored.
@@ -1208,6 +1294,7 @@ macro_rules! cheb_level {
                                 n1,
                                 n2,
                                 zp,
+                                z_stride,
                                 av,
                                 &bv,
                                 op_out,
