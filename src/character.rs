@@ -12,6 +12,7 @@
 use crate::body::fingerprint::{fnv1a, FNV_OFFSET};
 use crate::body::rotation::{self, Mat3};
 use crate::body::{normals, skinning};
+use crate::decoder::DecoderScratch;
 use crate::dynamics::DynamicsState;
 use crate::error::{check_finite, check_input, Error, Result};
 use crate::model::Model;
@@ -319,15 +320,19 @@ impl Character {
     /// (`None` in a start-up frame or without dynamics); decodes it into the dynamic offsets,
     /// lets `pose_correctives` write the pose blend shapes into the rest offsets, then adds the
     /// dynamic offsets and skins. Counts the frame.
+    /// `decoder_scratch`: buffers for the decoder (the batch's, per thread) instead of the
+    /// character's own.
     pub(crate) fn batch_finish(
         &mut self,
         latent: Option<&[f32]>,
+        decoder_scratch: Option<&mut DecoderScratch>,
         pose_correctives: impl FnOnce(&mut [f32]),
     ) -> Result<()> {
         let model = Arc::clone(&self.model);
         match (latent, &mut self.dynamics, model.dynamics()) {
             (Some(z), Some(state), Some(d)) => {
-                d.batch_decode(model.kernels(), state, z, &mut self.dynamic_offsets)?;
+                let k = model.kernels();
+                d.batch_decode(k, state, decoder_scratch, z, &mut self.dynamic_offsets)?;
                 self.latent.copy_from_slice(state.latent());
             }
             (None, Some(_), _) => self.dynamic_offsets.fill(0.0),

@@ -480,14 +480,25 @@ impl DynamicsModel {
     /// Batch step, last stage (crate-internal): the network output `z` of this frame (computed
     /// batched) through the decoder and the output denormalization into `out`, exactly as
     /// [`DynamicsModel::step`] continues; the latent is kept in the state when there is a decoder.
+    /// The decoder runs on `scratch` (made by this model's `Decoder::new_scratch`, e.g. one per
+    /// batch worker thread) when given, instead of the state's own buffers (they hold nothing
+    /// between frames).
     pub(crate) fn batch_decode(
         &self,
         kernels: &Kernels,
         state: &mut DynamicsState,
+        scratch: Option<&mut DecoderScratch>,
         z: &[f32],
         out: &mut [f32],
     ) -> Result<()> {
-        self.decode(kernels, state, z, out)?;
+        check_input("latent", z, self.latent_width())?;
+        self.check_out(out)?;
+        self.check_state(state)?;
+        match (&self.decoder, scratch.or(state.decoder.as_mut())) {
+            (Some(d), Some(scratch)) => d.forward(kernels, scratch, z, out)?,
+            _ => out.copy_from_slice(z),
+        }
+        self.denormalize_output(out);
         if self.decoder.is_some() {
             state.latent.copy_from_slice(z);
         }

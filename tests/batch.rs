@@ -163,6 +163,9 @@ fn check_agreement(
             assert!(ev <= 1e-6, "batch {n}, frame {t}, character {i}: vertices {ev:e}");
             if exact {
                 assert!(snapshot(std::slice::from_ref(a)) == snapshot(std::slice::from_ref(b)));
+                // Not in the blob: the dynamics state's own copy of the latent.
+                let latent = |c: &Character| c.dynamics_state().map(|s| s.latent().to_vec());
+                assert_eq!(latent(a), latent(b), "batch {n}, frame {t}, character {i}");
             }
             worst = worst.max(e);
         }

@@ -23,6 +23,7 @@
 pub mod pool;
 
 use crate::character::Character;
+use crate::decoder::DecoderScratch;
 use crate::error::{check_input, Error, Result};
 use crate::kernels::{Kernels, Weights};
 use crate::model::Model;
@@ -188,6 +189,11 @@ pub struct Batch {
     blend: Vec<f32>,
     /// Widened weight chunks, one `[9(J-1), CHUNK]` buffer per thread.
     packed: Vec<f32>,
+    /// Per thread (index: pool participant id): the decoder's buffers, made by
+    /// `Decoder::new_scratch`. They hold nothing between frames, so every character a thread
+    /// steps uses the thread's set (~2 MB that stays in its L2 cache) instead of its own
+    /// (cold after the 63 other characters of a batch of 64).
+    decoder_scratch: Vec<DecoderScratch>,
 }
 
 impl Batch {
@@ -227,6 +233,10 @@ impl Batch {
         };
         let packed =
             vec![0.0; model.threads() * model.body().pose_feature_len() * BLEND_CHUNK_COLUMNS];
+        let decoder_scratch = match model.dynamics().and_then(|d| d.decoder()) {
+            Some(d) => (0..model.threads()).map(|_| d.new_scratch()).collect(),
+            None => Vec::new(),
+        };
         let mut batch = Batch {
             model,
             capacity: 0,
@@ -245,6 +255,7 @@ impl Batch {
             pose_feature: Vec::new(),
             blend: Vec::new(),
             packed,
+            decoder_scratch,
         };
         batch.reserve(capacity);
         batch
@@ -421,12 +432,20 @@ impl Batch {
             let valid = &self.valid[..n];
             let chars_p = Parts::new(chars, 1);
             let status_p = Parts::new(status, 1);
-            pool.run(n, &|_, i| {
+            let scratch_p = Parts::new(&mut self.decoder_scratch, 1);
+            pool.run(n, &|participant, i| {
                 if !valid[i] {
                     return;
                 }
-                // SAFETY: the pool runs each index `i` exactly once.
-                let (ch, st) = unsafe { (&mut chars_p.get(i)[0], &mut status_p.get(i)[0]) };
+                // SAFETY: the pool runs each index `i` exactly once, and a participant id
+                // belongs to one thread during a run (no scratch without a decoder: empty).
+                let (ch, st, scratch) = unsafe {
+                    (
+                        &mut chars_p.get(i)[0],
+                        &mut status_p.get(i)[0],
+                        scratch_p.get(participant).first_mut(),
+                    )
+                };
                 let z = active[i].then(|| &latents[i * latent_width..(i + 1) * latent_width]);
                 let gather = |rest: &mut [f32]| {
                     if !batched_blend {
@@ -442,7 +461,7 @@ impl Batch {
                         rest[c0..c0 + w].copy_from_slice(&blend[at..at + w]);
                     }
                 };
-                if let Err(e) = ch.as_mut().batch_finish(z, gather) {
+                if let Err(e) = ch.as_mut().batch_finish(z, scratch, gather) {
                     *st = Some(e);
                 }
             });
