@@ -15,7 +15,7 @@
 mod dyn_support;
 
 use dsnet::decoder::{ChebConv, Decoder, Stage, Upsample};
-use dsnet::kernels::{Csr, Kernels, Weights};
+use dsnet::kernels::{Csr, Isa, Kernels, Weights};
 use dsnet::network::{Activation, Dense};
 use dyn_support::{scaled_laplacian, upsample_matrix, Fixture};
 
@@ -77,19 +77,26 @@ fn research_small_decoder_gives_the_offsets() {
     let latents = cases.f32("latents", &[38, z]);
     let expected = cases.f64("offsets", &[38, v, 3]);
 
-    let k = Kernels::scalar();
-    let mut scratch = decoder.new_scratch();
-    let mut out = vec![0.0f32; 3 * v];
-    let (mut worst, mut largest) = (0.0f64, 0.0f64);
-    for f in 0..38 {
-        decoder.forward(&k, &mut scratch, &latents[f * z..(f + 1) * z], &mut out).unwrap();
-        for i in 0..3 * v {
-            let offset = (out[i] * std[i] as f32 + mean[i] as f32) as f64;
-            let e = expected[f * 3 * v + i];
-            worst = worst.max((offset - e).abs());
-            largest = largest.max(e.abs());
+    // Every kernel level this host has (the fused up-sampled Chebyshev path included: the
+    // research decoder fuses its up-sampling + convolution pairs, checked below).
+    assert!(decoder.fused_upsamplings() > 0);
+    for k in Isa::ALL.into_iter().filter_map(|i| Kernels::for_isa(i).ok()) {
+        let mut scratch = decoder.new_scratch();
+        let mut out = vec![0.0f32; 3 * v];
+        let (mut worst, mut largest) = (0.0f64, 0.0f64);
+        for f in 0..38 {
+            decoder.forward(&k, &mut scratch, &latents[f * z..(f + 1) * z], &mut out).unwrap();
+            for i in 0..3 * v {
+                let offset = (out[i] * std[i] as f32 + mean[i] as f32) as f64;
+                let e = expected[f * 3 * v + i];
+                worst = worst.max((offset - e).abs());
+                largest = largest.max(e.abs());
+            }
         }
+        println!(
+            "{} research_small offsets: max abs error {worst:.3e} m (largest offset {largest:.4} m)",
+            k.isa()
+        );
+        assert!(worst <= 1e-5, "{}: max abs error {worst:e} m", k.isa());
     }
-    println!("research_small offsets: max abs error {worst:.3e} m (largest offset {largest:.4} m)");
-    assert!(worst <= 1e-5, "max abs error {worst:e} m");
 }

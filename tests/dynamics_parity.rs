@@ -11,9 +11,14 @@ mod dyn_support;
 use dsnet::body::BodyModel;
 use dsnet::dynamics::{DynamicsModel, InputSpec};
 use dsnet::features::Startup;
-use dsnet::kernels::Kernels;
+use dsnet::kernels::{Isa, Kernels};
 use dyn_support::{max_abs_diff, Fixture};
 use std::path::PathBuf;
+
+/// The kernel levels this host has (scalar first).
+fn levels() -> Vec<Kernels> {
+    Isa::ALL.into_iter().filter_map(|i| Kernels::for_isa(i).ok()).collect()
+}
 
 fn fixture_path(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
@@ -50,81 +55,85 @@ fn research_small_streams_frames_0_to_39() {
     let latents = cases.f64("latents", &[38, 8]);
     let offsets = cases.f64("offsets", &[38, 572, 3]);
 
-    let k = Kernels::scalar();
-    let mut state = model.new_state();
-    let mut out = vec![1.0f32; 3 * 572];
-    let mut feat = vec![0.0f32; 204];
-    let (mut e_feat, mut e_lat, mut e_off) = (0.0f64, 0.0f64, 0.0f64);
-    for n in 0..40 {
-        let produced = model
-            .step(
-                &k,
-                &mut state,
-                &poses[n * 72..(n + 1) * 72],
-                &transl[n * 3..(n + 1) * 3],
-                &betas,
-                &mut out,
-            )
-            .unwrap();
-        assert_eq!(produced, n >= 2, "frame {n}");
-        if n < 2 {
-            assert!(out.iter().all(|&v| v == 0.0), "start-up frames give zero offsets");
-            assert!(
-                state.network().values().iter().all(|&v| v == 0.0),
-                "the network does not advance"
-            );
-            continue;
+    // Every kernel level this host has.
+    for k in levels() {
+        let mut state = model.new_state();
+        let mut out = vec![1.0f32; 3 * 572];
+        let mut feat = vec![0.0f32; 204];
+        let (mut e_feat, mut e_lat, mut e_off) = (0.0f64, 0.0f64, 0.0f64);
+        for n in 0..40 {
+            let produced = model
+                .step(
+                    &k,
+                    &mut state,
+                    &poses[n * 72..(n + 1) * 72],
+                    &transl[n * 3..(n + 1) * 3],
+                    &betas,
+                    &mut out,
+                )
+                .unwrap();
+            assert_eq!(produced, n >= 2, "frame {n}");
+            if n < 2 {
+                assert!(out.iter().all(|&v| v == 0.0), "start-up frames give zero offsets");
+                assert!(
+                    state.network().values().iter().all(|&v| v == 0.0),
+                    "the network does not advance"
+                );
+                continue;
+            }
+            let f = n - 2;
+            model.features(&state, &betas, &mut feat).unwrap();
+            assert_eq!(feat, state.last_input());
+            // Relative to each block's largest magnitude, as in tests/features_golden.rs.
+            for r in [0..66, 66..72, 72..138, 138..204] {
+                let block_max = (0..38)
+                    .flat_map(|g| features[g * 204 + r.start..g * 204 + r.end].iter())
+                    .fold(0.0f64, |m, v| m.max(v.abs()));
+                let e =
+                    max_abs_diff(&feat[r.clone()], &features[f * 204 + r.start..f * 204 + r.end]);
+                e_feat = e_feat.max(e / block_max);
+            }
+            e_lat = e_lat.max(max_abs_diff(state.latent(), &latents[f * 8..(f + 1) * 8]));
+            e_off = e_off.max(max_abs_diff(&out, &offsets[f * 1716..(f + 1) * 1716]));
         }
-        let f = n - 2;
-        model.features(&state, &betas, &mut feat).unwrap();
-        assert_eq!(feat, state.last_input());
-        // Relative to each block's largest magnitude, as in tests/features_golden.rs.
-        for r in [0..66, 66..72, 72..138, 138..204] {
-            let block_max = (0..38)
-                .flat_map(|g| features[g * 204 + r.start..g * 204 + r.end].iter())
-                .fold(0.0f64, |m, v| m.max(v.abs()));
-            let e = max_abs_diff(&feat[r.clone()], &features[f * 204 + r.start..f * 204 + r.end]);
-            e_feat = e_feat.max(e / block_max);
-        }
-        e_lat = e_lat.max(max_abs_diff(state.latent(), &latents[f * 8..(f + 1) * 8]));
-        e_off = e_off.max(max_abs_diff(&out, &offsets[f * 1716..(f + 1) * 1716]));
-    }
-    println!("research_small via the dynamics file: features {e_feat:.3e} (of block max), latents {e_lat:.3e}, offsets {e_off:.3e} m");
-    assert!(
-        e_feat <= 1e-5 && e_lat <= 1e-5 && e_off <= 1e-5,
-        "features {e_feat:e} latents {e_lat:e} offsets {e_off:e}"
-    );
+        println!("{} research_small via the dynamics file: features {e_feat:.3e} (of block max), latents {e_lat:.3e}, offsets {e_off:.3e} m", k.isa());
+        assert!(
+            e_feat <= 1e-5 && e_lat <= 1e-5 && e_off <= 1e-5,
+            "{}: features {e_feat:e} latents {e_lat:e} offsets {e_off:e}",
+            k.isa()
+        );
 
-    // reset(): the next step is frame 0 again, and the sequence reproduces exactly.
-    state.reset();
-    let mut again = vec![0.0f32; 1716];
-    for n in 0..3 {
-        model
-            .step(
-                &k,
-                &mut state,
-                &poses[n * 72..(n + 1) * 72],
-                &transl[n * 3..(n + 1) * 3],
-                &betas,
-                &mut again,
-            )
-            .unwrap();
+        // reset(): the next step is frame 0 again, and the sequence reproduces exactly.
+        state.reset();
+        let mut again = vec![0.0f32; 1716];
+        for n in 0..3 {
+            model
+                .step(
+                    &k,
+                    &mut state,
+                    &poses[n * 72..(n + 1) * 72],
+                    &transl[n * 3..(n + 1) * 3],
+                    &betas,
+                    &mut again,
+                )
+                .unwrap();
+        }
+        let mut fresh_state = model.new_state();
+        let mut fresh = vec![0.0f32; 1716];
+        for n in 0..3 {
+            model
+                .step(
+                    &k,
+                    &mut fresh_state,
+                    &poses[n * 72..(n + 1) * 72],
+                    &transl[n * 3..(n + 1) * 3],
+                    &betas,
+                    &mut fresh,
+                )
+                .unwrap();
+        }
+        assert_eq!(again, fresh);
     }
-    let mut fresh_state = model.new_state();
-    let mut fresh = vec![0.0f32; 1716];
-    for n in 0..3 {
-        model
-            .step(
-                &k,
-                &mut fresh_state,
-                &poses[n * 72..(n + 1) * 72],
-                &transl[n * 3..(n + 1) * 3],
-                &betas,
-                &mut fresh,
-            )
-            .unwrap();
-    }
-    assert_eq!(again, fresh);
 }
 
 /// Streams `seqs` sequences of a raw-input file (state reset per sequence) and returns the
@@ -136,16 +145,18 @@ fn raw_max_error(file: &str, cases: &str, seqs: usize, frames: usize) -> f64 {
     let (wi, wo) = (model.input_width(), model.output_width());
     let inputs = cases.f32("inputs", &[seqs, frames, wi]);
     let expected = cases.f64("outputs", &[seqs, frames, wo]);
-    let k = Kernels::scalar();
-    let mut state = model.new_state();
-    let mut y = vec![0.0f32; wo];
     let mut worst = 0.0f64;
-    for s in 0..seqs {
-        state.reset();
-        for f in 0..frames {
-            let row = s * frames + f;
-            model.step_raw(&k, &mut state, &inputs[row * wi..(row + 1) * wi], &mut y).unwrap();
-            worst = worst.max(max_abs_diff(&y, &expected[row * wo..(row + 1) * wo]));
+    // Every kernel level this host has.
+    for k in levels() {
+        let mut state = model.new_state();
+        let mut y = vec![0.0f32; wo];
+        for s in 0..seqs {
+            state.reset();
+            for f in 0..frames {
+                let row = s * frames + f;
+                model.step_raw(&k, &mut state, &inputs[row * wi..(row + 1) * wi], &mut y).unwrap();
+                worst = worst.max(max_abs_diff(&y, &expected[row * wo..(row + 1) * wo]));
+            }
         }
     }
     worst
