@@ -369,7 +369,23 @@ fn dense_product_matches_an_f64_evaluation_on_every_level() {
             for (ci, co) in [(16usize, 16usize), (16, 32), (32, 16), (32, 32), (8, 16), (16, 3)] {
                 let (x, w) = (rng.vec(n * ci), rng.vec(ci * co));
                 let mut y = vec![f32::NAN; n * co];
-                cheb::dense_product(&kernels, &x, n, ci, &w, co, &mut y);
+                cheb::dense_product(&kernels, &x, n, ci, DenseWeights::F32(&w), co, &mut y);
+                if cheb::supports(ci, co) {
+                    // bf16 pairs: the same numbers as the scalar emulation, to the bit.
+                    let pairs = cheb::pack_bf16_pairs(&w, ci, co);
+                    let run = |k: &Kernels| {
+                        let mut out = vec![f32::NAN; n * co];
+                        let dw = DenseWeights::Bf16Pairs(&pairs);
+                        cheb::dense_product(k, &x, n, ci, dw, co, &mut out);
+                        out
+                    };
+                    let (got, reference) = (run(&kernels), run(&Kernels::scalar()));
+                    assert!(
+                        got.iter().zip(&reference).all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "{} bf16 dense_product {ci}->{co} n={n}: not bit-identical to scalar",
+                        kernels.isa()
+                    );
+                }
                 for r in 0..n {
                     for o in 0..co {
                         let (mut e, mut mag) = (0.0f64, 0.0f64);

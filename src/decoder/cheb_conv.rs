@@ -322,18 +322,15 @@ impl ChebConv {
 
     /// The up-sampling `up` laid out for [`ChebConv::forward_upsampled`], when this layer can
     /// take its input that way and it does fewer multiply-adds than up-sampling first: `up`
-    /// maps to this layer's vertices, the operator has no isolated vertices, the channel shape
-    /// has a fused kernel and the layer computes in f32. Counted per frame: dense
+    /// maps to this layer's vertices, the operator has no isolated vertices and the channel
+    /// shape has a fused kernel (in the bf16 compute mode the coarse products are the bf16
+    /// ones). Counted per frame: dense
     /// `V_c in out K` + sparse `(K - 1) nnz(L) out + K nnz(U) out`, against the layer's own
     /// plan plus the up-sampling `nnz(U) in`.
     pub fn upsampled_operator(&self, up: &Upsample) -> Option<UpsampleOperator> {
         let plan = &self.plan;
         let op = plan.fused.as_ref()?;
-        if up.to() != self.vertices
-            || plan.split.is_some()
-            || plan.bf16_pairs.is_some()
-            || !matches!(self.outputs, 16 | 32)
-        {
+        if up.to() != self.vertices || plan.split.is_some() || !matches!(self.outputs, 16 | 32) {
             return None;
         }
         let (v, vc, ci, co, k) = (self.vertices, up.from(), self.inputs, self.outputs, self.order);
@@ -380,10 +377,8 @@ impl ChebConv {
         assert!(coarse.len() == vc * ci && y.len() == v * co, "forward_upsampled: lengths");
         assert!(scratch.len() >= self.upsampled_scratch_len(up), "forward_upsampled: scratch");
         let (z, rest) = scratch.split_at_mut(vc * co);
-        let block = ci * co;
         let coarse_product = |k: usize, z: &mut [f32]| {
-            let w = &self.weight[k * block..(k + 1) * block];
-            cheb::dense_product(kernels, coarse, vc, ci, w, co, z);
+            cheb::dense_product(kernels, coarse, vc, ci, self.dense_weights(k), co, z);
         };
         let n = v * co;
         let (s0, s1) = rest[..2 * n].split_at_mut(n);

@@ -463,29 +463,35 @@ struct UpArgs<'a, 'b> {
     relu: bool,
 }
 
-/// `y = x W` for `x` `[n, in]`, `W` `[in, out]` f32, `y` `[n, out]` (overwritten): the dense
-/// per-order product of the fused kernels on its own, with `W` in registers (the coarse products
-/// `x_c W_k` of an up-sampled convolution). Shapes without a fused kernel ([`supports`]) go
-/// through the level's `matmul_acc`.
+/// `y = x W` for `x` `[n, in]`, `W` `[in, out]`, `y` `[n, out]` (overwritten): the dense
+/// per-order step of the fused kernels on its own, with `W` in registers (the coarse products
+/// `x_c W_k` of an up-sampled convolution). f32 weights, or bf16 pairs for the bf16 compute
+/// mode (then `x` is rounded to bf16 too, and the numbers are the same on every level, as for
+/// [`series_step`]). f32 shapes without a fused kernel ([`supports`]) go through the level's
+/// `matmul_acc`.
 ///
 /// # Panics
-/// If a length does not match the shape.
+/// If a length does not match the shape, or bf16 pairs come with a shape without a kernel.
 pub fn dense_product(
     kernels: &Kernels,
     x: &[f32],
     n: usize,
     inputs: usize,
-    w: &[f32],
+    w: DenseWeights<'_>,
     outputs: usize,
     y: &mut [f32],
 ) {
     assert!(x.len() == n * inputs && y.len() == n * outputs, "dense_product: x or y length");
-    assert!(w.len() == inputs * outputs, "dense_product: weight length");
     if !supports(inputs, outputs) {
+        let DenseWeights::F32(w) = w else {
+            panic!("dense_product: no bf16 kernel for this shape")
+        };
+        assert!(w.len() == inputs * outputs, "dense_product: weight length");
         y.fill(0.0);
         kernels.matmul_acc(x, n, inputs, w, outputs, y);
         return;
     }
+    w.check(inputs, outputs);
     let args = DenseArgs { x, n, w, y };
     macro_rules! go {
         ($m:ident) => {
@@ -500,6 +506,11 @@ pub fn dense_product(
     match kernels.isa() {
         // SAFETY: see `recurrence_step` (same detection); lengths were checked above.
         #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 if matches!(w, DenseWeights::Bf16Pairs(_)) && has_avx512_bf16() => unsafe {
+            go!(avx512bf16)
+        },
+        // SAFETY: as above.
+        #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => unsafe { go!(avx512) },
         // SAFETY: as above.
         #[cfg(target_arch = "x86_64")]
@@ -510,7 +521,7 @@ pub fn dense_product(
         _ => {
             for (xr, yr) in x.chunks_exact(inputs).zip(y.chunks_exact_mut(outputs)) {
                 yr.fill(0.0);
-                scalar_dense(xr, DenseWeights::F32(w), inputs, outputs, yr);
+                scalar_dense(xr, w, inputs, outputs, yr);
             }
         }
     }
@@ -520,7 +531,7 @@ pub fn dense_product(
 struct DenseArgs<'a, 'b> {
     x: &'a [f32],
     n: usize,
-    w: &'a [f32],
+    w: DenseWeights<'a>,
     y: &'b mut [f32],
 }
 
@@ -1153,15 +1164,24 @@ macro_rules! cheb_level {
 
         /// See `super::dense_product`: per row `dense` from zero, weights in registers.
         #[target_feature(enable = $feat)]
-        // The avx512bf16 module never runs f32-only kernels.
-        #[allow(dead_code)]
         pub(super) unsafe fn dense_rows<const CI: usize, const CO: usize>(args: DenseArgs<'_, '_>) {
+            match args.w {
+                DenseWeights::F32(_) => dense_rows_w::<CI, CO, false>(args),
+                DenseWeights::Bf16Pairs(_) => dense_rows_w::<CI, CO, true>(args),
+            }
+        }
+
+        /// `dense_rows` for one weight variant (`BF`: bf16 pairs).
+        #[target_feature(enable = $feat)]
+        unsafe fn dense_rows_w<const CI: usize, const CO: usize, const BF: bool>(
+            args: DenseArgs<'_, '_>,
+        ) {
             let DenseArgs { x, n, w, y } = args;
-            let wreg = preload::<CI, CO>(DenseWeights::F32(w));
+            let wreg = preload::<CI, CO>(w);
             let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
             for r in 0..n {
                 let mut acc = [zero(); MAX_CH / L];
-                dense::<CI, CO, false>(xp.add(r * CI), DenseWeights::F32(w), &wreg, &mut acc);
+                dense::<CI, CO, BF>(xp.add(r * CI), w, &wreg, &mut acc);
                 for j in 0..CO / L {
                     store(yp.add(r * CO + j * L), acc[j]);
                 }
