@@ -5,30 +5,30 @@
 use core::arch::x86_64::*;
 use half::{bf16, f16};
 
-type V = __m256;
-const L: usize = 8;
+pub(crate) type V = __m256;
+pub(crate) const L: usize = 8;
 
 /// Sliding window of lane masks: `MASK[8 - n..]` enables the first `n` lanes.
 static MASK: [i32; 16] = [-1, -1, -1, -1, -1, -1, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0];
 
 #[target_feature(enable = "avx2,fma,f16c")]
 #[inline]
-unsafe fn zero() -> V {
+pub(crate) unsafe fn zero() -> V {
     _mm256_setzero_ps()
 }
 #[target_feature(enable = "avx2,fma,f16c")]
 #[inline]
-unsafe fn splat(v: f32) -> V {
+pub(crate) unsafe fn splat(v: f32) -> V {
     _mm256_set1_ps(v)
 }
 #[target_feature(enable = "avx2,fma,f16c")]
 #[inline]
-unsafe fn load(p: *const f32) -> V {
+pub(crate) unsafe fn load(p: *const f32) -> V {
     _mm256_loadu_ps(p)
 }
 #[target_feature(enable = "avx2,fma,f16c")]
 #[inline]
-unsafe fn store(p: *mut f32, v: V) {
+pub(crate) unsafe fn store(p: *mut f32, v: V) {
     _mm256_storeu_ps(p, v)
 }
 #[target_feature(enable = "avx2,fma,f16c")]
@@ -49,17 +49,17 @@ unsafe fn store_part(p: *mut f32, n: usize, v: V) {
 }
 #[target_feature(enable = "avx2,fma,f16c")]
 #[inline]
-unsafe fn add(a: V, b: V) -> V {
+pub(crate) unsafe fn add(a: V, b: V) -> V {
     _mm256_add_ps(a, b)
 }
 #[target_feature(enable = "avx2,fma,f16c")]
 #[inline]
-unsafe fn sub(a: V, b: V) -> V {
+pub(crate) unsafe fn sub(a: V, b: V) -> V {
     _mm256_sub_ps(a, b)
 }
 #[target_feature(enable = "avx2,fma,f16c")]
 #[inline]
-unsafe fn mul(a: V, b: V) -> V {
+pub(crate) unsafe fn mul(a: V, b: V) -> V {
     _mm256_mul_ps(a, b)
 }
 #[target_feature(enable = "avx2,fma,f16c")]
@@ -70,7 +70,7 @@ unsafe fn div(a: V, b: V) -> V {
 /// `a * b + c`, fused.
 #[target_feature(enable = "avx2,fma,f16c")]
 #[inline]
-unsafe fn fma(a: V, b: V, c: V) -> V {
+pub(crate) unsafe fn fma(a: V, b: V, c: V) -> V {
     _mm256_fmadd_ps(a, b, c)
 }
 #[target_feature(enable = "avx2,fma,f16c")]
@@ -80,7 +80,7 @@ unsafe fn min(a: V, b: V) -> V {
 }
 #[target_feature(enable = "avx2,fma,f16c")]
 #[inline]
-unsafe fn max(a: V, b: V) -> V {
+pub(crate) unsafe fn max(a: V, b: V) -> V {
     _mm256_max_ps(a, b)
 }
 #[target_feature(enable = "avx2,fma,f16c")]

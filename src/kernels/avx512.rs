@@ -1,33 +1,35 @@
 //! x86-64 AVX-512 level (F + BW + VL): 16 f32 lanes with masked tails; f16 weights widened by
-//! `vcvtph2ps`, bf16 by a shift. On Zen 4 the 512-bit FMAs are double-pumped, so this level gains
-//! fewer instructions and masked tails rather than FLOPs over AVX2.
+//! `vcvtph2ps`, bf16 by a shift. On a Zen 4 the 512-bit FMAs are double-pumped (masked tails
+//! and fewer instructions rather than FLOPs over AVX2); on this project's Intel Xeon machine two
+//! ports run zmm FMAs (docs/KERNELS.md). The primitives (`zero`, `load`, `fma`, ...) are shared
+//! with the Chebyshev kernels (`kernels::cheb`).
 //!
 //! Only reachable through [`super::Kernels`] after runtime detection of the three features.
 
 use core::arch::x86_64::*;
 use half::{bf16, f16};
 
-type V = __m512;
-const L: usize = 16;
+pub(crate) type V = __m512;
+pub(crate) const L: usize = 16;
 
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
 #[inline]
-unsafe fn zero() -> V {
+pub(crate) unsafe fn zero() -> V {
     _mm512_setzero_ps()
 }
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
 #[inline]
-unsafe fn splat(v: f32) -> V {
+pub(crate) unsafe fn splat(v: f32) -> V {
     _mm512_set1_ps(v)
 }
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
 #[inline]
-unsafe fn load(p: *const f32) -> V {
+pub(crate) unsafe fn load(p: *const f32) -> V {
     _mm512_loadu_ps(p)
 }
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
 #[inline]
-unsafe fn store(p: *mut f32, v: V) {
+pub(crate) unsafe fn store(p: *mut f32, v: V) {
     _mm512_storeu_ps(p, v)
 }
 /// Mask of the first `n < 16` lanes.
@@ -48,17 +50,17 @@ unsafe fn store_part(p: *mut f32, n: usize, v: V) {
 }
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
 #[inline]
-unsafe fn add(a: V, b: V) -> V {
+pub(crate) unsafe fn add(a: V, b: V) -> V {
     _mm512_add_ps(a, b)
 }
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
 #[inline]
-unsafe fn sub(a: V, b: V) -> V {
+pub(crate) unsafe fn sub(a: V, b: V) -> V {
     _mm512_sub_ps(a, b)
 }
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
 #[inline]
-unsafe fn mul(a: V, b: V) -> V {
+pub(crate) unsafe fn mul(a: V, b: V) -> V {
     _mm512_mul_ps(a, b)
 }
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
@@ -69,7 +71,7 @@ unsafe fn div(a: V, b: V) -> V {
 /// `a * b + c`, fused.
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
 #[inline]
-unsafe fn fma(a: V, b: V, c: V) -> V {
+pub(crate) unsafe fn fma(a: V, b: V, c: V) -> V {
     _mm512_fmadd_ps(a, b, c)
 }
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
@@ -79,7 +81,7 @@ unsafe fn min(a: V, b: V) -> V {
 }
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
 #[inline]
-unsafe fn max(a: V, b: V) -> V {
+pub(crate) unsafe fn max(a: V, b: V) -> V {
     _mm512_max_ps(a, b)
 }
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]

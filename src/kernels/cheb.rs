@@ -256,6 +256,33 @@ pub fn has_avx512_bf16() -> bool {
     }
 }
 
+/// Runs `$go!(level)` for the level module of `kernels` (`avx512bf16` when `$bf16` holds and
+/// the CPU has `avx512_bf16`), or `$scalar` at the scalar level. The callers check every length
+/// and shape first.
+macro_rules! by_level {
+    ($kernels:expr, $bf16:expr, $go:ident, $scalar:expr) => {
+        match $kernels.isa() {
+            // SAFETY (all arms): a `Kernels` holds a level only after runtime detection of its
+            // features (`Kernels::for_isa`: AVX-512F/BW/VL, AVX2/FMA/F16C, NEON) and
+            // `has_avx512_bf16` detected avx512_bf16; the callers checked every length against
+            // the shapes, and `ChebOperator` / `UpsampleOperator` guarantee their columns are in
+            // range, so the kernels' pointer reads and writes stay inside the slices.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 if $bf16 && has_avx512_bf16() => unsafe { $go!(avx512bf16) },
+            // SAFETY: as above.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => unsafe { $go!(avx512) },
+            // SAFETY: as above.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => unsafe { $go!(avx2) },
+            // SAFETY: as above.
+            #[cfg(target_arch = "aarch64")]
+            Isa::Neon => unsafe { $go!(neon) },
+            _ => $scalar,
+        }
+    };
+}
+
 /// The input side of one Chebyshev order, fused: for every row `v`,
 /// `t = a (L p1)[v] - p2[v]` (`p2` optional), stored to `cur[v]` when given, and
 /// `y[v] += t W`; with `relu`, `y[v] = max(y[v], 0)` afterwards. `p1`, `p2`, `cur` are
@@ -294,25 +321,12 @@ pub fn recurrence_step(
             }
         };
     }
-    match kernels.isa() {
-        // SAFETY: a `Kernels` holds `Isa::Avx512` only after runtime detection of AVX-512F, BW
-        // and VL (`Kernels::for_isa`); `has_avx512_bf16` detected avx512_bf16 as well. All
-        // lengths were checked above and `ChebOperator` guarantees its columns are < rows.
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 if matches!(w, DenseWeights::Bf16Pairs(_)) && has_avx512_bf16() => unsafe {
-            go!(avx512bf16)
-        },
-        // SAFETY: as above (AVX-512F, BW, VL detected).
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { go!(avx512) },
-        // SAFETY: as above, after detection of AVX2, FMA and F16C.
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { go!(avx2) },
-        // SAFETY: as above, after detection of NEON.
-        #[cfg(target_arch = "aarch64")]
-        Isa::Neon => unsafe { go!(neon) },
-        _ => scalar_recurrence(args, inputs, outputs),
-    }
+    by_level!(
+        kernels,
+        matches!(w, DenseWeights::Bf16Pairs(_)),
+        go,
+        scalar_recurrence(args, inputs, outputs)
+    )
 }
 
 /// One term-by-term output-side pass, fused: for every row `v`,
@@ -355,23 +369,12 @@ pub fn series_step(
             }
         };
     }
-    match kernels.isa() {
-        // SAFETY: see `recurrence_step` (same detection and checks).
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 if matches!(w, DenseWeights::Bf16Pairs(_)) && has_avx512_bf16() => unsafe {
-            go!(avx512bf16)
-        },
-        // SAFETY: see `recurrence_step`.
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { go!(avx512) },
-        // SAFETY: see `recurrence_step`.
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { go!(avx2) },
-        // SAFETY: see `recurrence_step`.
-        #[cfg(target_arch = "aarch64")]
-        Isa::Neon => unsafe { go!(neon) },
-        _ => scalar_series(args, inputs, outputs),
-    }
+    by_level!(
+        kernels,
+        matches!(w, DenseWeights::Bf16Pairs(_)),
+        go,
+        scalar_series(args, inputs, outputs)
+    )
 }
 
 /// What [`upsampled_series_step`] subtracts per row.
@@ -433,20 +436,7 @@ pub fn upsampled_series_step(
             }
         };
     }
-    match kernels.isa() {
-        // SAFETY: see `recurrence_step` (same detection); lengths were checked above,
-        // `ChebOperator` guarantees its columns are < rows and `UpsampleOperator` its columns
-        // are < coarse, with `rows * degree` entries.
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { go!(avx512) },
-        // SAFETY: as above.
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { go!(avx2) },
-        // SAFETY: as above.
-        #[cfg(target_arch = "aarch64")]
-        Isa::Neon => unsafe { go!(neon) },
-        _ => scalar_upsampled_series(args, outputs),
-    }
+    by_level!(kernels, false, go, scalar_upsampled_series(args, outputs))
 }
 
 /// Arguments of [`upsampled_series_step`] after the checks.
@@ -503,27 +493,19 @@ pub fn dense_product(
             }
         };
     }
-    match kernels.isa() {
-        // SAFETY: see `recurrence_step` (same detection); lengths were checked above.
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 if matches!(w, DenseWeights::Bf16Pairs(_)) && has_avx512_bf16() => unsafe {
-            go!(avx512bf16)
-        },
-        // SAFETY: as above.
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { go!(avx512) },
-        // SAFETY: as above.
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { go!(avx2) },
-        // SAFETY: as above.
-        #[cfg(target_arch = "aarch64")]
-        Isa::Neon => unsafe { go!(neon) },
-        _ => {
-            for (xr, yr) in x.chunks_exact(inputs).zip(y.chunks_exact_mut(outputs)) {
-                yr.fill(0.0);
-                scalar_dense(xr, w, inputs, outputs, yr);
-            }
-        }
+    by_level!(
+        kernels,
+        matches!(w, DenseWeights::Bf16Pairs(_)),
+        go,
+        scalar_dense_rows(args, inputs, outputs)
+    )
+}
+
+fn scalar_dense_rows(args: DenseArgs<'_, '_>, ci: usize, co: usize) {
+    let DenseArgs { x, w, y, .. } = args;
+    for (xr, yr) in x.chunks_exact(ci).zip(y.chunks_exact_mut(co)) {
+        yr.fill(0.0);
+        scalar_dense(xr, w, ci, co, yr);
     }
 }
 
@@ -768,9 +750,10 @@ macro_rules! unroll16 {
     };
 }
 
-/// The fused kernels of one SIMD level; the level module defines `V`, `L`, `zero`, `splat`,
-/// `load`, `store`, `fma`, `mul`, `sub`, `add`, `max` and `dense_bf16` (the bf16 pair step)
-/// and invokes this with its feature string.
+/// The fused kernels of one SIMD level; the level module imports `V`, `L`, `zero`, `splat`,
+/// `load`, `store`, `fma`, `mul`, `sub`, `add`, `max` from the kernel level of the same ISA
+/// (`kernels::avx512`, `avx2`, `neon`), defines `widen_pairs` and `dense_bf16` (the bf16 pair
+/// step) and invokes this with its feature string.
 macro_rules! cheb_level {
     ($feat:literal) => {
         use super::{DenseArgs, DenseWeights, RecArgs, SerArgs, UpArgs, MAX_CH};
@@ -1192,7 +1175,7 @@ macro_rules! cheb_level {
         /// operator entries and `DU` (likewise, else `du`) up-sampling entries per row.
         #[target_feature(enable = $feat)]
         #[inline]
-        #[allow(clippy::too_many_arguments, dead_code)]
+        #[allow(clippy::too_many_arguments)]
         unsafe fn up_block<const CO: usize, const R: usize, const D: usize, const DU: usize>(
             rows: *const u32,
             cols: *const u32,
@@ -1275,8 +1258,6 @@ macro_rules! cheb_level {
 
         /// See `super::upsampled_series_step`: `ROWS` rows per step (then one at a time).
         #[target_feature(enable = $feat)]
-        // The avx512bf16 module never runs f32-only kernels.
-        #[allow(dead_code)]
         pub(super) unsafe fn upsampled_series<const CO: usize>(args: UpArgs<'_, '_>) {
             let UpArgs { op, up, a, n1, n2, bias, z, z_stride, out, relu } = args;
             let (zp, op_out) = (z.as_ptr(), out.as_mut_ptr());
@@ -1377,55 +1358,9 @@ macro_rules! emulated_dense_bf16 {
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
+    use super::super::avx512::{add, fma, load, max, mul, splat, store, sub, zero, L, V};
     use core::arch::x86_64::*;
-    type V = __m512;
-    const L: usize = 16;
 
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-    #[inline]
-    unsafe fn zero() -> V {
-        _mm512_setzero_ps()
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-    #[inline]
-    unsafe fn splat(v: f32) -> V {
-        _mm512_set1_ps(v)
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-    #[inline]
-    unsafe fn load(p: *const f32) -> V {
-        _mm512_loadu_ps(p)
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-    #[inline]
-    unsafe fn store(p: *mut f32, v: V) {
-        _mm512_storeu_ps(p, v)
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-    #[inline]
-    unsafe fn fma(a: V, b: V, c: V) -> V {
-        _mm512_fmadd_ps(a, b, c)
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-    #[inline]
-    unsafe fn mul(a: V, b: V) -> V {
-        _mm512_mul_ps(a, b)
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-    #[inline]
-    unsafe fn add(a: V, b: V) -> V {
-        _mm512_add_ps(a, b)
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-    #[inline]
-    unsafe fn sub(a: V, b: V) -> V {
-        _mm512_sub_ps(a, b)
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-    #[inline]
-    unsafe fn max(a: V, b: V) -> V {
-        _mm512_max_ps(a, b)
-    }
     /// `L` bf16 pairs (the bits of `v`) as (odd, even) f32 vectors.
     #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
     #[inline]
@@ -1526,55 +1461,8 @@ mod avx512 {
 /// AVX-512 with `vdpbf16ps` for the bf16 mode (the f32 mode never reaches this module).
 #[cfg(target_arch = "x86_64")]
 mod avx512bf16 {
+    use super::super::avx512::{add, fma, load, max, mul, splat, store, sub, zero, L, V};
     use core::arch::x86_64::*;
-    type V = __m512;
-    const L: usize = 16;
-
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
-    #[inline]
-    unsafe fn zero() -> V {
-        _mm512_setzero_ps()
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
-    #[inline]
-    unsafe fn splat(v: f32) -> V {
-        _mm512_set1_ps(v)
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
-    #[inline]
-    unsafe fn load(p: *const f32) -> V {
-        _mm512_loadu_ps(p)
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
-    #[inline]
-    unsafe fn store(p: *mut f32, v: V) {
-        _mm512_storeu_ps(p, v)
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
-    #[inline]
-    unsafe fn fma(a: V, b: V, c: V) -> V {
-        _mm512_fmadd_ps(a, b, c)
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
-    #[inline]
-    unsafe fn mul(a: V, b: V) -> V {
-        _mm512_mul_ps(a, b)
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
-    #[inline]
-    unsafe fn add(a: V, b: V) -> V {
-        _mm512_add_ps(a, b)
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
-    #[inline]
-    unsafe fn sub(a: V, b: V) -> V {
-        _mm512_sub_ps(a, b)
-    }
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
-    #[inline]
-    unsafe fn max(a: V, b: V) -> V {
-        _mm512_max_ps(a, b)
-    }
 
     /// `acc`/`part` `+= bf16(t) W` by `vdpbf16ps` (pairs of input channels).
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
@@ -1620,55 +1508,9 @@ mod avx512bf16 {
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
+    use super::super::avx2::{add, fma, load, max, mul, splat, store, sub, zero, L, V};
     use core::arch::x86_64::*;
-    type V = __m256;
-    const L: usize = 8;
 
-    #[target_feature(enable = "avx2,fma,f16c")]
-    #[inline]
-    unsafe fn zero() -> V {
-        _mm256_setzero_ps()
-    }
-    #[target_feature(enable = "avx2,fma,f16c")]
-    #[inline]
-    unsafe fn splat(v: f32) -> V {
-        _mm256_set1_ps(v)
-    }
-    #[target_feature(enable = "avx2,fma,f16c")]
-    #[inline]
-    unsafe fn load(p: *const f32) -> V {
-        _mm256_loadu_ps(p)
-    }
-    #[target_feature(enable = "avx2,fma,f16c")]
-    #[inline]
-    unsafe fn store(p: *mut f32, v: V) {
-        _mm256_storeu_ps(p, v)
-    }
-    #[target_feature(enable = "avx2,fma,f16c")]
-    #[inline]
-    unsafe fn fma(a: V, b: V, c: V) -> V {
-        _mm256_fmadd_ps(a, b, c)
-    }
-    #[target_feature(enable = "avx2,fma,f16c")]
-    #[inline]
-    unsafe fn mul(a: V, b: V) -> V {
-        _mm256_mul_ps(a, b)
-    }
-    #[target_feature(enable = "avx2,fma,f16c")]
-    #[inline]
-    unsafe fn add(a: V, b: V) -> V {
-        _mm256_add_ps(a, b)
-    }
-    #[target_feature(enable = "avx2,fma,f16c")]
-    #[inline]
-    unsafe fn sub(a: V, b: V) -> V {
-        _mm256_sub_ps(a, b)
-    }
-    #[target_feature(enable = "avx2,fma,f16c")]
-    #[inline]
-    unsafe fn max(a: V, b: V) -> V {
-        _mm256_max_ps(a, b)
-    }
     /// `L` bf16 pairs (the bits of `v`) as (odd, even) f32 vectors.
     #[target_feature(enable = "avx2,fma,f16c")]
     #[inline]
@@ -1685,56 +1527,9 @@ mod avx2 {
 
 #[cfg(target_arch = "aarch64")]
 mod neon {
+    use super::super::neon::{add, fma, load, max, mul, splat, store, sub, zero, L, V};
     use core::arch::aarch64::*;
-    type V = float32x4_t;
-    const L: usize = 4;
 
-    #[target_feature(enable = "neon")]
-    #[inline]
-    unsafe fn zero() -> V {
-        vdupq_n_f32(0.0)
-    }
-    #[target_feature(enable = "neon")]
-    #[inline]
-    unsafe fn splat(v: f32) -> V {
-        vdupq_n_f32(v)
-    }
-    #[target_feature(enable = "neon")]
-    #[inline]
-    unsafe fn load(p: *const f32) -> V {
-        vld1q_f32(p)
-    }
-    #[target_feature(enable = "neon")]
-    #[inline]
-    unsafe fn store(p: *mut f32, v: V) {
-        vst1q_f32(p, v)
-    }
-    /// `a * b + c`, fused.
-    #[target_feature(enable = "neon")]
-    #[inline]
-    unsafe fn fma(a: V, b: V, c: V) -> V {
-        vfmaq_f32(c, a, b)
-    }
-    #[target_feature(enable = "neon")]
-    #[inline]
-    unsafe fn mul(a: V, b: V) -> V {
-        vmulq_f32(a, b)
-    }
-    #[target_feature(enable = "neon")]
-    #[inline]
-    unsafe fn add(a: V, b: V) -> V {
-        vaddq_f32(a, b)
-    }
-    #[target_feature(enable = "neon")]
-    #[inline]
-    unsafe fn sub(a: V, b: V) -> V {
-        vsubq_f32(a, b)
-    }
-    #[target_feature(enable = "neon")]
-    #[inline]
-    unsafe fn max(a: V, b: V) -> V {
-        vmaxq_f32(a, b)
-    }
     /// `L` bf16 pairs (the bits of `v`) as (odd, even) f32 vectors.
     #[target_feature(enable = "neon")]
     #[inline]

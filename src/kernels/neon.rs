@@ -6,27 +6,27 @@
 use core::arch::aarch64::*;
 use half::{bf16, f16};
 
-type V = float32x4_t;
-const L: usize = 4;
+pub(crate) type V = float32x4_t;
+pub(crate) const L: usize = 4;
 
 #[target_feature(enable = "neon")]
 #[inline]
-unsafe fn zero() -> V {
+pub(crate) unsafe fn zero() -> V {
     vdupq_n_f32(0.0)
 }
 #[target_feature(enable = "neon")]
 #[inline]
-unsafe fn splat(v: f32) -> V {
+pub(crate) unsafe fn splat(v: f32) -> V {
     vdupq_n_f32(v)
 }
 #[target_feature(enable = "neon")]
 #[inline]
-unsafe fn load(p: *const f32) -> V {
+pub(crate) unsafe fn load(p: *const f32) -> V {
     vld1q_f32(p)
 }
 #[target_feature(enable = "neon")]
 #[inline]
-unsafe fn store(p: *mut f32, v: V) {
+pub(crate) unsafe fn store(p: *mut f32, v: V) {
     vst1q_f32(p, v)
 }
 /// Loads `n < 4` lanes through a zeroed buffer (nothing past `p + n` is read).
@@ -46,17 +46,17 @@ unsafe fn store_part(p: *mut f32, n: usize, v: V) {
 }
 #[target_feature(enable = "neon")]
 #[inline]
-unsafe fn add(a: V, b: V) -> V {
+pub(crate) unsafe fn add(a: V, b: V) -> V {
     vaddq_f32(a, b)
 }
 #[target_feature(enable = "neon")]
 #[inline]
-unsafe fn sub(a: V, b: V) -> V {
+pub(crate) unsafe fn sub(a: V, b: V) -> V {
     vsubq_f32(a, b)
 }
 #[target_feature(enable = "neon")]
 #[inline]
-unsafe fn mul(a: V, b: V) -> V {
+pub(crate) unsafe fn mul(a: V, b: V) -> V {
     vmulq_f32(a, b)
 }
 #[target_feature(enable = "neon")]
@@ -67,7 +67,7 @@ unsafe fn div(a: V, b: V) -> V {
 /// `a * b + c`, fused.
 #[target_feature(enable = "neon")]
 #[inline]
-unsafe fn fma(a: V, b: V, c: V) -> V {
+pub(crate) unsafe fn fma(a: V, b: V, c: V) -> V {
     vfmaq_f32(c, a, b)
 }
 #[target_feature(enable = "neon")]
@@ -77,7 +77,7 @@ unsafe fn min(a: V, b: V) -> V {
 }
 #[target_feature(enable = "neon")]
 #[inline]
-unsafe fn max(a: V, b: V) -> V {
+pub(crate) unsafe fn max(a: V, b: V) -> V {
     vmaxq_f32(a, b)
 }
 #[target_feature(enable = "neon")]
