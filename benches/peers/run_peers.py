@@ -155,6 +155,28 @@ def count_macs(body_t, dyn_meta, dyn_t):
     return rows
 
 
+def upsampled_pairs(dyn_meta, dyn_t):
+    """(counted, executed) multiply-adds of the decoder's up-sampling + ChebConv pairs that
+    libdsnet evaluates on the coarse side (`ChebConv::upsampled_operator`: dense V_c in out K,
+    sparse (K-1) nnz(L) out + K nnz(U) out, taken when fewer than up-sampling first)."""
+    stages = json.loads(dyn_meta["decoder"])
+    counted = executed = 0
+    for i in range(1, len(stages)):
+        up, conv = stages[i - 1], stages[i]
+        if up["type"] != "upsample" or conv["type"] != "cheb_conv":
+            continue
+        v, ci, co, k = conv["vertices"], conv["in"], conv["out"], conv["order"]
+        nnz_u = dyn_t[f"decoder.{i - 1}.indices"].size
+        nnz_l = dyn_t[f"decoder.{i}.laplacian.indices"].size
+        side = co if co < ci else ci
+        direct = v * ci * co * k + (k - 1) * nnz_l * side + nnz_u * ci
+        fused = up["from"] * ci * co * k + (k - 1) * nnz_l * co + k * nnz_u * co
+        if co in (16, 32) and ci in (16, 32) and fused < direct:
+            counted += k * v * ci * co + (k - 1) * nnz_l * ci + nnz_u * ci
+            executed += fused
+    return counted, executed
+
+
 # ----------------------------------------------------------------------------------------------
 # motion (the same walk as benches/pipeline.rs)
 
@@ -569,6 +591,7 @@ def main():
 
     results = {"latent": args.latent, "frames": args.frames, "libdsnet": {}, "torch": {}, "onnxruntime": {}, "check": {}}
     results["macs"] = count_macs(body_t, dyn_meta, dyn_t)
+    results["upsampled_pairs"] = upsampled_pairs(dyn_meta, dyn_t)
     betas = np.zeros(int(body_meta["num_betas"]) + int(body_meta["num_expression"]), dtype=np.float32)
     betas[: len(BETAS)] = BETAS
     pipe, smpl_alone, TorchNetwork = build_torch(torch, body_meta, body_t, dyn_meta, dyn_t, betas.size)
@@ -938,15 +961,16 @@ def render_batch(add, crit):
 
 
 def fast_goal(crit, best):
-    """Goal row: the full pipeline with 16-bit pose blend shapes and the bf16 decoder compute."""
-    for sfx in ("f16pbs-bf16dec", "bf16pbs-bf16dec"):
-        k = f"demo_z8/step/{best}-{sfx}"
-        if k in crit:
-            return ("full pipeline, 16-bit pose blend shapes + bf16 decoder", "<= 0.6 ms", fmt_us(crit[k] / 1e3), f"criterion {k}")
-    k = f"demo_z8/step/{best}-f16pbs"
-    if k in crit:
-        return ("full pipeline, 16-bit pose blend shapes + bf16 decoder", "<= 0.6 ms", f"{fmt_us(crit[k] / 1e3)} with f16 pose blend shapes only (the bf16 decoder mode was not benchmarked)", f"criterion {k}")
-    return ("full pipeline, 16-bit pose blend shapes + bf16 decoder", "<= 0.6 ms", "—", "—")
+    """Goal row: the full pipeline in the fastest reduced-precision mode measured (16-bit pose
+    blend shapes, with the bf16 decoder compute or the f32 decoder, whichever is faster)."""
+    name = "full pipeline, 16-bit pose blend shapes (+ bf16 decoder)"
+    got = [(crit[f"demo_z8/step/{best}-{sfx}"], sfx) for sfx in ("f16pbs-bf16dec", "bf16pbs-bf16dec", "f16pbs", "bf16pbs")
+           if f"demo_z8/step/{best}-{sfx}" in crit]
+    if not got:
+        return (name, "<= 0.6 ms", "—", "—")
+    ns, sfx = min(got)
+    what = "with the bf16 decoder" if sfx.endswith("bf16dec") else "with the f32 decoder (faster than the bf16 mode here)"
+    return (name, "<= 0.6 ms", f"{fmt_us(ns / 1e3)} {what}", f"criterion demo_z8/step/{best}-{sfx}")
 
 
 def smpl16_goal(crit, best):
@@ -1073,6 +1097,11 @@ def render(r, crit, peak):
     add("couples the first 27 vertices, so for the rest it is a per-vertex linear map (a kernel that")
     add("exploits that does less work than counted here). Shape blend shapes are cached per character")
     add("(smplx recomputes them, 10 x 20670, every frame).")
+    if r.get("upsampled_pairs"):
+        c, e = r["upsampled_pairs"]
+        add(f"libdsnet evaluates the up-sampling + convolution pairs on the coarse side (docs/KERNELS.md,")
+        add(f"*Up-sampled input*): {e / 1e6:.1f} M multiply-adds for them instead of the {c / 1e6:.1f} M counted above;")
+        add("the fractions of peak below are of the counted (model) work.")
     add("")
     add("### Fraction of peak")
     add("")
