@@ -540,15 +540,20 @@ pub fn vertex_map(
     assert!(x.len() == n * inputs && y.len() == n * outputs, "vertex_map: x or y length");
     assert!(w.len() == inputs * outputs, "vertex_map: weight length");
     assert!(bias.is_none_or(|b| b.len() == outputs), "vertex_map: bias length");
-    let mut done = 0;
+    // Vertices done by the AVX-512 block kernel (whole blocks of 16).
     #[cfg(target_arch = "x86_64")]
-    if kernels.isa() == Isa::Avx512 && inputs == 16 && outputs == 3 {
+    let done = if kernels.isa() == Isa::Avx512 && inputs == 16 && outputs == 3 {
         let b = bias.map_or([0.0; 3], |b| [b[0], b[1], b[2]]);
-        done = n / 16 * 16;
+        let blocks = n / 16;
         // SAFETY: `Isa::Avx512` is only held after detection of AVX-512F/BW/VL; `x` holds
-        // `done * 16` and `y` `done * 3` values (checked above), `w` 48.
-        unsafe { avx512::vertex_map_16x3(x.as_ptr(), done / 16, w.as_ptr(), b, y.as_mut_ptr()) };
-    }
+        // `256 blocks` and `y` `48 blocks` values (checked above), `w` 48.
+        unsafe { avx512::vertex_map_16x3(x.as_ptr(), blocks, w.as_ptr(), b, y.as_mut_ptr()) };
+        blocks * 16
+    } else {
+        0
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let done = 0;
     let (x, y) = (&x[done * inputs..], &mut y[done * outputs..]);
     match bias {
         Some(b) => y.chunks_exact_mut(outputs).for_each(|row| row.copy_from_slice(b)),
