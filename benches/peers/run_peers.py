@@ -52,6 +52,9 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
 PEAK_GFLOPS = 113.0  # one core of this machine, f32 FMA (issue 4); see --peak
+# Measured on this machine (docs/KERNELS.md): ~6.0 G zmm FMA instructions/s on one core with 12
+# independent chains = 6.0e9 x 16 lanes x 2 FLOP.
+MEASURED_PEAK_GFLOPS = 192.0
 BETAS = [0.5, -0.2, 0.1, 0.3]
 CYCLE = 60
 
@@ -1105,27 +1108,33 @@ def render(r, crit, peak):
     add("")
     add("### Fraction of peak")
     add("")
-    add(f"Peak: one core ~{peak:.0f} GFLOP/s f32 FMA (the figure of issue 4 for this machine; `lscpu` does not")
-    add("report the clock or FMA units, so it is not derived here). Achieved = 2 x MACs / median time.")
+    mp = MEASURED_PEAK_GFLOPS
+    add(f"Peak: one core ~{peak:.0f} GFLOP/s f32 FMA (the figure of issue 4 for this machine), and ~{mp:.0f} GFLOP/s")
+    add("measured here (6.0 G zmm FMA instructions/s on one core, docs/KERNELS.md). Achieved = 2 x MACs /")
+    add("median time, MACs as counted above (the model's work).")
     add("")
-    add("| libdsnet level | full pipeline median | GFLOP/s | fraction of peak |")
-    add("|---|---|---|---|")
+    add(f"| libdsnet level | full pipeline median | GFLOP/s | of {peak:.0f} | of {mp:.0f} |")
+    add("|---|---|---|---|---|")
     for lv in levels:
         v = lib.get(f"pipeline/{lv}")
         if v:
             gf = 2 * total_macs / (v["median_us"] * 1e-6) / 1e9
-            add(f"| {lv} | {fmt_us(v['median_us'])} | {gf:.1f} | {100 * gf / peak:.1f} % |")
+            add(f"| {lv} | {fmt_us(v['median_us'])} | {gf:.1f} | {100 * gf / peak:.1f} % | {100 * gf / mp:.1f} % |")
     add("")
     dec_macs = sum(d + sp for name, d, sp in r["macs"] if name.startswith("decoder") or name.startswith("denormalize"))
     dec_rows = [(lv, crit.get(f"demo_z8/decoder/{lv}")) for lv in levels if crit.get(f"demo_z8/decoder/{lv}")]
     if dec_rows:
-        add(f"The decoder alone ({dec_macs / 1e6:.1f} M multiply-adds; criterion `demo_z8/decoder`):")
+        pc, pe = r.get("upsampled_pairs", (0, 0))
+        ex_macs = dec_macs - pc + pe
+        add(f"The decoder alone ({dec_macs / 1e6:.1f} M multiply-adds counted, {ex_macs / 1e6:.1f} M as libdsnet evaluates it")
+        add("with the up-sampled pairs on the coarse side and the 16 -> 3 layer still counted at full size;")
+        add("criterion `demo_z8/decoder`):")
         add("")
-        add("| libdsnet level | decoder median | GFLOP/s | fraction of peak |")
-        add("|---|---|---|---|")
+        add(f"| libdsnet level | decoder median | GFLOP/s counted | of {peak:.0f} | of {mp:.0f} | GFLOP/s executed | of {mp:.0f} |")
+        add("|---|---|---|---|---|---|---|")
         for lv, ns in dec_rows:
-            gf = 2 * dec_macs / ns
-            add(f"| {lv} | {fmt_us(ns / 1e3)} | {gf:.1f} | {100 * gf / peak:.1f} % |")
+            gf, ge = 2 * dec_macs / ns, 2 * ex_macs / ns
+            add(f"| {lv} | {fmt_us(ns / 1e3)} | {gf:.1f} | {100 * gf / peak:.1f} % | {100 * gf / mp:.1f} % | {ge:.1f} | {100 * ge / mp:.1f} % |")
         add("")
     add("The pose blend shapes are memory bound (17 MB of f32 weights per frame), so they cannot reach")
     add("the FMA peak; the fractions above are over the whole frame and the whole decoder.")
