@@ -178,7 +178,7 @@ impl Decoder {
         self.upsampled = (0..n)
             .map(|i| match (i.checked_sub(1).map(|p| &self.stages[p]), &self.stages[i]) {
                 (Some(Stage::Upsample(u)), Stage::ChebConv(c))
-                    if self.plans[i].channels == c.inputs() =>
+                    if self.plans[i - 1].channels == c.inputs() =>
                 {
                     c.upsampled_operator(u)
                 }
