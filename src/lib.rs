@@ -3,7 +3,7 @@
 //!
 //! The module tree follows the pipeline of one frame:
 //!
-//! - [`format`]: reading and writing the safetensors files (`*.body.safetensors`, `*.dsnet.safetensors`).
+//! - [`mod@format`]: reading and writing the safetensors files (`*.body.safetensors`, `*.dsnet.safetensors`).
 //! - [`body`]: the SMPL-family body model: shape and pose blend shapes, the transform chain, skinning.
 //! - [`features`]: the per-frame input features of a dynamics model and the history they need.
 //! - [`network`]: the recurrent network's layers (dense, LSTM, GRU, batch norm).

@@ -10,7 +10,7 @@
 //! - Every buffer is passed as `(pointer, length in elements)`; the length is checked against the size
 //!   needed and the error message states that size. Buffers passed to one call must not overlap.
 //! - A Rust panic never crosses the boundary: every exported function body runs inside one helper
-//!   ([`status::guard`]) that catches it and reports `DSNET_STATUS_PANIC`.
+//!   (`status::guard`) that catches it and reports `DSNET_STATUS_PANIC`.
 //!
 //! # Safety
 //!
@@ -21,7 +21,7 @@
 //! (inputs) or writable (outputs) elements; a string is NULL (where allowed) or NUL-terminated.
 //! NULL, misalignment, wrong lengths and overlapping buffers are detected and reported.
 //!
-//! Layout: [`status`] (status codes, last error, the panic boundary), [`args`] (checked conversion of
+//! Layout: [`status`] (status codes, last error, the panic boundary), `args` (checked conversion of
 //! raw pointers), [`version`], and the handles: [`model`] (`dsnet_model`, shared, immutable) and
 //! [`character`] (`dsnet_character`, per-character streaming state), [`network`]
 //! (`dsnet_network`, a dynamics file run on given inputs) and [`batch`] (`dsnet_batch`, many

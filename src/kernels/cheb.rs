@@ -8,12 +8,12 @@
 //!
 //! - [`recurrence_step`] (input side): `t = a (L p1)[v] - p2[v]`, optionally stored as `T_k[v]`,
 //!   and `y[v] += t W` (relu optional on the last order);
-//! - [`series_step`] (output side, Clenshaw, and the `x W_0` term): `out[v] = a (L n1)[v] - n2[v]
-//!   + bias + x[v] W` (each term optional);
+//! - [`series_step`] (output side, Clenshaw, and the `x W_0` term):
+//!   `out[v] = a (L n1)[v] - n2[v] + bias + x[v] W` (each term optional);
 //! - [`upsampled_series_step`] (output side of a convolution whose input is an up-sampled signal
 //!   `x = U x_c`): `out[v] = a (L n1)[v] - n2[v] + (U z)[v] + bias` (`n2` may be `out` itself,
-//!   updated in place), where `z = x_c W_k` was
-//!   formed on the coarse mesh, so the dense products run on the coarse vertices
+//!   updated in place), where `z = x_c W_k` was formed on the coarse mesh, so the dense products
+//!   run on the coarse vertices
 //!   (`sum_k T_k(L) U x_c W_k = sum_k T_k(L) U (x_c W_k)`).
 //!
 //! The operator is laid out at load as [`ChebOperator`]: rows grouped by their number of entries,
