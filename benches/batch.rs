@@ -15,12 +15,14 @@
 //!
 //! Run: `cargo bench --bench batch` (filter, e.g. `cargo bench --bench batch -- b64_t2`).
 
+mod common;
+
+use common::{check_precision, walk_cycle, CYCLE};
 use criterion::{
     black_box, criterion_group, criterion_main, BenchmarkId, Criterion, SamplingMode, Throughput,
 };
 use dsnet::batch::Batch;
 use dsnet::character::Character;
-use dsnet::decoder::Stage;
 use dsnet::dynamics::demo::DemoLatent;
 use dsnet::kernels::{DecoderCompute, Isa, WeightStorage};
 use dsnet::model::{Model, ModelParams};
@@ -28,8 +30,6 @@ use dsnet::Error;
 use std::sync::Arc;
 use std::time::Duration;
 
-/// Frames of one walk cycle (1 s at 60 frames per second).
-const CYCLE: usize = 60;
 /// Batch sizes (characters per step).
 const SIZES: [usize; 2] = [8, 64];
 /// Thread counts (`ModelParams::threads`: the calling thread plus `threads - 1` workers).
@@ -97,17 +97,7 @@ struct CrowdWalk {
 
 impl CrowdWalk {
     fn new(num_joints: usize, characters: usize) -> CrowdWalk {
-        let pose = |t: usize| -> Vec<f32> {
-            let phase = std::f32::consts::TAU * (t % CYCLE) as f32 / CYCLE as f32;
-            (0..3 * num_joints)
-                .map(|i| {
-                    let amplitude = if i < 3 { 0.08 } else { 0.15 + 0.25 * ((i % 7) as f32 / 6.0) };
-                    amplitude * (phase + 0.9 * i as f32).sin()
-                        + 0.05 * (2.0 * phase + 0.4 * i as f32).cos()
-                })
-                .collect()
-        };
-        let cycle: Vec<Vec<f32>> = (0..CYCLE).map(pose).collect();
+        let cycle = walk_cycle(num_joints);
         let poses = (0..CYCLE)
             .map(|t| (0..characters).flat_map(|c| cycle[(t + 7 * c) % CYCLE].clone()).collect())
             .collect();
@@ -129,32 +119,6 @@ impl CrowdWalk {
         }
         (&self.poses[t % CYCLE], &self.transls)
     }
-}
-
-/// Panics unless `model` holds its pose blend shapes and computes its decoder as `params` asks
-/// (a mode the loader ignored must not be timed as f32 under another name).
-fn check_precision(model: &Model, params: &ModelParams) {
-    if params.decoder_compute == DecoderCompute::Bf16 {
-        let decoder = model.dynamics().and_then(|d| d.decoder()).expect("a decoder");
-        let bf16 = decoder
-            .stages()
-            .iter()
-            .filter(|s| matches!(s, Stage::ChebConv(c) if c.compute() == DecoderCompute::Bf16))
-            .count();
-        assert!(bf16 > 0, "ModelParams::decoder_compute = Bf16 was not applied at load");
-    }
-    let want = match params.pose_blend_shapes {
-        WeightStorage::AsStored => return,
-        WeightStorage::F32 => "F32",
-        WeightStorage::F16 => "F16",
-        WeightStorage::Bf16 => "BF16",
-    };
-    assert_eq!(
-        model.body().pose_dirs.dtype_name(),
-        want,
-        "ModelParams::pose_blend_shapes = {:?} was not applied at load",
-        params.pose_blend_shapes
-    );
 }
 
 fn batch_demo_z8(c: &mut Criterion) {

@@ -21,9 +21,11 @@
 //!
 //! Run: `cargo bench --bench pipeline` (filter, e.g. `cargo bench --bench pipeline -- demo_z8/step`).
 
+mod common;
+
+use common::{check_precision, walk_cycle, CYCLE};
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
 use dsnet::character::Character;
-use dsnet::decoder::Stage;
 use dsnet::dynamics::demo::DemoLatent;
 use dsnet::kernels::{DecoderCompute, Isa, WeightStorage};
 use dsnet::model::{Model, ModelParams};
@@ -32,8 +34,6 @@ use std::time::Duration;
 
 /// Shape coefficients of the benchmarked character (any non-trivial shape).
 const BETAS: [f32; 4] = [0.5, -0.2, 0.1, 0.3];
-/// Frames of one walk cycle (1 s at 60 frames per second).
-const CYCLE: usize = 60;
 
 /// Modest measurement times: the whole set must run in a few minutes on 2 shared cores.
 fn config() -> Criterion {
@@ -135,32 +135,6 @@ fn variants() -> Vec<Variant> {
     f32_levels.chain(modes).collect()
 }
 
-/// Panics unless `model` holds its pose blend shapes and computes its decoder as `params` asks
-/// (a mode the loader ignored must not be timed as f32 under another name).
-fn check_precision(model: &Model, params: &ModelParams) {
-    if params.decoder_compute == DecoderCompute::Bf16 {
-        let decoder = model.dynamics().and_then(|d| d.decoder()).expect("a decoder");
-        let bf16 = decoder
-            .stages()
-            .iter()
-            .filter(|s| matches!(s, Stage::ChebConv(c) if c.compute() == DecoderCompute::Bf16))
-            .count();
-        assert!(bf16 > 0, "ModelParams::decoder_compute = Bf16 was not applied at load");
-    }
-    let want = match params.pose_blend_shapes {
-        WeightStorage::AsStored => return,
-        WeightStorage::F32 => "F32",
-        WeightStorage::F16 => "F16",
-        WeightStorage::Bf16 => "BF16",
-    };
-    assert_eq!(
-        model.body().pose_dirs.dtype_name(),
-        want,
-        "ModelParams::pose_blend_shapes = {:?} was not applied at load",
-        params.pose_blend_shapes
-    );
-}
-
 /// A walk: one cycle of [`CYCLE`] frames of poses (every joint swings, each with its own
 /// amplitude and phase, periodic so the cycle repeats smoothly) and a root moving forward at
 /// 1.2 m/s with a small vertical bob.
@@ -171,20 +145,7 @@ struct Walk {
 
 impl Walk {
     fn new(num_joints: usize) -> Walk {
-        let poses = (0..CYCLE)
-            .map(|t| {
-                let phase = std::f32::consts::TAU * t as f32 / CYCLE as f32;
-                (0..3 * num_joints)
-                    .map(|i| {
-                        let amplitude =
-                            if i < 3 { 0.08 } else { 0.15 + 0.25 * ((i % 7) as f32 / 6.0) };
-                        amplitude * (phase + 0.9 * i as f32).sin()
-                            + 0.05 * (2.0 * phase + 0.4 * i as f32).cos()
-                    })
-                    .collect()
-            })
-            .collect();
-        Walk { poses, frame: 0 }
+        Walk { poses: walk_cycle(num_joints), frame: 0 }
     }
 
     /// Advances one frame and returns its pose and translation.

@@ -16,6 +16,9 @@
 //!
 //! Run: `cargo bench --bench smpl` (filter, e.g. `cargo bench --bench smpl -- smpl_stage/lbs`).
 
+mod common;
+
+use common::{walk_cycle, CYCLE};
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use dsnet::body::demo::build_demo_body;
 use dsnet::body::{rotation, skinning, BodyModel};
@@ -27,8 +30,6 @@ use std::time::Duration;
 
 /// Shape coefficients of the benchmarked character.
 const BETAS: [f32; 4] = [0.5, -0.2, 0.1, 0.3];
-/// Frames of one walk cycle.
-const CYCLE: usize = 60;
 
 fn config() -> Criterion {
     Criterion::default()
@@ -46,29 +47,13 @@ fn levels() -> Vec<Isa> {
 const STORAGES: [(&str, WeightStorage); 3] =
     [("f32", WeightStorage::F32), ("f16", WeightStorage::F16), ("bf16", WeightStorage::Bf16)];
 
-/// One walk cycle: every joint swings with its own amplitude and phase.
-fn walk() -> Vec<Vec<f32>> {
-    (0..CYCLE)
-        .map(|t| {
-            let phase = std::f32::consts::TAU * t as f32 / CYCLE as f32;
-            (0..72)
-                .map(|i| {
-                    let amplitude = if i < 3 { 0.08 } else { 0.15 + 0.25 * ((i % 7) as f32 / 6.0) };
-                    amplitude * (phase + 0.9 * i as f32).sin()
-                        + 0.05 * (2.0 * phase + 0.4 * i as f32).cos()
-                })
-                .collect()
-        })
-        .collect()
-}
-
 fn model(isa: Isa, pbs: WeightStorage) -> Arc<Model> {
     let params = ModelParams { isa: Some(isa), pose_blend_shapes: pbs, ..Default::default() };
     Arc::new(Model::from_body(dsnet::body::demo::demo_body(), &params).unwrap())
 }
 
 fn smpl_step(c: &mut Criterion) {
-    let poses = walk();
+    let poses = walk_cycle(24);
     let mut g = c.benchmark_group("smpl_step");
     for isa in levels() {
         for (label, pbs) in STORAGES {
@@ -90,7 +75,7 @@ fn smpl_step(c: &mut Criterion) {
 }
 
 fn smpl_stages(c: &mut Criterion) {
-    let poses = walk();
+    let poses = walk_cycle(24);
     let body = dsnet::body::demo::demo_body();
     let (nj, nv) = (body.num_joints(), body.num_vertices());
     // A posed character supplies realistic stage inputs (rest joints, transforms, vertices).
