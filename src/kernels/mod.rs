@@ -347,6 +347,25 @@ impl PackedGates {
             .collect()
     }
 
+    /// The chunk count and packed `[W_ih | W_hh]` of a recurrent layer with `gates` gate slots:
+    /// `w_ih` `[gates H, inputs]`, `w_hh` `[gates H, H]`, row-major, gate-major rows.
+    fn pack_gate_rows(
+        inputs: usize,
+        hidden: usize,
+        gates: usize,
+        w_ih: &Weights,
+        w_hh: &Weights,
+    ) -> (usize, AlignedValues) {
+        let chunks = hidden.div_ceil(PACK_CHUNK);
+        let both = Self::concat(w_ih, w_hh);
+        let off = gates * hidden * inputs;
+        let src = |j: usize, slot: usize, unit: usize| {
+            let r = slot * hidden + unit;
+            Some(if j < inputs { r * inputs + j } else { off + r * hidden + (j - inputs) })
+        };
+        (chunks, Self::pack_weights(&both, inputs + hidden, chunks, gates, hidden, src))
+    }
+
     /// An LSTM layer's `weight_ih` `[4H, inputs]`, `weight_hh` `[4H, H]` (row-major, gate order
     /// i, f, g, o) and combined bias `[4H]`.
     ///
@@ -361,14 +380,7 @@ impl PackedGates {
     ) -> Self {
         let g = 4 * hidden;
         assert!(w_ih.len() == g * inputs && w_hh.len() == g * hidden && bias.len() == g);
-        let chunks = hidden.div_ceil(PACK_CHUNK);
-        let both = Self::concat(w_ih, w_hh);
-        let off = g * inputs;
-        let src = |j: usize, slot: usize, unit: usize| {
-            let r = slot * hidden + unit;
-            Some(if j < inputs { r * inputs + j } else { off + r * hidden + (j - inputs) })
-        };
-        let weights = Self::pack_weights(&both, inputs + hidden, chunks, 4, hidden, src);
+        let (chunks, weights) = Self::pack_gate_rows(inputs, hidden, 4, w_ih, w_hh);
         let bias = Self::pack_bias(GateKind::Lstm, chunks, hidden, |s, u| bias[s * hidden + u]);
         PackedGates {
             kind: GateKind::Lstm,
@@ -397,14 +409,7 @@ impl PackedGates {
         let g = 3 * hidden;
         assert!(w_ih.len() == g * inputs && w_hh.len() == g * hidden);
         assert!(bias_ih.len() == g && bias_hh.len() == g);
-        let chunks = hidden.div_ceil(PACK_CHUNK);
-        let both = Self::concat(w_ih, w_hh);
-        let off = g * inputs;
-        let src = |j: usize, slot: usize, unit: usize| {
-            let r = slot * hidden + unit;
-            Some(if j < inputs { r * inputs + j } else { off + r * hidden + (j - inputs) })
-        };
-        let weights = Self::pack_weights(&both, inputs + hidden, chunks, 3, hidden, src);
+        let (chunks, weights) = Self::pack_gate_rows(inputs, hidden, 3, w_ih, w_hh);
         let bias = Self::pack_bias(GateKind::Gru, chunks, hidden, |s, u| match s {
             0 | 1 => bias_ih[s * hidden + u] + bias_hh[s * hidden + u],
             2 => bias_ih[2 * hidden + u],
