@@ -279,13 +279,15 @@ impl Decoder {
                 // Up-sampling fused into the next stage: `a` keeps the coarse signal.
                 continue;
             }
+            // The last stage writes the caller's buffer directly (no copy of the output).
+            let y: &mut [f32] = if i + 1 == n { &mut *out } else { &mut b[..plan.output] };
             if let (Stage::ChebConv(c), Some(up)) = (stage, &self.upsampled[i]) {
                 let coarse = &a[..self.plans[i - 1].input];
-                c.forward_upsampled(kernels, up, coarse, cheb, &mut b[..plan.output]);
+                c.forward_upsampled(kernels, up, coarse, cheb, y);
                 std::mem::swap(&mut a, &mut b);
                 continue;
             }
-            let (x, y) = (&a[..plan.input], &mut b[..plan.output]);
+            let x = &a[..plan.input];
             match stage {
                 Stage::Dense(d) => d.forward(kernels, x, y),
                 Stage::Activation(act) => {
@@ -299,7 +301,9 @@ impl Decoder {
             }
             std::mem::swap(&mut a, &mut b);
         }
-        out.copy_from_slice(&a[..self.output_width]);
+        if n == 0 {
+            out.copy_from_slice(&a[..self.output_width]);
+        }
         Ok(())
     }
 }
