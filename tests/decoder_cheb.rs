@@ -359,6 +359,39 @@ fn upsampled_layer_matches_upsampling_first() {
     assert!(fused > 40, "only {fused} cases took the up-sampled path");
 }
 
+/// Asserts `y` (`[n, co]`) is `x W + bias` (`x` `[n, ci]`, `W` `[ci, co]`) within the rounding
+/// of `ci + 1` additions in any order: `(ci + 2) eps` of the sum of |terms|.
+#[allow(clippy::too_many_arguments)]
+fn assert_dense_product(
+    kernels: &Kernels,
+    x: &[f32],
+    w: &[f32],
+    bias: Option<&[f32]>,
+    n: usize,
+    ci: usize,
+    co: usize,
+    y: &[f32],
+) {
+    for r in 0..n {
+        for o in 0..co {
+            let bo = bias.map_or(0.0, |b| b[o] as f64);
+            let (mut e, mut mag) = (bo, bo.abs());
+            for c in 0..ci {
+                let t = x[r * ci + c] as f64 * w[c * co + o] as f64;
+                e += t;
+                mag += t.abs();
+            }
+            let tol = (ci as f64 + 2.0) * EPS * mag;
+            let got = y[r * co + o] as f64;
+            assert!(
+                (got - e).abs() <= tol,
+                "{} n={n} {ci}->{co} row {r} out {o}: {got} vs {e}",
+                kernels.isa()
+            );
+        }
+    }
+}
+
 #[test]
 fn dense_product_matches_an_f64_evaluation_on_every_level() {
     // y = x W with the fused kernels' dense step (every channel specialization) or matmul_acc
@@ -386,23 +419,7 @@ fn dense_product_matches_an_f64_evaluation_on_every_level() {
                         kernels.isa()
                     );
                 }
-                for r in 0..n {
-                    for o in 0..co {
-                        let (mut e, mut mag) = (0.0f64, 0.0f64);
-                        for c in 0..ci {
-                            let t = x[r * ci + c] as f64 * w[c * co + o] as f64;
-                            e += t;
-                            mag += t.abs();
-                        }
-                        let tol = (ci as f64 + 2.0) * EPS * mag;
-                        let got = y[r * co + o] as f64;
-                        assert!(
-                            (got - e).abs() <= tol,
-                            "{} n={n} {ci}->{co} row {r} out {o}: {got} vs {e}",
-                            kernels.isa()
-                        );
-                    }
-                }
+                assert_dense_product(&kernels, &x, &w, None, n, ci, co, &y);
             }
         }
     }
@@ -420,25 +437,7 @@ fn vertex_map_matches_an_f64_evaluation_on_every_level() {
                 for bias in [None, Some(&b[..])] {
                     let mut y = vec![f32::NAN; n * co];
                     cheb::vertex_map(&kernels, &x, n, ci, &w, co, bias, &mut y);
-                    for r in 0..n {
-                        for o in 0..co {
-                            let bo = bias.map_or(0.0, |b| b[o] as f64);
-                            let (mut e, mut mag) = (bo, bo.abs());
-                            for c in 0..ci {
-                                let t = x[r * ci + c] as f64 * w[c * co + o] as f64;
-                                e += t;
-                                mag += t.abs();
-                            }
-                            // ci + 1 rounded additions (any order) of terms bounded by `mag`.
-                            let tol = (ci as f64 + 2.0) * EPS * mag;
-                            let got = y[r * co + o] as f64;
-                            assert!(
-                                (got - e).abs() <= tol,
-                                "{} n={n} {ci}->{co} row {r} out {o}: {got} vs {e}",
-                                kernels.isa()
-                            );
-                        }
-                    }
+                    assert_dense_product(&kernels, &x, &w, bias, n, ci, co, &y);
                 }
             }
         }

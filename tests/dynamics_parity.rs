@@ -9,7 +9,7 @@
 mod dyn_support;
 
 use dsnet::body::BodyModel;
-use dsnet::dynamics::{DynamicsModel, InputSpec};
+use dsnet::dynamics::{DynamicsModel, DynamicsState, InputSpec};
 use dsnet::features::Startup;
 use dsnet::kernels::{Isa, Kernels};
 use dyn_support::{max_abs_diff, Fixture};
@@ -104,34 +104,17 @@ fn research_small_streams_frames_0_to_39() {
         );
 
         // reset(): the next step is frame 0 again, and the sequence reproduces exactly.
+        let first_three = |state: &mut DynamicsState| {
+            let mut out = vec![0.0f32; 1716];
+            for n in 0..3 {
+                let (pose, t) = (&poses[n * 72..(n + 1) * 72], &transl[n * 3..(n + 1) * 3]);
+                model.step(&k, state, pose, t, &betas, &mut out).unwrap();
+            }
+            out
+        };
         state.reset();
-        let mut again = vec![0.0f32; 1716];
-        for n in 0..3 {
-            model
-                .step(
-                    &k,
-                    &mut state,
-                    &poses[n * 72..(n + 1) * 72],
-                    &transl[n * 3..(n + 1) * 3],
-                    &betas,
-                    &mut again,
-                )
-                .unwrap();
-        }
-        let mut fresh_state = model.new_state();
-        let mut fresh = vec![0.0f32; 1716];
-        for n in 0..3 {
-            model
-                .step(
-                    &k,
-                    &mut fresh_state,
-                    &poses[n * 72..(n + 1) * 72],
-                    &transl[n * 3..(n + 1) * 3],
-                    &betas,
-                    &mut fresh,
-                )
-                .unwrap();
-        }
+        let again = first_three(&mut state);
+        let fresh = first_three(&mut model.new_state());
         assert_eq!(again, fresh);
     }
 }

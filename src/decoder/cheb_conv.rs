@@ -683,24 +683,7 @@ mod tests {
     fn chebyshev_recurrence_matches_a_dense_reference() {
         // A 4-cycle graph: L~ = -D^-1/2 A D^-1/2 with degree 2 everywhere.
         let v = 4;
-        let edges = [(0, 1), (1, 2), (2, 3), (3, 0)];
-        let mut dense = vec![0.0f64; v * v];
-        for &(a, b) in &edges {
-            dense[a * v + b] = -0.5;
-            dense[b * v + a] = -0.5;
-        }
-        let mut indptr = vec![0u32];
-        let (mut indices, mut values) = (vec![], vec![]);
-        for i in 0..v {
-            for j in 0..v {
-                if dense[i * v + j] != 0.0 {
-                    indices.push(j as u32);
-                    values.push(dense[i * v + j] as f32);
-                }
-            }
-            indptr.push(indices.len() as u32);
-        }
-        let l = Csr { rows: v, cols: v, indptr, indices, values };
+        let (l, dense) = ring_in(v, 0, v);
         let (cin, cout) = (2, 3);
         for order in 1..=6 {
             let w: Vec<f32> =
