@@ -3,65 +3,17 @@
 //! and restoring the state into preallocated buffers; likewise `model::Network::step`/`run`.
 //! A counting global allocator (this test binary only) proves it.
 
+mod alloc_support;
+
 use dsnet::character::Character;
 use dsnet::model::{Model, ModelParams, Network};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-struct Counting;
-
-thread_local! {
-    /// Counting is on only in the measuring thread (the harness's other threads may allocate).
-    static ACTIVE: Cell<bool> = const { Cell::new(false) };
-    /// Allocations counted on this thread: the tests of this file run in parallel, and a shared
-    /// counter would see the other test's allocations.
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn count() {
-    if ACTIVE.try_with(|a| a.get()).unwrap_or(false) {
-        let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
-    }
-}
-
-// SAFETY: forwards every call unchanged to the system allocator; only counts allocations.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` was allocated by `System` with `layout`.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+use alloc_support::on_this_thread as allocations;
 
 fn fixture(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
-}
-
-/// Runs `f` with counting on and returns the number of allocations it made.
-fn allocations(f: impl FnOnce()) -> usize {
-    ACTIVE.with(|a| a.set(true));
-    let probe = ALLOCATIONS.with(Cell::get);
-    drop(std::hint::black_box(vec![0u8; 16]));
-    assert!(ALLOCATIONS.with(Cell::get) > probe, "the counting allocator is not active");
-    let before = ALLOCATIONS.with(Cell::get);
-    f();
-    let after = ALLOCATIONS.with(Cell::get);
-    ACTIVE.with(|a| a.set(false));
-    after - before
 }
 
 #[test]
