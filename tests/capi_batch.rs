@@ -2,48 +2,18 @@
 //! single steps, do not depend on the thread count, report refused characters one by one (the
 //! others stepped, the refused unchanged), and fail as a whole, changing nothing, on bad calls.
 
+mod capi_support;
+
+use capi_support::{
+    assert_status, last_error, BatchHandle, CharacterHandle as Char, ModelHandle as Model,
+};
 use std::ffi::{c_char, CStr};
 use std::ptr::{null, null_mut};
 
 use dsnet::capi::batch::*;
 use dsnet::capi::character::*;
+use dsnet::capi::dsnet_status;
 use dsnet::capi::model::*;
-use dsnet::capi::{dsnet_last_error, dsnet_status};
-
-fn last_error() -> String {
-    // SAFETY: dsnet_last_error returns a NUL-terminated string, never NULL.
-    unsafe { CStr::from_ptr(dsnet_last_error()) }.to_str().unwrap().to_owned()
-}
-
-#[track_caller]
-fn assert_status(status: dsnet_status, expected: dsnet_status, needles: &[&str]) {
-    assert_eq!(status, expected, "message: {}", last_error());
-    for needle in needles {
-        assert!(last_error().contains(needle), "message {:?} lacks {needle:?}", last_error());
-    }
-}
-
-struct Model(*mut dsnet_model);
-impl Drop for Model {
-    fn drop(&mut self) {
-        // SAFETY: made by dsnet_model_load_demo, freed once.
-        unsafe { dsnet_model_free(self.0) }
-    }
-}
-struct Char(*mut dsnet_character);
-impl Drop for Char {
-    fn drop(&mut self) {
-        // SAFETY: made by dsnet_character_new, freed once.
-        unsafe { dsnet_character_free(self.0) }
-    }
-}
-struct BatchHandle(*mut dsnet_batch);
-impl Drop for BatchHandle {
-    fn drop(&mut self) {
-        // SAFETY: made by dsnet_batch_new, freed once.
-        unsafe { dsnet_batch_free(self.0) }
-    }
-}
 
 /// The demo body with the demo dynamics (z8) at `threads` batch threads.
 fn demo(threads: u32) -> Model {

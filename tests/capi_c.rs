@@ -9,12 +9,12 @@
 //! else `cc` / `c++`.
 #![cfg(target_os = "linux")]
 
+mod dyn_support;
+
+use dyn_support::Fixture as Cases;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
-
-use safetensors::tensor::Dtype;
-use safetensors::SafeTensors;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -71,33 +71,6 @@ fn workdir() -> &'static Path {
     })
 }
 
-/// Arrays of a fixture's cases file, as f32 (from f64 or f32 storage), with their shapes.
-struct Cases(Vec<u8>);
-
-impl Cases {
-    fn open(name: &str) -> Cases {
-        Cases(std::fs::read(root().join("tests/fixtures").join(name)).unwrap())
-    }
-    fn get(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
-        let st = SafeTensors::deserialize(&self.0).unwrap();
-        let t = st.tensor(name).unwrap();
-        let values = match t.dtype() {
-            Dtype::F64 => t
-                .data()
-                .chunks_exact(8)
-                .map(|c| f64::from_le_bytes(c.try_into().unwrap()) as f32)
-                .collect(),
-            Dtype::F32 => t
-                .data()
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-                .collect(),
-            d => panic!("{name}: unexpected dtype {d:?}"),
-        };
-        (values, t.shape().to_vec())
-    }
-}
-
 /// A flattened file: a 4-byte tag, u32 header fields, then f32 arrays.
 fn write_flat(path: &Path, tag: &[u8; 4], header: &[usize], arrays: &[&[f32]]) {
     let mut out = tag.to_vec();
@@ -116,11 +89,11 @@ fn write_flat(path: &Path, tag: &[u8; 4], header: &[usize], arrays: &[&[f32]]) {
 /// transl vertices joints.
 fn write_cases(path: &Path) {
     let cases = Cases::open("body_small.cases.safetensors");
-    let (betas, bs) = cases.get("betas");
-    let (poses, ps) = cases.get("poses");
-    let (transl, _) = cases.get("transl");
-    let (vertices, vs) = cases.get("vertices");
-    let (joints, js) = cases.get("joints");
+    let (betas, bs) = cases.f32_with_shape("betas");
+    let (poses, ps) = cases.f32_with_shape("poses");
+    let (transl, _) = cases.f32_with_shape("transl");
+    let (vertices, vs) = cases.f32_with_shape("vertices");
+    let (joints, js) = cases.f32_with_shape("joints");
     let (n, b, v, j) = (bs[0], bs[1], vs[1], js[1]);
     assert_eq!(ps[1], 3 * j);
     let mut parts: Vec<&[f32]> = Vec::new();
@@ -140,11 +113,11 @@ fn write_cases(path: &Path) {
 /// then betas, poses, transl, then per reference frame vertices and latents.
 fn write_research(path: &Path) {
     let cases = Cases::open("research_small.cases.safetensors");
-    let (betas, _) = cases.get("betas");
-    let (poses, ps) = cases.get("poses");
-    let (transl, _) = cases.get("transl");
-    let (vertices, vs) = cases.get("vertices");
-    let (latents, zs) = cases.get("latents");
+    let (betas, _) = cases.f32_with_shape("betas");
+    let (poses, ps) = cases.f32_with_shape("poses");
+    let (transl, _) = cases.f32_with_shape("transl");
+    let (vertices, vs) = cases.f32_with_shape("vertices");
+    let (latents, zs) = cases.f32_with_shape("latents");
     let (frames, j3, refs, v, z) = (ps[0], ps[1], vs[0], vs[1], zs[1]);
     let first = frames - refs;
     write_flat(
@@ -158,8 +131,8 @@ fn write_research(path: &Path) {
 /// The keras_small sequences (Keras, float32): "DSNK", u32 sequences frames in out, inputs, outputs.
 fn write_keras(path: &Path) {
     let cases = Cases::open("keras_small.cases.safetensors");
-    let (inputs, is) = cases.get("inputs");
-    let (outputs, os) = cases.get("outputs");
+    let (inputs, is) = cases.f32_with_shape("inputs");
+    let (outputs, os) = cases.f32_with_shape("outputs");
     write_flat(path, b"DSNK", &[is[0], is[1], is[2], os[2]], &[&inputs, &outputs]);
 }
 

@@ -5,15 +5,20 @@
 //! Tolerances: 1e-5 m on vertices and 1e-5 on latents and network outputs (the bounds for
 //! an f32 runtime against float64 / float32 references).
 
-use std::ffi::{CStr, CString};
+mod capi_support;
+mod dyn_support;
+
+use capi_support::{
+    assert_fails, last_error, CharacterHandle as Ch, ModelHandle as Model, NetworkHandle as Net,
+};
+use dyn_support::Fixture as Cases;
+use std::ffi::CString;
 use std::ptr::{null, null_mut};
 
 use dsnet::capi::character::*;
+use dsnet::capi::dsnet_status;
 use dsnet::capi::model::*;
 use dsnet::capi::network::*;
-use dsnet::capi::{dsnet_last_error, dsnet_status};
-use safetensors::tensor::Dtype;
-use safetensors::SafeTensors;
 
 const TOLERANCE: f64 = 1e-5;
 
@@ -25,73 +30,14 @@ fn c_path(name: &str) -> CString {
     CString::new(fixture(name)).unwrap()
 }
 
-fn last_error() -> String {
-    // SAFETY: dsnet_last_error returns a NUL-terminated string, never NULL.
-    unsafe { CStr::from_ptr(dsnet_last_error()) }.to_str().unwrap().to_owned()
-}
-
 #[track_caller]
 fn ok(status: dsnet_status) {
     assert_eq!(status, dsnet_status::Ok, "{}", last_error());
 }
 
-#[track_caller]
-fn assert_fails(status: dsnet_status, expected: dsnet_status, needle: &str) {
-    assert_eq!(status, expected, "message: {}", last_error());
-    assert!(last_error().contains(needle), "message {:?} lacks {needle:?}", last_error());
-}
-
-/// A cases file's arrays as f32 (from f64 or f32 storage).
-struct Cases(Vec<u8>);
-impl Cases {
-    fn open(name: &str) -> Cases {
-        Cases(std::fs::read(fixture(name)).unwrap())
-    }
-    fn get(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
-        let st = SafeTensors::deserialize(&self.0).unwrap();
-        let t = st.tensor(name).unwrap();
-        let v = match t.dtype() {
-            Dtype::F64 => t
-                .data()
-                .chunks_exact(8)
-                .map(|c| f64::from_le_bytes(c.try_into().unwrap()) as f32)
-                .collect(),
-            Dtype::F32 => t
-                .data()
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-                .collect(),
-            d => panic!("{name}: {d:?}"),
-        };
-        (v, t.shape().to_vec())
-    }
-}
-
 fn max_diff(a: &[f32], b: &[f32]) -> f64 {
     assert_eq!(a.len(), b.len());
     a.iter().zip(b).map(|(x, y)| (*x as f64 - *y as f64).abs()).fold(0.0, f64::max)
-}
-
-struct Model(*mut dsnet_model);
-impl Drop for Model {
-    fn drop(&mut self) {
-        // SAFETY: made by a dsnet_model_load* function, freed once.
-        unsafe { dsnet_model_free(self.0) }
-    }
-}
-struct Ch(*mut dsnet_character);
-impl Drop for Ch {
-    fn drop(&mut self) {
-        // SAFETY: made by dsnet_character_new/clone, freed once.
-        unsafe { dsnet_character_free(self.0) }
-    }
-}
-struct Net(*mut dsnet_network);
-impl Drop for Net {
-    fn drop(&mut self) {
-        // SAFETY: made by a dsnet_network_load* function, freed once.
-        unsafe { dsnet_network_free(self.0) }
-    }
 }
 
 fn research_model() -> Model {
@@ -119,9 +65,9 @@ struct Sequence {
 impl Sequence {
     fn load(cases: &Cases) -> Sequence {
         Sequence {
-            betas: cases.get("betas").0,
-            poses: cases.get("poses").0,
-            transl: cases.get("transl").0,
+            betas: cases.f32_with_shape("betas").0,
+            poses: cases.f32_with_shape("poses").0,
+            transl: cases.f32_with_shape("transl").0,
         }
     }
     fn step(&self, c: &Ch, frame: usize, out: &mut [f32]) -> dsnet_status {
@@ -176,10 +122,10 @@ fn model_queries_with_and_without_dynamics() {
 fn streaming_matches_the_research_reference() {
     let cases = Cases::open("research_small.cases.safetensors");
     let seq = Sequence::load(&cases);
-    let (vertices, _) = cases.get("vertices");
-    let (offsets, _) = cases.get("offsets");
-    let (latents, _) = cases.get("latents");
-    let (features, _) = cases.get("features");
+    let (vertices, _) = cases.f32_with_shape("vertices");
+    let (offsets, _) = cases.f32_with_shape("offsets");
+    let (latents, _) = cases.f32_with_shape("latents");
+    let (features, _) = cases.f32_with_shape("features");
     let m = research_model();
     let c = new_character(&m, &seq.betas);
     let v3 = 572 * 3;
@@ -559,8 +505,8 @@ fn keras_network() -> Net {
 #[test]
 fn network_handle_matches_keras() {
     let cases = Cases::open("keras_small.cases.safetensors");
-    let (inputs, shape) = cases.get("inputs");
-    let (outputs, _) = cases.get("outputs");
+    let (inputs, shape) = cases.f32_with_shape("inputs");
+    let (outputs, _) = cases.f32_with_shape("outputs");
     let (seqs, frames, wi) = (shape[0], shape[1], shape[2]);
     let net = keras_network();
     // SAFETY (all calls): live handles, buffers with their lengths.
@@ -601,7 +547,7 @@ fn network_handle_matches_keras() {
 #[test]
 fn network_bad_input_changes_nothing() {
     let cases = Cases::open("keras_small.cases.safetensors");
-    let (inputs, _) = cases.get("inputs");
+    let (inputs, _) = cases.f32_with_shape("inputs");
     let net = keras_network();
     let mut y = vec![0.0f32; 100];
     let mut y2 = vec![0.0f32; 100];

@@ -2,48 +2,21 @@
 //! pointers, buffer sizes, struct versions, state left unchanged by failed calls, results equal to
 //! the Rust API's.
 
+mod capi_support;
+
+use capi_support::{assert_fails, last_error, CharacterHandle, ModelHandle};
 use std::ffi::{c_char, CStr, CString};
 use std::ptr::{null, null_mut};
 use std::sync::Arc;
 
 use dsnet::capi::character::*;
+use dsnet::capi::dsnet_status;
 use dsnet::capi::model::*;
-use dsnet::capi::{dsnet_last_error, dsnet_status};
 use dsnet::character::Character;
 use dsnet::model::{Model, ModelParams};
 
 const BODY: &str =
     concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/body_small.body.safetensors");
-
-fn last_error() -> String {
-    // SAFETY: dsnet_last_error returns a NUL-terminated string, never NULL.
-    unsafe { CStr::from_ptr(dsnet_last_error()) }.to_str().unwrap().to_owned()
-}
-
-/// Asserts `status` is `expected` and the message contains `needle`.
-#[track_caller]
-fn assert_fails(status: dsnet_status, expected: dsnet_status, needle: &str) {
-    assert_eq!(status, expected, "message: {}", last_error());
-    assert!(last_error().contains(needle), "message {:?} lacks {needle:?}", last_error());
-}
-
-/// A model handle that frees itself.
-struct ModelHandle(*mut dsnet_model);
-impl Drop for ModelHandle {
-    fn drop(&mut self) {
-        // SAFETY: made by dsnet_model_load*, freed once.
-        unsafe { dsnet_model_free(self.0) }
-    }
-}
-
-/// A character handle that frees itself.
-struct CharacterHandle(*mut dsnet_character);
-impl Drop for CharacterHandle {
-    fn drop(&mut self) {
-        // SAFETY: made by dsnet_character_new/clone, freed once.
-        unsafe { dsnet_character_free(self.0) }
-    }
-}
 
 /// The body fixture's path as a C string.
 fn body_c() -> CString {

@@ -4,31 +4,20 @@
 //! the speed options reach the model (`dsnet_model_get_params`, `dsnet_model_isa`,
 //! `dsnet_model_pose_blend_shapes_storage`).
 
+mod capi_support;
+
+use capi_support::{assert_status as assert_fails, last_error};
 use std::ffi::{c_int, CStr};
 use std::mem::{offset_of, size_of};
 use std::ptr::{null, null_mut};
 
 use dsnet::body::BodyModel;
+use dsnet::capi::dsnet_status;
 use dsnet::capi::model::*;
-use dsnet::capi::{dsnet_last_error, dsnet_status};
 use dsnet::kernels::{Isa, Weights};
 
 const BODY: &str =
     concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/body_small.body.safetensors");
-
-fn last_error() -> String {
-    // SAFETY: dsnet_last_error returns a NUL-terminated string, never NULL.
-    unsafe { CStr::from_ptr(dsnet_last_error()) }.to_str().unwrap().to_owned()
-}
-
-/// Asserts `status` is `expected` and the message contains every needle.
-#[track_caller]
-fn assert_fails(status: dsnet_status, expected: dsnet_status, needles: &[&str]) {
-    assert_eq!(status, expected, "message: {}", last_error());
-    for needle in needles {
-        assert!(last_error().contains(needle), "message {:?} lacks {needle:?}", last_error());
-    }
-}
 
 /// The first published struct (libdsnet 0.1.0 before the speed options), as such a caller has it.
 #[repr(C)]

@@ -64,6 +64,12 @@ impl Fixture {
         Tensor { shape: t.shape().to_vec(), values }
     }
 
+    /// Tensor `name` narrowed to f32, with its shape.
+    pub fn f32_with_shape(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
+        let t = self.tensor(name);
+        (t.f32(), t.shape)
+    }
+
     /// Tensor `name` narrowed to f32, checking its shape.
     pub fn f32(&self, name: &str, shape: &[usize]) -> Vec<f32> {
         let t = self.tensor(name);
