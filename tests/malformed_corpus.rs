@@ -3,6 +3,9 @@
 //! overlapping or unordered offsets, wrong dtypes, shape mismatches, overflowing shapes, garbage).
 //! The loader must never panic; every file that cannot be a valid body must give an `Err`.
 
+mod corpus_support;
+
+use corpus_support::{assemble, split, Rng};
 use dsnet::body::{BodyModel, Family};
 use dsnet::format::Json;
 use dsnet::kernels::{Csr, Weights};
@@ -50,20 +53,6 @@ fn must_fail(case: &str, bytes: &[u8]) {
     assert!(load(case, bytes).is_err(), "case `{case}` loaded");
 }
 
-/// Splits a file into its header JSON and data.
-fn split(bytes: &[u8]) -> (Json, Vec<u8>) {
-    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
-    let header = Json::parse(std::str::from_utf8(&bytes[8..8 + n]).unwrap()).unwrap();
-    (header, bytes[8 + n..].to_vec())
-}
-
-fn assemble(header: &str, data: &[u8]) -> Vec<u8> {
-    let mut out = (header.len() as u64).to_le_bytes().to_vec();
-    out.extend_from_slice(header.as_bytes());
-    out.extend_from_slice(data);
-    out
-}
-
 /// Rewrites one field of one tensor's header entry.
 fn edit(header: &Json, tensor: &str, field: &str, value: Json) -> String {
     let Json::Object(entries) = header else { panic!() };
@@ -98,18 +87,6 @@ fn offsets(header: &Json, tensor: &str) -> (usize, usize) {
 
 fn nums(v: &[f64]) -> Json {
     Json::Array(v.iter().map(|&x| Json::Number(x)).collect())
-}
-
-/// splitmix64, for the seeded mutations.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
 }
 
 #[test]

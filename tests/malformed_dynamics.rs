@@ -13,6 +13,9 @@
 //! The number of cases is bounded deterministically (seeded sampling) so the test runs in a few
 //! seconds in the debug profile.
 
+mod corpus_support;
+
+use corpus_support::{assemble, split, Rng};
 use dsnet::capi::model::{dsnet_model_free, dsnet_model_load_with_dynamics_from_memory};
 use dsnet::capi::network::{dsnet_network_free, dsnet_network_load_from_memory};
 use dsnet::capi::{dsnet_last_error, dsnet_status};
@@ -40,21 +43,6 @@ fn research_body_bytes() -> &'static [u8] {
 fn research_body() -> &'static dsnet::body::BodyModel {
     static B: OnceLock<dsnet::body::BodyModel> = OnceLock::new();
     B.get_or_init(|| dsnet::body::BodyModel::from_bytes(research_body_bytes()).unwrap())
-}
-
-/// splitmix64, for the seeded sampling.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
 }
 
 /// What the corpus expects of a case.
@@ -331,20 +319,6 @@ impl File {
     fn tensor_mut(&mut self, name: &str) -> &mut Tensor {
         self.tensors.iter_mut().find(|t| t.name == name).unwrap()
     }
-}
-
-/// Splits a file into its header JSON and data.
-fn split(bytes: &[u8]) -> (Json, Vec<u8>) {
-    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
-    let header = Json::parse(std::str::from_utf8(&bytes[8..8 + n]).unwrap()).unwrap();
-    (header, bytes[8 + n..].to_vec())
-}
-
-fn assemble(header: &str, data: &[u8]) -> Vec<u8> {
-    let mut out = (header.len() as u64).to_le_bytes().to_vec();
-    out.extend_from_slice(header.as_bytes());
-    out.extend_from_slice(data);
-    out
 }
 
 fn nums(v: &[f64]) -> Json {

@@ -9,6 +9,9 @@
 //! Mutations behind the checksum are re-signed (the checksum recomputed) so that they reach the
 //! validation after it.
 
+mod corpus_support;
+
+use corpus_support::Rng;
 use dsnet::capi::character::{
     dsnet_character, dsnet_character_free, dsnet_character_new, dsnet_character_restore_state,
     dsnet_character_save_state, dsnet_character_state_size, dsnet_character_step,
@@ -26,21 +29,6 @@ use std::sync::Arc;
 fn fixture(name: &str) -> Vec<u8> {
     let path = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
     std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
-}
-
-/// splitmix64, for the seeded sampling.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
 }
 
 /// A pose of `j` joints that moves with the frame number.
