@@ -234,21 +234,30 @@ fn pose_blend_shapes_16bit_on_the_demo_body_over_a_walk() {
     }
 }
 
-#[test]
-fn pose_blend_shapes_16bit_on_research_small_through_the_character() {
-    let body_path = fixture_path("research_small.body.safetensors");
-    let dyn_path = fixture_path("research_small.dsnet.safetensors");
+/// research_small's golden poses, translations, betas and vertices.
+fn research_golden() -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f64>) {
     let golden_bytes = fixture("research_small.cases.safetensors");
     let golden = SafeTensors::deserialize(&golden_bytes).unwrap();
-    let (poses, transl, betas, verts) = (
+    (
         f32s(&array(&golden, "poses")),
         f32s(&array(&golden, "transl")),
         f32s(&array(&golden, "betas")),
         array(&golden, "vertices"),
-    );
+    )
+}
+
+/// research_small's body and dynamics loaded with `params`.
+fn research_model(params: &ModelParams) -> Arc<Model> {
+    let body_path = fixture_path("research_small.body.safetensors");
+    let dyn_path = fixture_path("research_small.dsnet.safetensors");
+    Arc::new(Model::load(Some(&body_path), Some(&dyn_path), params).unwrap())
+}
+
+#[test]
+fn pose_blend_shapes_16bit_on_research_small_through_the_character() {
+    let (poses, transl, betas, verts) = research_golden();
     let v3 = 572 * 3;
-    let load =
-        |p: &ModelParams| Arc::new(Model::load(Some(&body_path), Some(&dyn_path), p).unwrap());
+    let load = research_model;
     let m32 = load(&ModelParams::default());
     for (storage, doc) in
         [(WeightStorage::F16, DOC_RESEARCH_F16_UM), (WeightStorage::Bf16, DOC_RESEARCH_BF16_UM)]
@@ -287,19 +296,9 @@ const DOC_DENSE: [(&str, WeightStorage, WeightStorage, f64, f64); 4] = [
 
 #[test]
 fn dense_weights_and_combined_16bit_on_research_small() {
-    let body_path = fixture_path("research_small.body.safetensors");
-    let dyn_path = fixture_path("research_small.dsnet.safetensors");
-    let golden_bytes = fixture("research_small.cases.safetensors");
-    let golden = SafeTensors::deserialize(&golden_bytes).unwrap();
-    let (poses, transl, betas, verts) = (
-        f32s(&array(&golden, "poses")),
-        f32s(&array(&golden, "transl")),
-        f32s(&array(&golden, "betas")),
-        array(&golden, "vertices"),
-    );
+    let (poses, transl, betas, verts) = research_golden();
     let v3 = 572 * 3;
-    let load =
-        |p: &ModelParams| Arc::new(Model::load(Some(&body_path), Some(&dyn_path), p).unwrap());
+    let load = research_model;
     let m32 = load(&ModelParams::default());
     for (label, pbs, dense, doc, _) in DOC_DENSE {
         let m16 = load(&params(pbs, dense));
