@@ -248,13 +248,12 @@ impl Character {
     fn finish_pose_body(&mut self) {
         let model = Arc::clone(&self.model);
         let body = model.body();
-        // ... plus the dynamic offsets (zero without dynamics and in start-up frames).
-        for (o, d) in self.rest_offsets.iter_mut().zip(&self.dynamic_offsets) {
+        // ... plus the dynamic offsets (zero without dynamics and in start-up frames), and the
+        // posed rest shape, in one pass.
+        let posed = self.v_posed.iter_mut().zip(&self.v_shaped);
+        for ((o, d), (p, s)) in self.rest_offsets.iter_mut().zip(&self.dynamic_offsets).zip(posed) {
             *o += d;
-        }
-
-        for ((p, s), o) in self.v_posed.iter_mut().zip(&self.v_shaped).zip(&self.rest_offsets) {
-            *p = s + o;
+            *p = s + *o;
         }
 
         skinning::transform_chain(
