@@ -47,8 +47,26 @@ pub struct ChebOperator {
     groups: Vec<RowGroup>,
     /// Column of each entry (all `< rows`, checked at construction).
     cols: Vec<u32>,
+    /// Each entry's column times [`ROW_UNIT`]: the SIMD kernels' row offsets (see there).
+    offs: Vec<u32>,
     /// Value of each entry.
     vals: Vec<f32>,
+}
+
+/// The SIMD kernels address a signal's rows by offsets stored as `column * ROW_UNIT` floats
+/// (the row's start in a 16-channel signal; doubled in registers for 32 channels), so that the
+/// address is one scaled-index operand instead of a shift and an add per entry (measured ~7 %
+/// of the sparse loop).
+const ROW_UNIT: usize = 16;
+
+/// Whether the rows of a signal with `n` vertices can be addressed by `u32` row offsets.
+fn row_offsets_fit(n: usize) -> bool {
+    n.checked_mul(ROW_UNIT).is_some_and(|m| m <= u32::MAX as usize)
+}
+
+/// `cols` times [`ROW_UNIT`] (the caller has checked [`row_offsets_fit`] for the columns).
+fn row_offsets(cols: &[u32]) -> Vec<u32> {
+    cols.iter().map(|&c| c * ROW_UNIT as u32).collect()
 }
 
 /// Rows `order[start..end]` have `degree` entries each, from entry `first` on.
@@ -82,6 +100,9 @@ impl ChebOperator {
         if m.indices.iter().any(|&c| c as usize >= m.rows) {
             return bad("column out of range");
         }
+        if !row_offsets_fit(m.rows) {
+            return bad(&format!("{} rows is too many for 32-bit row offsets", m.rows));
+        }
         let degree = |r: usize| (m.indptr[r + 1] - m.indptr[r]) as usize;
         let mut order: Vec<u32> = (0..m.rows as u32).collect();
         order.sort_by_key(|&r| (degree(r as usize), r));
@@ -99,7 +120,8 @@ impl ChebOperator {
             cols.extend_from_slice(c);
             vals.extend_from_slice(v);
         }
-        Ok(ChebOperator { rows: m.rows, order, groups, cols, vals })
+        let offs = row_offsets(&cols);
+        Ok(ChebOperator { rows: m.rows, order, groups, cols, offs, vals })
     }
 
     /// Number of rows (= columns).
@@ -124,6 +146,8 @@ pub struct UpsampleOperator {
     degree: usize,
     /// Coarse column of each entry, `rows * degree` (all `< coarse`, checked at construction).
     cols: Vec<u32>,
+    /// Each entry's column times [`ROW_UNIT`] (as for [`ChebOperator`]).
+    offs: Vec<u32>,
     /// Value of each entry, `rows * degree`.
     vals: Vec<f32>,
     /// Stored entries before padding.
@@ -152,6 +176,9 @@ impl UpsampleOperator {
         if u.indices.iter().any(|&c| c as usize >= u.cols) {
             return bad("column out of range");
         }
+        if !row_offsets_fit(u.cols) {
+            return bad(&format!("{} coarse vertices is too many for 32-bit row offsets", u.cols));
+        }
         let degree = u.indptr.windows(2).map(|w| (w[1] - w[0]) as usize).max().unwrap_or(0);
         let mut cols = Vec::with_capacity(u.rows * degree);
         let mut vals = Vec::with_capacity(u.rows * degree);
@@ -165,7 +192,16 @@ impl UpsampleOperator {
             cols.extend(std::iter::repeat_n(pad, degree - c.len()));
             vals.extend(std::iter::repeat_n(0.0, degree - c.len()));
         }
-        Ok(UpsampleOperator { rows: u.rows, coarse: u.cols, degree, cols, vals, nnz: u.nnz() })
+        let offs = row_offsets(&cols);
+        Ok(UpsampleOperator {
+            rows: u.rows,
+            coarse: u.cols,
+            degree,
+            cols,
+            offs,
+            vals,
+            nnz: u.nnz(),
+        })
     }
 
     /// Fine vertex count (rows).
@@ -761,13 +797,14 @@ macro_rules! unroll16 {
 /// step) and invokes this with its feature string.
 macro_rules! cheb_level {
     ($feat:literal) => {
-        use super::{DenseArgs, DenseWeights, RecArgs, SerArgs, UpArgs, MAX_CH};
+        use super::{DenseArgs, DenseWeights, RecArgs, SerArgs, UpArgs, MAX_CH, ROW_UNIT};
 
-        /// Sparse row sum of `NV` vectors per row of `s` (`CH` channels).
+        /// Sparse row sum of `NV` vectors per row of `s` (`CH` channels); `offs` are the
+        /// entries' row offsets (`column * ROW_UNIT`).
         #[target_feature(enable = $feat)]
         #[inline]
         unsafe fn sparse<const CH: usize>(
-            cols: *const u32,
+            offs: *const u32,
             vals: *const f32,
             deg: usize,
             s: *const f32,
@@ -777,9 +814,9 @@ macro_rules! cheb_level {
             let mut odd = [zero(); MAX_CH / L];
             let mut e = 0;
             while e + 2 <= deg {
-                let (u0, u1) = (*cols.add(e) as usize, *cols.add(e + 1) as usize);
+                let (u0, u1) = (*offs.add(e) as usize, *offs.add(e + 1) as usize);
                 let (a0, a1) = (splat(*vals.add(e)), splat(*vals.add(e + 1)));
-                let (r0, r1) = (s.add(u0 * CH), s.add(u1 * CH));
+                let (r0, r1) = (s.add(u0 * (CH / ROW_UNIT)), s.add(u1 * (CH / ROW_UNIT)));
                 for j in 0..CH / L {
                     acc[j] = fma(a0, load(r0.add(j * L)), acc[j]);
                     odd[j] = fma(a1, load(r1.add(j * L)), odd[j]);
@@ -787,9 +824,9 @@ macro_rules! cheb_level {
                 e += 2;
             }
             if e < deg {
-                let u = *cols.add(e) as usize;
+                let u = *offs.add(e) as usize;
                 let a = splat(*vals.add(e));
-                let row = s.add(u * CH);
+                let row = s.add(u * (CH / ROW_UNIT));
                 for j in 0..CH / L {
                     acc[j] = fma(a, load(row.add(j * L)), acc[j]);
                 }
@@ -882,7 +919,7 @@ macro_rules! cheb_level {
         #[allow(clippy::too_many_arguments)]
         unsafe fn rec_block<const CI: usize, const CO: usize, const R: usize, const D: usize>(
             rows: *const u32,
-            cols: *const u32,
+            offs: *const u32,
             vals: *const f32,
             deg: usize,
             p1: *const f32,
@@ -907,8 +944,9 @@ macro_rules! cheb_level {
             let mut e = 0;
             while e + 2 <= deg {
                 for i in 0..R {
-                    let (c, v) = (cols.add(i * deg + e), vals.add(i * deg + e));
-                    let (u0, u1) = (*c as usize * CI, *c.add(1) as usize * CI);
+                    let (c, v) = (offs.add(i * deg + e), vals.add(i * deg + e));
+                    let (u0, u1) =
+                        (*c as usize * (CI / ROW_UNIT), *c.add(1) as usize * (CI / ROW_UNIT));
                     let (a0, a1) = (splat(*v), splat(*v.add(1)));
                     for j in 0..CI / L {
                         s[i][j] = fma(a0, load(p1.add(u0 + j * L)), s[i][j]);
@@ -919,7 +957,7 @@ macro_rules! cheb_level {
             }
             if e < deg {
                 for i in 0..R {
-                    let u = *cols.add(i * deg + e) as usize * CI;
+                    let u = *offs.add(i * deg + e) as usize * (CI / ROW_UNIT);
                     let a = splat(*vals.add(i * deg + e));
                     for j in 0..CI / L {
                         s[i][j] = fma(a, load(p1.add(u + j * L)), s[i][j]);
@@ -996,7 +1034,7 @@ macro_rules! cheb_level {
             let (p1, yp) = (p1.as_ptr(), y.as_mut_ptr());
             let p2 = p2.map(|p| p.as_ptr());
             let cur = cur.map(|c| c.as_mut_ptr());
-            let (cols, vals, order) = (op.cols.as_ptr(), op.vals.as_ptr(), op.order.as_ptr());
+            let (cols, vals, order) = (op.offs.as_ptr(), op.vals.as_ptr(), op.order.as_ptr());
             let av = splat(a);
             let wreg = preload::<CI, CO>(DenseWeights::F32(w));
             let w = w.as_ptr();
@@ -1060,7 +1098,7 @@ macro_rules! cheb_level {
             let (p1, yp) = (p1.as_ptr(), y.as_mut_ptr());
             let p2 = p2.map(|p| p.as_ptr());
             let cur = cur.map(|c| c.as_mut_ptr());
-            let (cols, vals, order) = (op.cols.as_ptr(), op.vals.as_ptr(), op.order.as_ptr());
+            let (cols, vals, order) = (op.offs.as_ptr(), op.vals.as_ptr(), op.order.as_ptr());
             let av = splat(a);
             let wreg = preload::<CI, CO>(w);
             let mut tbuf = [0.0f32; MAX_CH];
@@ -1111,7 +1149,7 @@ macro_rules! cheb_level {
             let SerArgs { op, a, n1, n2, bias, x, w, out, relu } = args;
             let (xp, op_out) = (x.as_ptr(), out.as_mut_ptr());
             let (n1, n2) = (n1.map(|p| p.as_ptr()), n2.map(|p| p.as_ptr()));
-            let (cols, vals, order) = (op.cols.as_ptr(), op.vals.as_ptr(), op.order.as_ptr());
+            let (cols, vals, order) = (op.offs.as_ptr(), op.vals.as_ptr(), op.order.as_ptr());
             let av = splat(a);
             let wreg = preload::<CI, CO>(w);
             let mut bv = [zero(); MAX_CH / L];
@@ -1181,7 +1219,13 @@ macro_rules! cheb_level {
         #[target_feature(enable = $feat)]
         #[inline]
         #[allow(clippy::too_many_arguments)]
-        unsafe fn up_block<const CO: usize, const R: usize, const D: usize, const DU: usize>(
+        unsafe fn up_block<
+            const CO: usize,
+            const R: usize,
+            const D: usize,
+            const DU: usize,
+            const ZS: bool,
+        >(
             rows: *const u32,
             cols: *const u32,
             vals: *const f32,
@@ -1219,7 +1263,8 @@ macro_rules! cheb_level {
                 while e + 2 <= deg {
                     for i in 0..R {
                         let (c, v) = (cols.add(i * deg + e), vals.add(i * deg + e));
-                        let (u0, u1) = (*c as usize * CO, *c.add(1) as usize * CO);
+                        let u0 = *c as usize * (CO / ROW_UNIT);
+                        let u1 = *c.add(1) as usize * (CO / ROW_UNIT);
                         let (a0, a1) = (splat(*v), splat(*v.add(1)));
                         for j in 0..CO / L {
                             s[i][j] = fma(a0, load(n1.add(u0 + j * L)), s[i][j]);
@@ -1230,7 +1275,7 @@ macro_rules! cheb_level {
                 }
                 if e < deg {
                     for i in 0..R {
-                        let u = *cols.add(i * deg + e) as usize * CO;
+                        let u = *cols.add(i * deg + e) as usize * (CO / ROW_UNIT);
                         let a = splat(*vals.add(i * deg + e));
                         for j in 0..CO / L {
                             s[i][j] = fma(a, load(n1.add(u + j * L)), s[i][j]);
@@ -1240,7 +1285,9 @@ macro_rules! cheb_level {
             }
             for e in 0..du {
                 for i in 0..R {
-                    let u = *ucols.add(i * du + e) as usize * zs;
+                    // `ZS`: rows of `z` are `CO` apart (the decoder's case), else `zs`.
+                    let off = *ucols.add(i * du + e) as usize;
+                    let u = if ZS { off * (CO / ROW_UNIT) } else { off / ROW_UNIT * zs };
                     let a = splat(*uvals.add(i * du + e));
                     for j in 0..CO / L {
                         su[i][j] = fma(a, load(z.add(u + j * L)), su[i][j]);
@@ -1273,8 +1320,8 @@ macro_rules! cheb_level {
                 super::Subtract::Signal(p) => Some(p.as_ptr()),
                 super::Subtract::InPlace => Some(op_out as *const f32),
             };
-            let (cols, vals, order) = (op.cols.as_ptr(), op.vals.as_ptr(), op.order.as_ptr());
-            let (ucols, uvals, du) = (up.cols.as_ptr(), up.vals.as_ptr(), up.degree);
+            let (cols, vals, order) = (op.offs.as_ptr(), op.vals.as_ptr(), op.order.as_ptr());
+            let (ucols, uvals, du) = (up.offs.as_ptr(), up.vals.as_ptr(), up.degree);
             let av = splat(a);
             let mut bv = [zero(); MAX_CH / L];
             if let Some(b) = bias {
@@ -1286,10 +1333,10 @@ macro_rules! cheb_level {
                 let d = g.degree;
                 let mut pos = g.start;
                 macro_rules! blocks {
-                    ($r:expr, $d:expr, $du:expr) => {
+                    ($r:expr, $d:expr, $du:expr, $zs:expr) => {
                         while g.end - pos >= $r {
                             let e = g.first + (pos - g.start) * d;
-                            up_block::<CO, { $r }, { $d }, { $du }>(
+                            up_block::<CO, { $r }, { $d }, { $du }, { $zs }>(
                                 order.add(pos),
                                 cols.add(e),
                                 vals.add(e),
@@ -1310,14 +1357,20 @@ macro_rules! cheb_level {
                         }
                     };
                 }
-                // Mesh operators: mostly 5 to 7 entries per row; barycentric up-sampling: 3.
-                match (d, du) {
-                    (5, 3) => blocks!(ROWS, 5, 3),
-                    (6, 3) => blocks!(ROWS, 6, 3),
-                    (7, 3) => blocks!(ROWS, 7, 3),
-                    _ => blocks!(ROWS, 0, 0),
+                // Mesh operators: mostly 5 to 7 entries per row; barycentric up-sampling: 3;
+                // the decoder's `z` rows are `CO` apart.
+                if z_stride == CO {
+                    match (d, du) {
+                        (5, 3) => blocks!(ROWS, 5, 3, true),
+                        (6, 3) => blocks!(ROWS, 6, 3, true),
+                        (7, 3) => blocks!(ROWS, 7, 3, true),
+                        _ => blocks!(ROWS, 0, 0, true),
+                    }
+                    blocks!(1, 0, 0, true);
+                } else {
+                    blocks!(ROWS, 0, 0, false);
+                    blocks!(1, 0, 0, false);
                 }
-                blocks!(1, 0, 0);
             }
         }
     };
@@ -1547,4 +1600,17 @@ mod neon {
     const ROWS: usize = 1;
     emulated_dense_bf16!("neon");
     cheb_level!("neon");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn row_offsets_fit_u32_exactly() {
+        let last = u32::MAX as usize / ROW_UNIT;
+        assert!(row_offsets_fit(0) && row_offsets_fit(6890) && row_offsets_fit(last));
+        assert!(!row_offsets_fit(last + 1) && !row_offsets_fit(usize::MAX));
+        assert_eq!(row_offsets(&[0, 1, last as u32]), [0, 16, (last * ROW_UNIT) as u32]);
+    }
 }
