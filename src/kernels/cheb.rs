@@ -1188,6 +1188,45 @@ macro_rules! cheb_level {
             }
         }
 
+        /// Rows per block of `dense_block`.
+        const DENSE_ROWS: usize = 4;
+
+        /// `y = x W` for `R` rows from zero, f32 weights: two accumulators per row (even and
+        /// odd input channels) and `R` rows interleaved, so that `2 R` independent chains hide
+        /// the FMA latency with one add per row (`dense`'s four accumulators need three).
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn dense_block<const CI: usize, const CO: usize, const R: usize>(
+            x: *const f32,
+            w: *const f32,
+            wreg: &[V; WREG],
+            y: *mut f32,
+        ) {
+            let mut acc = [[[zero(); MAX_CH / L]; 2]; R];
+            for base in (0..CI).step_by(16) {
+                // Unrolled by hand (LLVM keeps the loop otherwise, and `wreg` on the stack).
+                unroll16!(q, {
+                    let c = base + q;
+                    for i in 0..R {
+                        let b = splat(*x.add(i * CI + c));
+                        for j in 0..CO / L {
+                            let wv = if CI * CO / L <= WREG {
+                                wreg[c * (CO / L) + j]
+                            } else {
+                                load(w.add(c * CO + j * L))
+                            };
+                            acc[i][q % 2][j] = fma(b, wv, acc[i][q % 2][j]);
+                        }
+                    }
+                });
+            }
+            for i in 0..R {
+                for j in 0..CO / L {
+                    store(y.add(i * CO + j * L), add(acc[i][0][j], acc[i][1][j]));
+                }
+            }
+        }
+
         /// See `super::dense_product`: per row `dense` from zero, weights in registers.
         #[target_feature(enable = $feat)]
         pub(super) unsafe fn dense_rows<const CI: usize, const CO: usize>(args: DenseArgs<'_, '_>) {
@@ -1205,7 +1244,19 @@ macro_rules! cheb_level {
             let DenseArgs { x, n, w, y } = args;
             let wreg = preload::<CI, CO>(w);
             let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
-            for r in 0..n {
+            let mut r = 0;
+            if let DenseWeights::F32(wf) = w {
+                while r + DENSE_ROWS <= n {
+                    dense_block::<CI, CO, DENSE_ROWS>(
+                        xp.add(r * CI),
+                        wf.as_ptr(),
+                        &wreg,
+                        yp.add(r * CO),
+                    );
+                    r += DENSE_ROWS;
+                }
+            }
+            for r in r..n {
                 let mut acc = [zero(); MAX_CH / L];
                 dense::<CI, CO, BF>(xp.add(r * CI), w, &wreg, &mut acc);
                 for j in 0..CO / L {
