@@ -138,6 +138,15 @@ unsafe fn affine_point(m: &[V; AFFINE_VECS], p: *const f32, t: &[f32; 3], o: *mu
     _mm_maskstore_ps(o, m3, _mm_add_ps(rows, _mm_maskload_ps(t.as_ptr(), m3)));
 }
 
+/// `affine_point` for four consecutive points (`p[0..12]` into `o[0..12]`), one at a time.
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline]
+unsafe fn affine_points4(m: &[[V; AFFINE_VECS]; 4], p: *const f32, t: &[f32; 3], o: *mut f32) {
+    for (i, m) in m.iter().enumerate() {
+        affine_point(m, p.add(3 * i), t, o.add(3 * i));
+    }
+}
+
 /// A weight element type widened to f32 lanes.
 trait Elem: Copy {
     /// 8 values at `p`.

@@ -136,6 +136,38 @@ unsafe fn affine_point(m: &[V; AFFINE_VECS], p: *const f32, t: &[f32; 3], o: *mu
     _mm_mask_storeu_ps(o, 0b0111, _mm_add_ps(rows, tv));
 }
 
+/// `affine_point` for four consecutive points `p[0..12]` into `o[0..12]`: the products with
+/// `[p_i; 1]` as above, then one 4x4 transpose-and-add per 128-bit lane (unpacks, shuffles)
+/// gives every row sum of the four points at once, and one permute orders them as `o`. Each
+/// row sum is `(x0 + x2) + (x1 + x3)` of its four products.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn affine_points4(m: &[[V; AFFINE_VECS]; 4], p: *const f32, t: &[f32; 3], o: *mut f32) {
+    let points = _mm512_maskz_loadu_ps(0x0fff, p);
+    let ones = _mm512_set1_ps(1.0);
+    // `[p_i; 1]` in every 128-bit lane.
+    let point = |i: i32| {
+        let (a, b, c) = (3 * i, 3 * i + 1, 3 * i + 2);
+        let idx = _mm512_setr_epi32(a, b, c, 0, a, b, c, 0, a, b, c, 0, a, b, c, 0);
+        _mm512_mask_permutexvar_ps(ones, 0x7777, idx, points)
+    };
+    let (pa, pb) = (_mm512_mul_ps(m[0][0], point(0)), _mm512_mul_ps(m[1][0], point(1)));
+    let (pc, pd) = (_mm512_mul_ps(m[2][0], point(2)), _mm512_mul_ps(m[3][0], point(3)));
+    // Per 128-bit lane (one row): [a0 + a2, b0 + b2, a1 + a3, b1 + b3], likewise c, d.
+    let ab = _mm512_add_ps(_mm512_unpacklo_ps(pa, pb), _mm512_unpackhi_ps(pa, pb));
+    let cd = _mm512_add_ps(_mm512_unpacklo_ps(pc, pd), _mm512_unpackhi_ps(pc, pd));
+    // Row r's sums of a, b, c, d in lanes 4r..4r + 4.
+    let rows = _mm512_add_ps(
+        _mm512_shuffle_ps::<0b01_00_01_00>(ab, cd),
+        _mm512_shuffle_ps::<0b11_10_11_10>(ab, cd),
+    );
+    let order = _mm512_setr_epi32(0, 4, 8, 1, 5, 9, 2, 6, 10, 3, 7, 11, 0, 0, 0, 0);
+    let (tx, ty, tz) = (t[0], t[1], t[2]);
+    let tv = _mm512_setr_ps(tx, ty, tz, tx, ty, tz, tx, ty, tz, tx, ty, tz, 0.0, 0.0, 0.0, 0.0);
+    let res = _mm512_add_ps(_mm512_permutexvar_ps(order, rows), tv);
+    _mm512_mask_storeu_ps(o, 0x0fff, res);
+}
+
 /// A weight element type widened to f32 lanes.
 trait Elem: Copy {
     /// 16 values at `p`.

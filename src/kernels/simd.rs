@@ -800,7 +800,8 @@ macro_rules! simd_kernels {
 
         /// Sparse linear blend skinning: per vertex, the weighted sum of its joints' 3x4
         /// transforms (every stored weight, any count) in [`AFFINE_VECS`] vectors, then applied
-        /// to the rest point in registers by the level's `affine_point`, plus `transl`.
+        /// to the rest point in registers, plus `transl`: four vertices at a time by the level's
+        /// `affine_points4` (AVX-512 shares one transpose among them), the rest by `affine_point`.
         #[target_feature(enable = $feat)]
         pub unsafe fn lbs(
             skinning: &Csr,
@@ -812,21 +813,46 @@ macro_rules! simd_kernels {
             check_dims("lbs rest", rest.len(), skinning.rows, 3);
             assert!(out.len() == rest.len(), "lbs: out length");
             check_dims("lbs transforms", transforms.len(), skinning.cols, 12);
-            for (v, (p, o)) in rest.chunks_exact(3).zip(out.chunks_exact_mut(3)).enumerate() {
-                let (joints, weights) = skinning.row(v);
-                let mut acc = [zero(); AFFINE_VECS];
-                for (&j, &w) in joints.iter().zip(weights) {
-                    let j = j as usize * 12;
-                    // Checked: a joint index out of range panics instead of reading past the end.
-                    let a = transforms[j..j + 12].as_ptr();
-                    let wv = splat(w);
-                    for (q, acc) in acc.iter_mut().enumerate() {
-                        *acc = fma(wv, ld(a.add(q * L), (12 - q * L).min(L)), *acc);
-                    }
+            let n = skinning.rows;
+            let (rp, op) = (rest.as_ptr(), out.as_mut_ptr());
+            // Four vertices at a time: the level's `affine_points4` may share its shuffles.
+            let mut v = 0;
+            while v + 4 <= n {
+                let mut m = [[zero(); AFFINE_VECS]; 4];
+                for (i, m) in m.iter_mut().enumerate() {
+                    *m = blend(skinning, transforms, v + i);
                 }
-                // In registers (a store and scalar reloads would stall store forwarding).
-                affine_point(&acc, p.as_ptr(), &transl, o.as_mut_ptr());
+                // `rest` and `out` hold `3 n` values (checked above), so `3 v + 12 <= 3 n`.
+                affine_points4(&m, rp.add(3 * v), &transl, op.add(3 * v));
+                v += 4;
             }
+            for v in v..n {
+                // In registers (a store and scalar reloads would stall store forwarding).
+                affine_point(
+                    &blend(skinning, transforms, v),
+                    rp.add(3 * v),
+                    &transl,
+                    op.add(3 * v),
+                );
+            }
+        }
+
+        /// Vertex `v`'s blended 3x4 transform: the weighted sum of its joints' transforms.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn blend(skinning: &Csr, transforms: &[f32], v: usize) -> [V; AFFINE_VECS] {
+            let (joints, weights) = skinning.row(v);
+            let mut acc = [zero(); AFFINE_VECS];
+            for (&j, &w) in joints.iter().zip(weights) {
+                let j = j as usize * 12;
+                // Checked: a joint index out of range panics instead of reading past the end.
+                let a = transforms[j..j + 12].as_ptr();
+                let wv = splat(w);
+                for (q, acc) in acc.iter_mut().enumerate() {
+                    *acc = fma(wv, ld(a.add(q * L), (12 - q * L).min(L)), *acc);
+                }
+            }
+            acc
         }
 
         /// Area-weighted unit vertex normals: the scalar reference at every level (bit-identical
