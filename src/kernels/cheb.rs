@@ -1242,8 +1242,12 @@ macro_rules! cheb_level {
             args: DenseArgs<'_, '_>,
         ) {
             let DenseArgs { x, n, w, y } = args;
-            let wreg = preload::<CI, CO>(w);
             let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
+            if let DenseWeights::Bf16Pairs(wb) = w {
+                dense_bf16_rows::<CI, CO>(xp, n, wb.as_ptr(), yp);
+                return;
+            }
+            let wreg = preload::<CI, CO>(w);
             let mut r = 0;
             if let DenseWeights::F32(wf) = w {
                 while r + DENSE_ROWS <= n {
@@ -1465,6 +1469,34 @@ macro_rules! emulated_dense_bf16 {
     };
 }
 
+/// The default `dense_bf16_rows` of a level: `dense_bf16` row by row.
+macro_rules! rowwise_dense_bf16_rows {
+    ($feat:literal) => {
+        /// `y = round_bf16(x) W` for `n` rows (`dense_product`'s bf16 case), row by row.
+        #[target_feature(enable = $feat)]
+        unsafe fn dense_bf16_rows<const CI: usize, const CO: usize>(
+            x: *const f32,
+            n: usize,
+            w: *const u32,
+            y: *mut f32,
+        ) {
+            let mut wreg = [zero(); 16];
+            if CI * CO / 2 / L <= 16 {
+                for (i, v) in wreg.iter_mut().enumerate().take(CI * CO / 2 / L) {
+                    *v = load(w.add(i * L) as *const f32);
+                }
+            }
+            for r in 0..n {
+                let (mut acc, mut part) = ([zero(); MAX_CH / L], [zero(); MAX_CH / L]);
+                dense_bf16::<CI, CO>(x.add(r * CI), w, &wreg, &mut acc, &mut part);
+                for j in 0..CO / L {
+                    store(y.add(r * CO + j * L), add(acc[j], part[j]));
+                }
+            }
+        }
+    };
+}
+
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
     use super::super::avx512::{add, fma, load, max, mul, splat, store, sub, zero, L, V};
@@ -1482,6 +1514,121 @@ mod avx512 {
     const ROWS: usize = 4;
     emulated_dense_bf16!("avx512f,avx512bw,avx512vl");
     cheb_level!("avx512f,avx512bw,avx512vl");
+
+    /// `round_bf16` of every lane (nearest even; a NaN keeps its sign and top payload bits and
+    /// is made quiet), as f32 values with the low 16 bits zero.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[inline]
+    pub(super) unsafe fn round_bf16_lanes(v: V) -> V {
+        let b = _mm512_castps_si512(v);
+        let lsb = _mm512_and_si512(_mm512_srli_epi32::<16>(b), _mm512_set1_epi32(1));
+        let up = _mm512_add_epi32(_mm512_add_epi32(b, _mm512_set1_epi32(0x7fff)), lsb);
+        // NaN lanes take `b | quiet bit` instead of the rounding sum.
+        let nan = _mm512_cmp_ps_mask::<_CMP_UNORD_Q>(v, v);
+        let up = _mm512_mask_or_epi32(up, nan, b, _mm512_set1_epi32(0x0040_0000));
+        _mm512_castsi512_ps(_mm512_and_si512(up, _mm512_set1_epi32(0xffff_0000u32 as i32)))
+    }
+
+    /// Rows per block of `dense_bf16_rows`.
+    const BF16_ROWS: usize = 4;
+
+    /// `y = round_bf16(x) W` for `n` rows with `W` as bf16 pairs, emulated with f32 FMAs in
+    /// `dense_bf16`'s order per row (per pair the odd channel's product, then the even one's,
+    /// into the accumulator of the pair's parity; then the two summed): bit-identical to it,
+    /// but `BF16_ROWS` rows at a time (`2 BF16_ROWS` independent chains), the rows rounded by
+    /// vector, and the widened weights kept in registers when they fit.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    pub(super) unsafe fn dense_bf16_rows<const CI: usize, const CO: usize>(
+        x: *const f32,
+        n: usize,
+        w: *const u32,
+        y: *mut f32,
+    ) {
+        const R: usize = BF16_ROWS;
+        const MAX: usize = super::MAX_CH;
+        // Widened weights (odd, even) per pair and output vector, when all fit in 16 vectors.
+        let fits = CI * CO / L <= 16;
+        let mut wide = [(zero(), zero()); 8];
+        if fits {
+            for (i, v) in wide.iter_mut().enumerate().take(CI * CO / 2 / L) {
+                *v = widen_pairs(load(w.add(i * L) as *const f32));
+            }
+        }
+        // The rounded rows, read back by broadcast loads (aligned vectors).
+        let mut tb = [zero(); MAX / L * BF16_ROWS];
+        let t = tb.as_mut_ptr() as *mut f32;
+        let mut r = 0;
+        while r + R <= n {
+            for i in 0..R {
+                for j in 0..CI / L {
+                    let v = round_bf16_lanes(load(x.add((r + i) * CI + j * L)));
+                    // Volatile: LLVM would otherwise forward the vector into shuffles.
+                    core::ptr::write_volatile(t.add(i * MAX + j * L) as *mut V, v);
+                }
+            }
+            let mut acc = [[zero(); MAX / L]; R];
+            let mut part = [[zero(); MAX / L]; R];
+            macro_rules! pair {
+                ($c2:expr) => {
+                    let c2: usize = $c2;
+                    if c2 < CI / 2 {
+                        for i in 0..R {
+                            let bo = splat(*t.add(i * MAX + 2 * c2 + 1));
+                            let be = splat(*t.add(i * MAX + 2 * c2));
+                            for j in 0..CO / L {
+                                let (wo, we) = if fits {
+                                    wide[c2 * (CO / L) + j]
+                                } else {
+                                    widen_pairs(load(w.add(c2 * CO + j * L) as *const f32))
+                                };
+                                if c2 % 2 == 0 {
+                                    acc[i][j] = fma(be, we, fma(bo, wo, acc[i][j]));
+                                } else {
+                                    part[i][j] = fma(be, we, fma(bo, wo, part[i][j]));
+                                }
+                            }
+                        }
+                    }
+                };
+            }
+            // Unrolled by hand (constant indices keep `wide` in registers).
+            pair!(0);
+            pair!(1);
+            pair!(2);
+            pair!(3);
+            pair!(4);
+            pair!(5);
+            pair!(6);
+            pair!(7);
+            pair!(8);
+            pair!(9);
+            pair!(10);
+            pair!(11);
+            pair!(12);
+            pair!(13);
+            pair!(14);
+            pair!(15);
+            for i in 0..R {
+                for j in 0..CO / L {
+                    store(y.add((r + i) * CO + j * L), add(acc[i][j], part[i][j]));
+                }
+            }
+            r += R;
+        }
+        let mut wreg = [zero(); 16];
+        if CI * CO / 2 / L <= 16 {
+            for (i, v) in wreg.iter_mut().enumerate().take(CI * CO / 2 / L) {
+                *v = load(w.add(i * L) as *const f32);
+            }
+        }
+        for r in r..n {
+            let (mut acc, mut part) = ([zero(); MAX / L], [zero(); MAX / L]);
+            dense_bf16::<CI, CO>(x.add(r * CI), w, &wreg, &mut acc, &mut part);
+            for j in 0..CO / L {
+                store(y.add(r * CO + j * L), add(acc[j], part[j]));
+            }
+        }
+    }
 
     /// `y = x W + b` for `blocks` blocks of 16 vertices, `x` `[16 blocks, 16]`, `W` `[16, 3]`,
     /// `y` `[16 blocks, 3]`: each block's 16x16 values are transposed in registers (channel `c`
@@ -1612,6 +1759,10 @@ mod avx512bf16 {
     }
     /// Rows per step of the f32 recurrence (1: the one-row loop).
     const ROWS: usize = 1;
+    // The coarse products take the emulation: `vdpbf16ps` (32 multiply-adds) issues at about
+    // 0.47 per cycle here against 1.9 f32 FMAs (16), so two FMAs per pair are twice as fast
+    // (docs/KERNELS.md), with the same numbers (normal values).
+    use super::avx512::dense_bf16_rows;
     cheb_level!("avx512f,avx512bw,avx512vl,avx512bf16");
 }
 
@@ -1631,6 +1782,7 @@ mod avx2 {
     /// Rows per step of the f32 recurrence (1: the one-row loop).
     const ROWS: usize = 2;
     emulated_dense_bf16!("avx2,fma,f16c");
+    rowwise_dense_bf16_rows!("avx2,fma,f16c");
     cheb_level!("avx2,fma,f16c");
 }
 
@@ -1650,12 +1802,62 @@ mod neon {
     /// Rows per step of the f32 recurrence (1: the one-row loop).
     const ROWS: usize = 1;
     emulated_dense_bf16!("neon");
+    rowwise_dense_bf16_rows!("neon");
     cheb_level!("neon");
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx512_bf16_rounding_matches_round_bf16() {
+        if !(is_x86_feature_detected!("avx512f")
+            && is_x86_feature_detected!("avx512bw")
+            && is_x86_feature_detected!("avx512vl"))
+        {
+            return;
+        }
+        let mut values = vec![
+            0.0f32,
+            -0.0,
+            1.0,
+            f32::MAX,
+            f32::MIN,
+            f32::MIN_POSITIVE,
+            1e-40,
+            -1e-45,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+            f32::from_bits(0x7f80_0001),
+            f32::from_bits(0xff81_2345),
+            f32::from_bits(0x3f80_8000),
+            f32::from_bits(0x3f81_8000),
+            f32::from_bits(0x3f80_8001),
+            f32::from_bits(0x3f80_7fff),
+            f32::from_bits(0x7f7f_8000),
+        ];
+        let mut x = 0x1234_5678u32;
+        while values.len() % 16 != 0 || values.len() < 4096 {
+            x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            values.push(f32::from_bits(x));
+        }
+        for chunk in values.chunks_exact(16) {
+            let mut got = [0.0f32; 16];
+            // SAFETY: the features were detected above; 16 values are read and written.
+            unsafe {
+                use core::arch::x86_64::*;
+                let v = avx512::round_bf16_lanes(_mm512_loadu_ps(chunk.as_ptr()));
+                _mm512_storeu_ps(got.as_mut_ptr(), v);
+            }
+            for (g, &v) in got.iter().zip(chunk) {
+                assert_eq!(g.to_bits(), round_bf16(v).to_bits(), "{v:e} ({:#010x})", v.to_bits());
+            }
+        }
+    }
 
     #[test]
     fn row_offsets_fit_u32_exactly() {
