@@ -1469,12 +1469,13 @@ macro_rules! emulated_dense_bf16 {
     };
 }
 
-/// The default `dense_bf16_rows` of a level: `dense_bf16` row by row.
+/// A level's `dense_bf16` row by row over `n` rows, as a function `$name` (the default
+/// `dense_bf16_rows`).
 macro_rules! rowwise_dense_bf16_rows {
-    ($feat:literal) => {
+    ($feat:literal, $name:ident) => {
         /// `y = round_bf16(x) W` for `n` rows (`dense_product`'s bf16 case), row by row.
         #[target_feature(enable = $feat)]
-        unsafe fn dense_bf16_rows<const CI: usize, const CO: usize>(
+        unsafe fn $name<const CI: usize, const CO: usize>(
             x: *const f32,
             n: usize,
             w: *const u32,
@@ -1513,6 +1514,7 @@ mod avx512 {
     /// Rows per step of the f32 recurrence (1: the one-row loop).
     const ROWS: usize = 4;
     emulated_dense_bf16!("avx512f,avx512bw,avx512vl");
+    rowwise_dense_bf16_rows!("avx512f,avx512bw,avx512vl", dense_bf16_rowwise);
     cheb_level!("avx512f,avx512bw,avx512vl");
 
     /// `round_bf16` of every lane (nearest even; a NaN keeps its sign and top payload bits and
@@ -1615,19 +1617,7 @@ mod avx512 {
             }
             r += R;
         }
-        let mut wreg = [zero(); 16];
-        if CI * CO / 2 / L <= 16 {
-            for (i, v) in wreg.iter_mut().enumerate().take(CI * CO / 2 / L) {
-                *v = load(w.add(i * L) as *const f32);
-            }
-        }
-        for r in r..n {
-            let (mut acc, mut part) = ([zero(); MAX / L], [zero(); MAX / L]);
-            dense_bf16::<CI, CO>(x.add(r * CI), w, &wreg, &mut acc, &mut part);
-            for j in 0..CO / L {
-                store(y.add(r * CO + j * L), add(acc[j], part[j]));
-            }
-        }
+        dense_bf16_rowwise::<CI, CO>(x.add(r * CI), n - r, w, y.add(r * CO));
     }
 
     /// `y = x W + b` for `blocks` blocks of 16 vertices, `x` `[16 blocks, 16]`, `W` `[16, 3]`,
@@ -1782,7 +1772,7 @@ mod avx2 {
     /// Rows per step of the f32 recurrence (1: the one-row loop).
     const ROWS: usize = 2;
     emulated_dense_bf16!("avx2,fma,f16c");
-    rowwise_dense_bf16_rows!("avx2,fma,f16c");
+    rowwise_dense_bf16_rows!("avx2,fma,f16c", dense_bf16_rows);
     cheb_level!("avx2,fma,f16c");
 }
 
@@ -1802,7 +1792,7 @@ mod neon {
     /// Rows per step of the f32 recurrence (1: the one-row loop).
     const ROWS: usize = 1;
     emulated_dense_bf16!("neon");
-    rowwise_dense_bf16_rows!("neon");
+    rowwise_dense_bf16_rows!("neon", dense_bf16_rows);
     cheb_level!("neon");
 }
 
