@@ -491,14 +491,7 @@ impl DynamicsModel {
         z: &[f32],
         out: &mut [f32],
     ) -> Result<()> {
-        check_input("latent", z, self.latent_width())?;
-        self.check_out(out)?;
-        self.check_state(state)?;
-        match (&self.decoder, scratch.or(state.decoder.as_mut())) {
-            (Some(d), Some(scratch)) => d.forward(kernels, scratch, z, out)?,
-            _ => out.copy_from_slice(z),
-        }
-        self.denormalize_output(out);
+        self.decode_on(kernels, state, scratch, z, out)?;
         if self.decoder.is_some() {
             state.latent.copy_from_slice(z);
         }
@@ -564,10 +557,23 @@ impl DynamicsModel {
         latent: &[f32],
         out: &mut [f32],
     ) -> Result<()> {
+        self.decode_on(kernels, state, None, latent, out)
+    }
+
+    /// [`DynamicsModel::decode`] on `scratch` (made by this model's `Decoder::new_scratch`) when
+    /// given, else on the state's own decoder buffers (they hold nothing between frames).
+    fn decode_on(
+        &self,
+        kernels: &Kernels,
+        state: &mut DynamicsState,
+        scratch: Option<&mut DecoderScratch>,
+        latent: &[f32],
+        out: &mut [f32],
+    ) -> Result<()> {
         check_input("latent", latent, self.latent_width())?;
         self.check_out(out)?;
         self.check_state(state)?;
-        match (&self.decoder, state.decoder.as_mut()) {
+        match (&self.decoder, scratch.or(state.decoder.as_mut())) {
             (Some(d), Some(scratch)) => d.forward(kernels, scratch, latent, out)?,
             _ => out.copy_from_slice(latent),
         }
