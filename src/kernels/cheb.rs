@@ -89,12 +89,7 @@ impl ChebOperator {
         if m.rows != m.cols {
             return bad(&format!("not square ([{}, {}])", m.rows, m.cols));
         }
-        if m.indptr.len() != m.rows + 1
-            || m.indptr[0] != 0
-            || m.indptr[m.rows] as usize != m.values.len()
-            || m.indices.len() != m.values.len()
-            || m.indptr.windows(2).any(|w| w[0] > w[1])
-        {
+        if !m.has_valid_structure() {
             return bad("malformed CSR structure");
         }
         if m.indices.iter().any(|&c| c as usize >= m.rows) {
@@ -165,12 +160,7 @@ impl UpsampleOperator {
         if u.rows != op.rows {
             return bad(&format!("{} rows for a {}-vertex operator", u.rows, op.rows));
         }
-        if u.indptr.len() != u.rows + 1
-            || u.indptr[0] != 0
-            || u.indptr[u.rows] as usize != u.values.len()
-            || u.indices.len() != u.values.len()
-            || u.indptr.windows(2).any(|w| w[0] > w[1])
-        {
+        if !u.has_valid_structure() {
             return bad("malformed CSR structure");
         }
         if u.indices.iter().any(|&c| c as usize >= u.cols) {
@@ -1227,42 +1217,32 @@ macro_rules! cheb_level {
             }
         }
 
-        /// See `super::dense_product`: per row `dense` from zero, weights in registers.
+        /// See `super::dense_product`: f32 weights in registers, `DENSE_ROWS` rows per block
+        /// (then one at a time); bf16 pairs by the level's `dense_bf16_rows`.
         #[target_feature(enable = $feat)]
         pub(super) unsafe fn dense_rows<const CI: usize, const CO: usize>(args: DenseArgs<'_, '_>) {
-            match args.w {
-                DenseWeights::F32(_) => dense_rows_w::<CI, CO, false>(args),
-                DenseWeights::Bf16Pairs(_) => dense_rows_w::<CI, CO, true>(args),
-            }
-        }
-
-        /// `dense_rows` for one weight variant (`BF`: bf16 pairs).
-        #[target_feature(enable = $feat)]
-        unsafe fn dense_rows_w<const CI: usize, const CO: usize, const BF: bool>(
-            args: DenseArgs<'_, '_>,
-        ) {
             let DenseArgs { x, n, w, y } = args;
             let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
-            if let DenseWeights::Bf16Pairs(wb) = w {
-                dense_bf16_rows::<CI, CO>(xp, n, wb.as_ptr(), yp);
-                return;
-            }
+            let wf = match w {
+                DenseWeights::F32(wf) => wf,
+                DenseWeights::Bf16Pairs(wb) => {
+                    return dense_bf16_rows::<CI, CO>(xp, n, wb.as_ptr(), yp);
+                }
+            };
             let wreg = preload::<CI, CO>(w);
             let mut r = 0;
-            if let DenseWeights::F32(wf) = w {
-                while r + DENSE_ROWS <= n {
-                    dense_block::<CI, CO, DENSE_ROWS>(
-                        xp.add(r * CI),
-                        wf.as_ptr(),
-                        &wreg,
-                        yp.add(r * CO),
-                    );
-                    r += DENSE_ROWS;
-                }
+            while r + DENSE_ROWS <= n {
+                dense_block::<CI, CO, DENSE_ROWS>(
+                    xp.add(r * CI),
+                    wf.as_ptr(),
+                    &wreg,
+                    yp.add(r * CO),
+                );
+                r += DENSE_ROWS;
             }
             for r in r..n {
                 let mut acc = [zero(); MAX_CH / L];
-                dense::<CI, CO, BF>(xp.add(r * CI), w, &wreg, &mut acc);
+                dense::<CI, CO, false>(xp.add(r * CI), w, &wreg, &mut acc);
                 for j in 0..CO / L {
                     store(yp.add(r * CO + j * L), acc[j]);
                 }
@@ -1845,6 +1825,32 @@ mod tests {
             }
             for (g, &v) in got.iter().zip(chunk) {
                 assert_eq!(g.to_bits(), round_bf16(v).to_bits(), "{v:e} ({:#010x})", v.to_bits());
+            }
+        }
+    }
+
+    #[test]
+    fn layouts_refuse_malformed_structure() {
+        let good = Csr {
+            rows: 2,
+            cols: 2,
+            indptr: vec![0, 1, 2],
+            indices: vec![1, 0],
+            values: vec![0.5, 0.5],
+        };
+        let op = ChebOperator::from_csr(&good).unwrap();
+        assert!(UpsampleOperator::new(&op, &good).is_ok());
+        let broken = [
+            Csr { indptr: vec![0, 2, 1], ..good.clone() },
+            Csr { indptr: vec![1, 1, 2], ..good.clone() },
+            Csr { indptr: vec![0, 2], ..good.clone() },
+            Csr { indices: vec![1], ..good.clone() },
+        ];
+        for m in &broken {
+            let op_err = ChebOperator::from_csr(m).err().map(|e| e.to_string());
+            let up_err = UpsampleOperator::new(&op, m).err().map(|e| e.to_string());
+            for err in [op_err, up_err] {
+                assert!(err.unwrap_or_default().contains("malformed CSR structure"), "{m:?}");
             }
         }
     }

@@ -520,6 +520,16 @@ impl Csr {
         let (a, b) = (self.indptr[r] as usize, self.indptr[r + 1] as usize);
         (&self.indices[a..b], &self.values[a..b])
     }
+    /// Whether the row structure is sound: `indptr` has `rows + 1` entries running from 0 to
+    /// nnz without decreasing, and there is one column per value (the columns' range is not
+    /// checked).
+    pub fn has_valid_structure(&self) -> bool {
+        self.indptr.len() == self.rows + 1
+            && self.indptr[0] == 0
+            && self.indptr[self.rows] as usize == self.values.len()
+            && self.indices.len() == self.values.len()
+            && self.indptr.windows(2).all(|w| w[0] <= w[1])
+    }
 }
 
 /// The instruction-set level the kernels run at.
