@@ -341,8 +341,7 @@ fn upsampled_layer_matches_upsampling_first() {
             let mut y_ref = vec![0.0; c.vertices() * c.outputs()];
             let mut s = vec![0.0; c.reference_scratch_len()];
             c.forward_reference(&Kernels::scalar(), &xf, &mut s, &mut y_ref);
-            let scale = y_ref.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-            let err = y.iter().zip(&y_ref).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+            let (err, scale) = max_difference_and_scale(&y, &y_ref);
             // Another association of the same sums (~K (in + 7 + 3) terms per value, f32)
             // through a recurrence whose terms stay O(|x|): relative 1e-5 of the output scale.
             assert!(
@@ -542,8 +541,7 @@ fn fast_paths_match_the_plain_recurrence_on_the_demo_layers() {
             let mut y_ref = vec![0.0; c.vertices() * c.outputs()];
             let mut s = vec![0.0; c.reference_scratch_len()];
             c.forward_reference(&Kernels::scalar(), &x, &mut s, &mut y_ref);
-            let scale = y_ref.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-            let err = y.iter().zip(&y_ref).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+            let (err, scale) = max_difference_and_scale(&y, &y_ref);
             println!(
                 "{} {}x{}->{}: max |fast - plain| {err:.2e} (max |y| {scale:.2e})",
                 kernels.isa(),
@@ -643,4 +641,11 @@ fn bf16_mode_error_on_research_small_and_the_demo_motion() {
         assert!(largest > 1e-3, "the motion must produce offsets");
         assert!((worst as f64) <= BF16_DEMO_BOUND_M, "bf16 demo {worst:.3e} m");
     }
+}
+
+/// Largest `|y - y_ref|` and largest `|y_ref|`.
+fn max_difference_and_scale(y: &[f32], y_ref: &[f32]) -> (f32, f32) {
+    let scale = y_ref.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    let err = y.iter().zip(y_ref).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+    (err, scale)
 }

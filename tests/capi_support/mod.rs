@@ -30,38 +30,34 @@ pub fn assert_fails(status: dsnet_status, expected: dsnet_status, needle: &str) 
     assert_status(status, expected, &[needle]);
 }
 
-/// A model handle that frees itself.
-pub struct ModelHandle(pub *mut dsnet_model);
-impl Drop for ModelHandle {
-    fn drop(&mut self) {
-        // SAFETY: made by a dsnet_model_load* function, freed once.
-        unsafe { dsnet_model_free(self.0) }
-    }
+/// `$name`: a `$ty` handle that frees itself with `$free` (`$made` says what made it).
+macro_rules! self_freeing {
+    ($(#[$doc:meta])* $name:ident($ty:ty), $free:ident, $made:literal) => {
+        $(#[$doc])*
+        pub struct $name(pub *mut $ty);
+        impl Drop for $name {
+            fn drop(&mut self) {
+                // SAFETY: the handle was made by `$made` and is freed once, here (the free
+                // functions accept NULL).
+                unsafe { $free(self.0) }
+            }
+        }
+    };
 }
 
-/// A character handle that frees itself.
-pub struct CharacterHandle(pub *mut dsnet_character);
-impl Drop for CharacterHandle {
-    fn drop(&mut self) {
-        // SAFETY: made by dsnet_character_new/clone, freed once.
-        unsafe { dsnet_character_free(self.0) }
-    }
-}
-
-/// A network handle that frees itself.
-pub struct NetworkHandle(pub *mut dsnet_network);
-impl Drop for NetworkHandle {
-    fn drop(&mut self) {
-        // SAFETY: made by a dsnet_network_load* function, freed once.
-        unsafe { dsnet_network_free(self.0) }
-    }
-}
-
-/// A batch handle that frees itself.
-pub struct BatchHandle(pub *mut dsnet_batch);
-impl Drop for BatchHandle {
-    fn drop(&mut self) {
-        // SAFETY: made by dsnet_batch_new, freed once.
-        unsafe { dsnet_batch_free(self.0) }
-    }
-}
+self_freeing!(
+    /// A model handle that frees itself.
+    ModelHandle(dsnet_model), dsnet_model_free, "a dsnet_model_load* function"
+);
+self_freeing!(
+    /// A character handle that frees itself.
+    CharacterHandle(dsnet_character), dsnet_character_free, "dsnet_character_new/clone"
+);
+self_freeing!(
+    /// A network handle that frees itself.
+    NetworkHandle(dsnet_network), dsnet_network_free, "a dsnet_network_load* function"
+);
+self_freeing!(
+    /// A batch handle that frees itself.
+    BatchHandle(dsnet_batch), dsnet_batch_free, "dsnet_batch_new"
+);
