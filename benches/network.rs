@@ -12,8 +12,9 @@
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
 use dsnet::kernels::{Isa, WeightStorage};
-use dsnet::model::{ModelParams, Network};
+use dsnet::model::ModelParams;
 use dsnet::network::Layer;
+use dsnet::runner::NetworkRunner;
 use std::time::Duration;
 
 /// Frames of input cycled through (distinct inputs, so the recurrent state keeps changing).
@@ -55,7 +56,7 @@ fn variants() -> Vec<Variant> {
 
 /// Panics unless every LSTM and dense weight matrix of `net` is stored as `params` asks (a mode
 /// the loader ignored must not be timed as f32 under another name).
-fn check_storage(net: &Network, params: &ModelParams) {
+fn check_storage(net: &NetworkRunner, params: &ModelParams) {
     let want = match params.dense_weights {
         WeightStorage::AsStored => return,
         WeightStorage::F32 => "F32",
@@ -79,7 +80,7 @@ fn slides_network(c: &mut Criterion) {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/keras_small.dsnet.safetensors");
     let mut g = c.benchmark_group("slides_network");
     for v in variants() {
-        let mut net = Network::load(path, &v.params).unwrap();
+        let mut net = NetworkRunner::load(path, &v.params).unwrap();
         check_storage(&net, &v.params);
         let (wi, wo) = (net.input_width(), net.output_width());
         assert_eq!((wi, wo), (82, 100), "the slides' network takes 82 values and gives 100");

@@ -1,35 +1,43 @@
-//! The per-character streaming state: shape cache, dynamics state (frame history and recurrent
-//! state), per-frame buffers, outputs of the last step.
+//! The per-character streaming state: the shaped body, the dynamics state (frame history and
+//! recurrent state), the posed body of the last step.
 //!
 //! A [`Character`] owns every buffer a frame needs (allocated once in [`Character::new`]), so
 //! [`Character::step`] does not allocate. Every call validates all of its inputs before it changes
 //! anything: a failed call leaves the character exactly as it was.
 //!
+//! A frame runs four stages, in this order, for a single step and for a batch step
+//! ([`crate::batch::Batch`]) alike; the batch only computes stages 2 and 3 for many characters
+//! at once (matrix-matrix instead of matrix-vector products):
+//!
+//! 1. [`Character::begin_frame`]: the frame history, the network input features, the pose;
+//! 2. the network ([`crate::dynamics::DynamicsModel::network_forward`]);
+//! 3. the pose blend shapes ([`crate::body::posing::PosedBody::pose_correctives`]);
+//! 4. [`Character::finish_frame`]: the decoder, the dynamic offsets, transform chain, skinning.
+//!
 //! The whole streaming state can be saved as a versioned byte blob ([`Character::save_state`],
-//! layout in docs/FORMAT.md section 3) and restored into any character of the same model
-//! ([`Character::restore_state`]), on any kernel level.
+//! layout in docs/FORMAT.md section 3, codec in [`crate::format::state_blob`]) and restored into
+//! any character of the same model ([`Character::restore_state`]), on any kernel level.
 
-use crate::body::fingerprint::{fnv1a, FNV_OFFSET};
-use crate::body::rotation::{self, Mat3};
-use crate::body::{normals, skinning};
+use crate::body::posing::{PosedBody, ShapedBody};
 use crate::decoder::DecoderScratch;
-use crate::dynamics::DynamicsState;
+use crate::dynamics::{DynamicsModel, DynamicsState};
 use crate::error::{check_finite, check_input, Error, Result};
+use crate::format::state_blob::{self, BlobLengths, Section, StateParts};
 use crate::model::Model;
 use std::sync::Arc;
+
+pub use crate::format::state_blob::{
+    STATE_CHECKSUM_LEN, STATE_HEADER_LEN, STATE_MAGIC, STATE_VERSION,
+};
 
 /// One posed body, stepped frame by frame. `Send`; use from one thread at a time.
 #[derive(Debug, Clone)]
 pub struct Character {
     model: Arc<Model>,
-    /// Shape coefficients, B + E, zero padded.
-    betas: Vec<f32>,
-    /// Shaped template `T + shape_dirs . betas`, `[V, 3]` (cached per betas).
-    v_shaped: Vec<f32>,
-    /// Rest joints `J_regressor v_shaped`, `[J, 3]` (cached per betas).
-    rest_joints: Vec<f32>,
-    rotations: Vec<Mat3>,
-    pose_feature: Vec<f32>,
+    /// The shaped template and rest joints of the current betas.
+    shape: ShapedBody,
+    /// The per-frame SMPL buffers and the outputs of the last step.
+    body: PosedBody,
     /// The dynamics model's per-character state (history, recurrent state, buffers).
     dynamics: Option<DynamicsState>,
     /// Dynamic offsets of the last step, `[V, 3]` (zero without dynamics or in a start-up frame).
@@ -38,20 +46,6 @@ pub struct Character {
     latent: Vec<f32>,
     /// Scratch for [`Character::restore_state`]: max(betas, history, recurrent state) values.
     restore_scratch: Vec<f32>,
-    /// Rest-pose offsets of the last step: pose correctives plus dynamic offsets, `[V, 3]`.
-    rest_offsets: Vec<f32>,
-    /// `v_shaped + rest_offsets`, `[V, 3]`.
-    v_posed: Vec<f32>,
-    globals: Vec<skinning::Affine>,
-    skin_affine: Vec<skinning::Affine>,
-    /// Skinning transforms as f32 3x4 without the translation, for LBS, `[J * 12]`.
-    skin_f32: Vec<f32>,
-    /// Skinning transforms, row-major 4x4 with the translation, `[J * 16]`.
-    skinning_transforms: Vec<f32>,
-    joints: Vec<f32>,
-    vertices: Vec<f32>,
-    normals: Vec<f32>,
-    normals_valid: bool,
     pose: Vec<f32>,
     transl: [f32; 3],
     frames: u64,
@@ -62,36 +56,21 @@ impl Character {
     /// ones zero), posed in the rest pose (zero pose, zero translation) until the first step.
     pub fn new(model: Arc<Model>, betas: &[f32]) -> Result<Character> {
         let b = model.body();
-        let (v, j) = (b.num_vertices(), b.num_joints());
         check_betas(b.num_shape_coeffs(), betas)?;
         let dynamics = model.dynamics().map(|d| d.new_state());
         let scratch = restore_scratch_len(b.num_shape_coeffs(), dynamics.as_ref());
         let mut c = Character {
-            betas: vec![0.0; b.num_shape_coeffs()],
-            v_shaped: vec![0.0; 3 * v],
-            rest_joints: vec![0.0; 3 * j],
-            rotations: vec![rotation::IDENTITY; j],
-            pose_feature: vec![0.0; b.pose_feature_len()],
+            shape: ShapedBody::new(model.kernels(), b, betas),
+            body: PosedBody::new(b),
             restore_scratch: vec![0.0; scratch],
             dynamics,
-            dynamic_offsets: vec![0.0; 3 * v],
+            dynamic_offsets: vec![0.0; 3 * b.num_vertices()],
             latent: vec![0.0; model.latent_width()],
-            rest_offsets: vec![0.0; 3 * v],
-            v_posed: vec![0.0; 3 * v],
-            globals: vec![[0.0; 12]; j],
-            skin_affine: vec![[0.0; 12]; j],
-            skin_f32: vec![0.0; 12 * j],
-            skinning_transforms: vec![0.0; 16 * j],
-            joints: vec![0.0; 3 * j],
-            vertices: vec![0.0; 3 * v],
-            normals: vec![0.0; 3 * v],
-            normals_valid: false,
-            pose: vec![0.0; 3 * j],
+            pose: vec![0.0; 3 * b.num_joints()],
             transl: [0.0; 3],
             frames: 0,
             model,
         };
-        c.apply_betas(betas);
         c.pose_body();
         Ok(c)
     }
@@ -103,33 +82,16 @@ impl Character {
 
     /// The shape coefficients in use (B + E values, zero padded).
     pub fn betas(&self) -> &[f32] {
-        &self.betas
+        self.shape.betas()
     }
 
     /// Sets new shape coefficients (up to `num_betas`, missing ones zero) and recomputes the
     /// shaped template and rest joints. The outputs keep describing the last step until the
     /// next [`Character::step`].
     pub fn set_betas(&mut self, betas: &[f32]) -> Result<()> {
-        check_betas(self.betas.len(), betas)?;
-        self.apply_betas(betas);
+        check_betas(self.shape.betas().len(), betas)?;
+        self.shape.set_betas(self.model.kernels(), self.model.body(), betas);
         Ok(())
-    }
-
-    fn apply_betas(&mut self, betas: &[f32]) {
-        let model = Arc::clone(&self.model);
-        let body = model.body();
-        self.betas.fill(0.0);
-        self.betas[..betas.len()].copy_from_slice(betas);
-        self.v_shaped.copy_from_slice(&body.template);
-        let k = model.kernels();
-        k.vecmat_acc(
-            &body.shape_dirs,
-            self.betas.len(),
-            self.v_shaped.len(),
-            &self.betas,
-            &mut self.v_shaped,
-        );
-        k.csr_matmat(&body.joint_regressor, &self.v_shaped, 3, &mut self.rest_joints);
     }
 
     /// Streams one frame: `pose` is J axis-angle triples (root first), `transl` the global
@@ -141,29 +103,83 @@ impl Character {
     /// posed vertices `[V, 3]`; the other outputs are available from the accessors. Validates
     /// everything first: on error nothing changes.
     pub fn step(&mut self, pose: &[f32], transl: &[f32]) -> Result<&[f32]> {
+        self.check_frame(pose, transl)?;
+        let ran = self.begin_frame(pose, transl)?;
+        let model = Arc::clone(&self.model);
+        if ran {
+            let (d, state) = dynamics_parts_mut(&model, &mut self.dynamics)?;
+            d.network_forward(model.kernels(), state, &mut self.dynamic_offsets);
+        }
+        self.body.pose_correctives(model.kernels(), model.body());
+        self.finish_frame(ran, None);
+        Ok(self.body.vertices())
+    }
+
+    /// Checks a frame's pose (3 J values) and translation (3 values): lengths and finiteness.
+    pub(crate) fn check_frame(&self, pose: &[f32], transl: &[f32]) -> Result<()> {
         check_input("pose", pose, self.pose.len())?;
-        check_input("transl", transl, 3)?;
+        check_input("transl", transl, 3)
+    }
+
+    /// Frame stage 1 (inputs checked by [`Character::check_frame`]): with dynamics, pushes the
+    /// frame into the history and, when its features are complete, computes the normalized
+    /// network input ([`Character::network_input`]) and returns true; then stores the pose and
+    /// translation and the body's pose feature. On error nothing has changed.
+    pub(crate) fn begin_frame(&mut self, pose: &[f32], transl: &[f32]) -> Result<bool> {
+        let mut ran = false;
         if let Some(state) = &mut self.dynamics {
-            let model = &self.model;
-            let d = model.dynamics().expect("a character with a dynamics state has dynamics");
-            // Validates pose, transl, betas and every buffer before touching the state.
-            let produced = d.step(
-                model.kernels(),
-                state,
-                pose,
-                transl,
-                &self.betas,
-                &mut self.dynamic_offsets,
-            )?;
-            if produced {
-                self.latent.copy_from_slice(state.latent());
-            }
+            let d = self.model.dynamics().expect("a character with a dynamics state has dynamics");
+            // Validates the state, the betas and (in the history) pose and transl before any change.
+            ran = d.begin_frame(state, pose, transl, self.shape.betas())?;
         }
         self.pose.copy_from_slice(pose);
         self.transl.copy_from_slice(transl);
-        self.pose_body();
+        self.body.set_pose(pose);
+        Ok(ran)
+    }
+
+    /// The normalized network input of this frame (after [`Character::begin_frame`] returned
+    /// true); empty without dynamics.
+    pub(crate) fn network_input(&self) -> &[f32] {
+        self.dynamics.as_ref().map_or(&[], DynamicsState::network_input)
+    }
+
+    /// The pose feature of this frame (after [`Character::begin_frame`]).
+    pub(crate) fn pose_feature(&self) -> &[f32] {
+        self.body.pose_feature()
+    }
+
+    /// Frame stage 2 of a batch: the recurrent state of all network layers (flat, layer order)
+    /// and where the network's output goes, if the model has dynamics.
+    pub(crate) fn network_parts_mut(&mut self) -> Option<(&mut [f32], &mut [f32])> {
+        let d = self.model.dynamics()?;
+        let state = self.dynamics.as_mut()?;
+        // Split borrows: the recurrent state and the latent are distinct fields of the state.
+        let (recurrent, output) = state.recurrent_and_output_mut(d, &mut self.dynamic_offsets);
+        Some((recurrent, output))
+    }
+
+    /// Frame stage 3 of a batch: the rest offsets to write the pose correctives into.
+    pub(crate) fn rest_offsets_mut(&mut self) -> &mut [f32] {
+        self.body.rest_offsets_mut()
+    }
+
+    /// Frame stage 4, once the network ran (`ran`, its output where stage 2 leaves it) and the
+    /// rest offsets hold the pose correctives: decodes the dynamic offsets (in a start-up frame
+    /// they are zero), then adds them and skins. Counts the frame. `decoder_scratch`: buffers
+    /// for the decoder (a batch's, per thread) instead of the character's own.
+    pub(crate) fn finish_frame(&mut self, ran: bool, decoder_scratch: Option<&mut DecoderScratch>) {
+        let model = Arc::clone(&self.model);
+        match (&mut self.dynamics, model.dynamics()) {
+            (Some(state), Some(d)) if ran => {
+                d.finish_frame(model.kernels(), state, decoder_scratch, &mut self.dynamic_offsets);
+                self.latent.copy_from_slice(state.latent());
+            }
+            (Some(_), _) => self.dynamic_offsets.fill(0.0),
+            _ => {}
+        }
+        self.finish_body();
         self.frames = self.frames.saturating_add(1);
-        Ok(&self.vertices)
     }
 
     /// Stage call, no state change: the input features of the history's newest frame into `out`
@@ -171,7 +187,7 @@ impl Character {
     /// the history is not complete under the start-up policy.
     pub fn features(&self, out: &mut [f32]) -> Result<()> {
         let (d, state) = self.dynamics_parts()?;
-        d.features(state, &self.betas, out)
+        d.features(state, self.shape.betas(), out)
     }
 
     /// Stage call that CHANGES the recurrent state: runs the network alone on the given input `x`
@@ -202,159 +218,48 @@ impl Character {
         transl: &[f32],
         offsets: &[f32],
     ) -> Result<&[f32]> {
-        check_input("pose", pose, self.pose.len())?;
-        check_input("transl", transl, 3)?;
+        self.check_frame(pose, transl)?;
         check_input("dynamic offsets", offsets, self.dynamic_offsets.len())?;
         self.pose.copy_from_slice(pose);
         self.transl.copy_from_slice(transl);
         self.dynamic_offsets.copy_from_slice(offsets);
         self.pose_body();
-        Ok(&self.vertices)
+        Ok(self.body.vertices())
     }
 
-    fn dynamics_parts(&self) -> Result<(&crate::dynamics::DynamicsModel, &DynamicsState)> {
+    fn dynamics_parts(&self) -> Result<(&DynamicsModel, &DynamicsState)> {
         match (self.model.dynamics(), &self.dynamics) {
             (Some(d), Some(s)) => Ok((d, s)),
             _ => Err(no_dynamics()),
         }
     }
 
-    /// The SMPL forward of the stored pose and translation (inputs already validated).
+    /// The SMPL forward of the stored pose, translation and dynamic offsets.
     fn pose_body(&mut self) {
-        self.pose_feature_of_pose();
-        let model = Arc::clone(&self.model);
-        let body = model.body();
-        // Rest-pose offsets: the pose correctives (pose blend shapes) ...
-        self.rest_offsets.fill(0.0);
-        model.kernels().vecmat_acc(
-            &body.pose_dirs,
-            self.pose_feature.len(),
-            self.rest_offsets.len(),
-            &self.pose_feature,
-            &mut self.rest_offsets,
-        );
-        self.finish_pose_body();
+        let model = &self.model;
+        let (k, b) = (model.kernels(), model.body());
+        self.body.pose(k, b, &self.shape, &self.pose, self.transl, Some(&self.dynamic_offsets));
     }
 
-    /// First part of [`Character::pose_body`]: joint rotations and pose feature of the stored
-    /// pose.
-    fn pose_feature_of_pose(&mut self) {
-        rotation::pose_rotations(&self.pose, &mut self.rotations);
-        rotation::pose_feature(&self.rotations, &mut self.pose_feature);
-    }
-
-    /// Last part of [`Character::pose_body`], once `rest_offsets` holds the pose correctives:
-    /// adds the dynamic offsets, then the transform chain and skinning.
-    fn finish_pose_body(&mut self) {
-        let model = Arc::clone(&self.model);
-        let body = model.body();
-        // ... plus the dynamic offsets (zero without dynamics and in start-up frames), and the
-        // posed rest shape, in one pass.
-        let posed = self.v_posed.iter_mut().zip(&self.v_shaped);
-        for ((o, d), (p, s)) in self.rest_offsets.iter_mut().zip(&self.dynamic_offsets).zip(posed) {
-            *o += d;
-            *p = s + *o;
-        }
-
-        skinning::transform_chain(
-            &body.parents,
-            &self.rotations,
-            &self.rest_joints,
-            &mut self.globals,
-            &mut self.skin_affine,
-        );
-        let t = self.transl;
-        for (j, (g, a)) in self.globals.iter().zip(&self.skin_affine).enumerate() {
-            for i in 0..3 {
-                self.joints[3 * j + i] = (g[4 * i + 3] + t[i] as f64) as f32;
-            }
-            let f = &mut self.skin_f32[12 * j..12 * j + 12];
-            for (fi, ai) in f.iter_mut().zip(a) {
-                *fi = *ai as f32;
-            }
-            let m = &mut self.skinning_transforms[16 * j..16 * j + 16];
-            for i in 0..3 {
-                for c in 0..4 {
-                    m[4 * i + c] = a[4 * i + c] as f32;
-                }
-                m[4 * i + 3] = (a[4 * i + 3] + t[i] as f64) as f32;
-            }
-            m[12..16].copy_from_slice(&[0.0, 0.0, 0.0, 1.0]);
-        }
-        model.kernels().lbs(&body.skinning, &self.skin_f32, &self.v_posed, t, &mut self.vertices);
-        self.normals_valid = false;
-    }
-
-    /// Batch step, first stage (crate-internal; `pose` and `transl` already validated, the
-    /// character already checked to be of the batch's model): with dynamics, pushes the frame
-    /// into the history and, when its features are complete, writes the normalized network input
-    /// to `network_input` and returns true; then stores the pose and translation and writes the
-    /// pose feature to `pose_feature_out`. On error nothing has changed.
-    pub(crate) fn batch_begin(
-        &mut self,
-        pose: &[f32],
-        transl: &[f32],
-        network_input: &mut [f32],
-        pose_feature_out: &mut [f32],
-    ) -> Result<bool> {
-        let mut active = false;
-        if let Some(state) = &mut self.dynamics {
-            let d = self.model.dynamics().expect("a character with a dynamics state has dynamics");
-            active = d.batch_push_features(state, pose, transl, &self.betas, network_input)?;
-        }
-        self.pose.copy_from_slice(pose);
-        self.transl.copy_from_slice(transl);
-        self.pose_feature_of_pose();
-        pose_feature_out.copy_from_slice(&self.pose_feature);
-        Ok(active)
-    }
-
-    /// Batch step: the recurrent state of all network layers (flat, layer order), if the
-    /// model has dynamics.
-    pub(crate) fn batch_recurrent_mut(&mut self) -> Option<&mut [f32]> {
-        self.dynamics.as_mut().map(|s| s.network_mut().values_mut())
-    }
-
-    /// Batch step, last stage: `latent` is this frame's network output when the network ran
-    /// (`None` in a start-up frame or without dynamics); decodes it into the dynamic offsets,
-    /// lets `pose_correctives` write the pose blend shapes into the rest offsets, then adds the
-    /// dynamic offsets and skins. Counts the frame.
-    /// `decoder_scratch`: buffers for the decoder (the batch's, per thread) instead of the
-    /// character's own.
-    pub(crate) fn batch_finish(
-        &mut self,
-        latent: Option<&[f32]>,
-        decoder_scratch: Option<&mut DecoderScratch>,
-        pose_correctives: impl FnOnce(&mut [f32]),
-    ) -> Result<()> {
-        let model = Arc::clone(&self.model);
-        match (latent, &mut self.dynamics, model.dynamics()) {
-            (Some(z), Some(state), Some(d)) => {
-                let k = model.kernels();
-                d.batch_decode(k, state, decoder_scratch, z, &mut self.dynamic_offsets)?;
-                self.latent.copy_from_slice(state.latent());
-            }
-            (None, Some(_), _) => self.dynamic_offsets.fill(0.0),
-            _ => {}
-        }
-        pose_correctives(&mut self.rest_offsets);
-        self.finish_pose_body();
-        self.frames = self.frames.saturating_add(1);
-        Ok(())
+    /// The last part of the SMPL forward, once the rest offsets hold the pose correctives.
+    fn finish_body(&mut self) {
+        let model = &self.model;
+        let (k, b) = (model.kernels(), model.body());
+        self.body.finish(k, b, &self.shape, Some(&self.dynamic_offsets), self.transl);
     }
 
     /// Posed vertices of the last step, `[V, 3]` (translation included).
     pub fn vertices(&self) -> &[f32] {
-        &self.vertices
+        self.body.vertices()
     }
     /// Posed joints of the last step, `[J, 3]` (translation included).
     pub fn joints(&self) -> &[f32] {
-        &self.joints
+        self.body.joints()
     }
     /// Rest-pose offsets of the last step, `[V, 3]`: the pose correctives (pose blend shapes)
     /// plus the dynamic offsets, i.e. posed rest shape minus shaped template.
     pub fn rest_offsets(&self) -> &[f32] {
-        &self.rest_offsets
+        self.body.rest_offsets()
     }
     /// The dynamic offsets of the last step alone, `[V, 3]` in the rest pose: zero without
     /// dynamics and during start-up frames.
@@ -375,45 +280,33 @@ impl Character {
     }
     /// The shaped template `[V, 3]` of the current betas (rest pose, no offsets).
     pub fn shaped_template(&self) -> &[f32] {
-        &self.v_shaped
+        self.shape.template()
     }
     /// The rest-pose joints `[J, 3]` of the current betas.
     pub fn rest_joints(&self) -> &[f32] {
-        &self.rest_joints
+        self.shape.rest_joints()
     }
     /// Per-joint skinning transforms of the last step, `[J * 16]`: row-major 4x4 matrices mapping
     /// rest-pose points (shaped template plus rest offsets) to posed points, translation included.
     pub fn skinning_transforms(&self) -> &[f32] {
-        &self.skinning_transforms
+        self.body.skinning_transforms()
     }
     /// Area-weighted unit vertex normals of the last step's vertices, `[V, 3]`, computed on first
     /// request after a step into a preallocated buffer.
     pub fn normals(&mut self) -> &[f32] {
-        if !self.normals_valid {
-            normals::vertex_normals(
-                &self.vertices,
-                &self.model.body().triangles,
-                &mut self.normals,
-            );
-            self.normals_valid = true;
-        }
-        &self.normals
+        self.body.normals(self.model.body())
     }
     /// Writes the normals of the last step into `out` (`[V, 3]`) without touching the character.
     pub fn write_normals(&self, out: &mut [f32]) -> Result<()> {
-        if out.len() < self.vertices.len() {
+        let n = self.body.vertices().len();
+        if out.len() < n {
             return Err(Error::BufferTooSmall {
                 what: "normals".into(),
-                needed: self.vertices.len(),
+                needed: n,
                 got: out.len(),
             });
         }
-        let out = &mut out[..self.vertices.len()];
-        if self.normals_valid {
-            out.copy_from_slice(&self.normals);
-        } else {
-            normals::vertex_normals(&self.vertices, &self.model.body().triangles, out);
-        }
+        self.body.write_normals(self.model.body(), &mut out[..n]);
         Ok(())
     }
     /// The pose of the last step (J axis-angle triples).
@@ -441,85 +334,33 @@ impl Character {
     }
 }
 
-/// The first four bytes of a state blob.
-pub const STATE_MAGIC: [u8; 4] = *b"DSNS";
-/// The state blob format version this library writes and reads.
-pub const STATE_VERSION: u32 = 1;
-/// Bytes before the f32 data of a state blob (FORMAT.md section 3).
-pub const STATE_HEADER_LEN: usize = 56;
-/// Bytes of the trailing checksum of a state blob.
-pub const STATE_CHECKSUM_LEN: usize = 8;
-
-/// The lengths a state blob's header records, in f32 values.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-struct BlobLengths {
-    betas: usize,
-    pose: usize,
-    offsets: usize,
-    latent: usize,
-    history: usize,
-    recurrent: usize,
-}
-
-impl BlobLengths {
-    /// Number of f32 values after the header (betas, pose, transl, latent, history, recurrent
-    /// state, dynamic offsets), or `None` on overflow.
-    fn values(&self) -> Option<usize> {
-        [self.pose, 3, self.latent, self.history, self.recurrent, self.offsets]
-            .iter()
-            .try_fold(self.betas, |a, &b| a.checked_add(b))
-    }
-    /// Total blob size in bytes, or `None` on overflow.
-    fn blob_size(&self) -> Option<usize> {
-        self.values()?.checked_mul(4)?.checked_add(STATE_HEADER_LEN + STATE_CHECKSUM_LEN)
-    }
-}
-
-fn read_u32(b: &[u8], at: usize) -> u32 {
-    u32::from_le_bytes(b[at..at + 4].try_into().expect("4 bytes"))
-}
-fn read_u64(b: &[u8], at: usize) -> u64 {
-    u64::from_le_bytes(b[at..at + 8].try_into().expect("8 bytes"))
-}
-
-/// Writes little-endian values into a byte slice sized beforehand.
-struct BlobWriter<'a> {
-    out: &'a mut [u8],
-    at: usize,
-}
-
-impl BlobWriter<'_> {
-    fn bytes(&mut self, b: &[u8]) {
-        self.out[self.at..self.at + b.len()].copy_from_slice(b);
-        self.at += b.len();
-    }
-    fn u32(&mut self, v: usize) {
-        self.bytes(&(v as u32).to_le_bytes());
-    }
-    fn u64(&mut self, v: u64) {
-        self.bytes(&v.to_le_bytes());
-    }
-    fn f32s(&mut self, v: &[f32]) {
-        for x in v {
-            self.bytes(&x.to_le_bytes());
-        }
-    }
-}
-
 impl Character {
-    fn blob_lengths(&self) -> BlobLengths {
-        let (history, recurrent) = match &self.dynamics {
-            Some(s) => (s.history().map_or(0, |h| h.values().len()), s.network().values().len()),
-            None => (0, 0),
+    /// The state blob's parts, borrowed from this character.
+    fn state_parts(&self) -> StateParts<'_> {
+        let (history_frames, history, recurrent): (u64, &[f32], &[f32]) = match &self.dynamics {
+            Some(s) => (
+                s.history().map_or(0, |h| h.frames_pushed()),
+                s.history().map_or(&[], |h| h.values()),
+                s.network().values(),
+            ),
+            None => (0, &[], &[]),
         };
-        BlobLengths {
-            betas: self.betas.len(),
-            pose: self.pose.len(),
-            offsets: self.dynamic_offsets.len(),
-            latent: self.latent.len(),
+        StateParts {
+            identity: self.model.identity(),
+            frames: self.frames,
+            history_frames,
+            betas: self.shape.betas(),
+            pose: &self.pose,
+            transl: &self.transl,
+            latent: &self.latent,
             history,
             recurrent,
+            offsets: &self.dynamic_offsets,
         }
+    }
+
+    fn blob_lengths(&self) -> BlobLengths {
+        self.state_parts().lengths()
     }
 
     /// Size in bytes of this character's state blob ([`Character::save_state_into`]); the same
@@ -541,162 +382,37 @@ impl Character {
     /// Writes the state blob into `out` (at least [`Character::state_size`] bytes) without
     /// allocating; returns the number of bytes written.
     pub fn save_state_into(&self, out: &mut [u8]) -> Result<usize> {
-        let size = self.state_size();
-        if out.len() < size {
-            return Err(Error::BufferTooSmall {
-                what: "state blob (bytes)".into(),
-                needed: size,
-                got: out.len(),
-            });
-        }
-        let n = self.blob_lengths();
-        let (history_frames, history, recurrent): (u64, &[f32], &[f32]) = match &self.dynamics {
-            Some(s) => (
-                s.history().map_or(0, |h| h.frames_pushed()),
-                s.history().map_or(&[], |h| h.values()),
-                s.network().values(),
-            ),
-            None => (0, &[], &[]),
-        };
-        let mut w = BlobWriter { out: &mut out[..size], at: 0 };
-        w.bytes(&STATE_MAGIC);
-        w.bytes(&STATE_VERSION.to_le_bytes());
-        w.u64(self.model.identity());
-        w.u64(self.frames);
-        w.u64(history_frames);
-        for len in [n.betas, n.pose, n.offsets, n.latent, n.history, n.recurrent] {
-            w.u32(len);
-        }
-        debug_assert_eq!(w.at, STATE_HEADER_LEN);
-        w.f32s(&self.betas);
-        w.f32s(&self.pose);
-        w.f32s(&self.transl);
-        w.f32s(&self.latent);
-        w.f32s(history);
-        w.f32s(recurrent);
-        w.f32s(&self.dynamic_offsets);
-        let checksum = fnv1a(FNV_OFFSET, &w.out[..w.at]);
-        w.u64(checksum);
-        debug_assert_eq!(w.at, size);
-        Ok(size)
+        state_blob::write(&self.state_parts(), out)
     }
 
     /// Restores a blob written by [`Character::save_state`] of a character of the same model.
-    /// Everything is checked before the character changes: the magic, the version (an unknown
-    /// one is refused), the size (truncated or trailing bytes), the checksum (a garbled blob),
-    /// the model identity (a blob of another model is refused), every length and the
-    /// finiteness of every value. Afterwards the outputs equal the saved character's and the
-    /// next steps continue its stream bit for bit. Does not allocate.
+    /// Everything is checked before the character changes ([`state_blob::check`]): the magic,
+    /// the version (an unknown one is refused), the size (truncated or trailing bytes), the
+    /// checksum (a garbled blob), the model identity (a blob of another model is refused), every
+    /// length and the finiteness of every value. Afterwards the outputs equal the saved
+    /// character's and the next steps continue its stream bit for bit. Does not allocate.
     pub fn restore_state(&mut self, blob: &[u8]) -> Result<()> {
-        let bad = |m: String| Error::Malformed(format!("state blob: {m}"));
-        if blob.len() < STATE_HEADER_LEN + STATE_CHECKSUM_LEN {
-            return Err(bad(format!(
-                "truncated: {} bytes, a blob has at least {}",
-                blob.len(),
-                STATE_HEADER_LEN + STATE_CHECKSUM_LEN
-            )));
-        }
-        if blob[..4] != STATE_MAGIC {
-            return Err(bad("not a libdsnet state blob (the magic `DSNS` is missing)".into()));
-        }
-        let version = read_u32(blob, 4);
-        if version != STATE_VERSION {
-            return Err(Error::Unsupported(format!(
-                "state blob version {version} is unknown (this library reads version {STATE_VERSION})"
-            )));
-        }
-        let identity = read_u64(blob, 8);
-        let frames = read_u64(blob, 16);
-        let history_frames = read_u64(blob, 24);
-        let len = |i: usize| read_u32(blob, 32 + 4 * i) as usize;
-        let n = BlobLengths {
-            betas: len(0),
-            pose: len(1),
-            offsets: len(2),
-            latent: len(3),
-            history: len(4),
-            recurrent: len(5),
-        };
-        match n.blob_size() {
-            Some(size) if size == blob.len() => {}
-            Some(size) if size > blob.len() => {
-                return Err(bad(format!(
-                    "truncated: {} bytes, its header announces {size}",
-                    blob.len()
-                )))
-            }
-            Some(size) => {
-                return Err(bad(format!(
-                    "{} bytes, its header announces {size} (trailing bytes)",
-                    blob.len()
-                )))
-            }
-            None => return Err(bad("its header announces impossible lengths".into())),
-        }
-        let body_end = blob.len() - STATE_CHECKSUM_LEN;
-        if fnv1a(FNV_OFFSET, &blob[..body_end]) != read_u64(blob, body_end) {
-            return Err(bad("checksum mismatch: the blob is corrupted".into()));
-        }
-        if identity != self.model.identity() {
-            return Err(Error::Mismatch(format!(
-                "the state blob was saved by a character of another model (identity {identity:016x}, this model's is {:016x})",
-                self.model.identity()
-            )));
-        }
-        let expected = self.blob_lengths();
-        if n != expected {
-            return Err(Error::Mismatch(format!(
-                "the state blob's lengths {n:?} do not fit this character's {expected:?}"
-            )));
-        }
-        if frames < history_frames {
-            return Err(bad(format!(
-                "frame counter {frames} is smaller than the history's {history_frames} frames"
-            )));
-        }
-        let data = &blob[STATE_HEADER_LEN..body_end];
-        let value = |i: usize| f32::from_le_bytes(data[4 * i..4 * i + 4].try_into().expect("4"));
-        if let Some(i) = (0..data.len() / 4).find(|&i| !value(i).is_finite()) {
-            return Err(Error::NonFinite {
-                what: "state blob values".into(),
-                index: i,
-                value: value(i),
-            });
-        }
-        let mut at = 0;
-        let mut take = |k: usize| {
-            let r = at..at + k;
-            at += k;
-            r
-        };
-        let (betas, pose, transl) = (take(n.betas), take(n.pose), take(3));
-        let (latent, history, recurrent) = (take(n.latent), take(n.history), take(n.recurrent));
-        let offsets = take(n.offsets);
-        let decode = |r: std::ops::Range<usize>, out: &mut [f32]| {
-            for (o, i) in out.iter_mut().zip(r) {
-                *o = value(i);
-            }
-        };
-
+        let checked = state_blob::check(blob, self.model.identity(), self.blob_lengths())?;
+        let n = checked.lengths();
         // Everything is valid: now change the character (the scratch buffer was sized at
         // construction for betas, history and recurrent state, so this does not allocate).
         let mut scratch = std::mem::take(&mut self.restore_scratch);
         if let Some(state) = &mut self.dynamics {
             if let Some(h) = state.history_mut() {
-                decode(history, &mut scratch[..n.history]);
-                h.restore(history_frames, &scratch[..n.history])?;
+                checked.decode(Section::History, &mut scratch[..n.history]);
+                h.restore(checked.history_frames, &scratch[..n.history])?;
             }
-            decode(recurrent, &mut scratch[..n.recurrent]);
+            checked.decode(Section::Recurrent, &mut scratch[..n.recurrent]);
             state.network_mut().restore(&scratch[..n.recurrent])?;
         }
-        decode(betas, &mut scratch[..n.betas]);
-        self.apply_betas(&scratch[..n.betas]);
+        checked.decode(Section::Betas, &mut scratch[..n.betas]);
+        self.shape.set_betas(self.model.kernels(), self.model.body(), &scratch[..n.betas]);
         self.restore_scratch = scratch;
-        decode(pose, &mut self.pose);
-        decode(transl, &mut self.transl);
-        decode(latent, &mut self.latent);
-        decode(offsets, &mut self.dynamic_offsets);
-        self.frames = frames;
+        checked.decode(Section::Pose, &mut self.pose);
+        checked.decode(Section::Transl, &mut self.transl);
+        checked.decode(Section::Latent, &mut self.latent);
+        checked.decode(Section::Offsets, &mut self.dynamic_offsets);
+        self.frames = checked.frames;
         self.pose_body();
         Ok(())
     }
@@ -719,7 +435,7 @@ fn no_dynamics() -> Error {
 fn dynamics_parts_mut<'a>(
     model: &'a Model,
     state: &'a mut Option<DynamicsState>,
-) -> Result<(&'a crate::dynamics::DynamicsModel, &'a mut DynamicsState)> {
+) -> Result<(&'a DynamicsModel, &'a mut DynamicsState)> {
     match (model.dynamics(), state.as_mut()) {
         (Some(d), Some(s)) => Ok((d, s)),
         _ => Err(no_dynamics()),

@@ -100,3 +100,14 @@ pub fn check_finite(what: &str, values: &[f32]) -> Result<()> {
         None => Ok(()),
     }
 }
+
+/// Checks that every value of tensor `name` is finite (the tensor-named form of
+/// [`check_finite`], for file contents and weights).
+pub fn check_finite_tensor(name: &str, values: impl Iterator<Item = f32>) -> Result<()> {
+    for (i, v) in values.enumerate() {
+        if !v.is_finite() {
+            return Err(Error::tensor(name, format!("value {i} is not finite ({v})")));
+        }
+    }
+    Ok(())
+}

@@ -27,5 +27,6 @@ pub mod format;
 pub mod kernels;
 pub mod model;
 pub mod network;
+pub mod runner;
 
 pub use error::{Error, Result};

@@ -1,12 +1,12 @@
 //! A loaded model: a body plus optional dynamics, immutable and shared between characters
-//! through an `Arc`; and [`Network`], a handle that runs a dynamics file on given inputs (for
-//! raw-input files, which fit no body).
+//! through an `Arc`. (A dynamics file run on given inputs, without a body, is a
+//! [`crate::runner::NetworkRunner`].)
 
 use crate::body::fingerprint::{fnv1a, FNV_OFFSET};
 use crate::body::BodyModel;
 use crate::dynamics::demo::DemoLatent;
-use crate::dynamics::{DynamicsModel, DynamicsState};
-use crate::error::{check_finite, Error, Result};
+use crate::dynamics::DynamicsModel;
+use crate::error::{Error, Result};
 use crate::kernels::{DecoderCompute, Isa, Kernels, WeightStorage};
 use std::path::Path;
 use std::sync::Arc;
@@ -59,7 +59,7 @@ impl std::fmt::Debug for Model {
 }
 
 /// The kernels of `params.isa`, else of `DSNET_ISA`, else the best level available.
-fn kernels_for(params: &ModelParams) -> Result<Kernels> {
+pub(crate) fn kernels_for(params: &ModelParams) -> Result<Kernels> {
     Kernels::select(params.isa)
 }
 
@@ -75,7 +75,7 @@ fn with_pose_blend_shape_storage(mut body: BodyModel, storage: WeightStorage) ->
     let converted = body.pose_dirs.to_storage(storage);
     if converted.dtype_name() != body.pose_dirs.dtype_name() {
         let name = format!("pose_dirs (as {})", converted.dtype_name());
-        crate::format::check_finite_tensor(&name, (0..converted.len()).map(|i| converted.get(i)))?;
+        crate::error::check_finite_tensor(&name, (0..converted.len()).map(|i| converted.get(i)))?;
         body.pose_dirs = converted;
     }
     Ok(body)
@@ -141,7 +141,7 @@ fn check_dynamics_for_body(dynamics: &DynamicsModel, body: &BodyModel) -> Result
     if dynamics.is_raw() {
         return Err(Error::Mismatch(
             "the dynamics model takes raw input (the caller supplies each frame's vector), so it cannot \
-             drive a character: run it with dsnet::model::Network instead"
+             drive a character: run it with dsnet_network_load() (Rust: NetworkRunner) instead"
                 .into(),
         ));
     }
@@ -292,7 +292,8 @@ impl Model {
     pub fn dynamics(&self) -> Option<&DynamicsModel> {
         self.dynamics.as_deref()
     }
-    /// The dynamics model as a shared handle (for a [`Network`] of the same model).
+    /// The dynamics model as a shared handle (for a [`crate::runner::NetworkRunner`] of the same
+    /// model).
     pub fn dynamics_arc(&self) -> Option<&Arc<DynamicsModel>> {
         self.dynamics.as_ref()
     }
@@ -346,106 +347,5 @@ impl Model {
     /// Width of the dynamics model's latent (0 without dynamics).
     pub fn latent_width(&self) -> usize {
         self.dynamics().map_or(0, DynamicsModel::latent_width)
-    }
-}
-
-/// A dynamics file run on given inputs, one frame at a time, with its recurrent state carried:
-/// for raw-input files (the caller supplies each frame's vector, e.g. a trained sequence network
-/// checked on its own), and for any dynamics file fed its network input directly.
-///
-/// Each call validates its inputs before the state changes. `Send`; use from one thread at a time.
-#[derive(Clone, Debug)]
-pub struct Network {
-    dynamics: Arc<DynamicsModel>,
-    state: DynamicsState,
-    kernels: Kernels,
-}
-
-impl Network {
-    /// Loads the dynamics file at `path`.
-    pub fn load(path: impl AsRef<Path>, params: &ModelParams) -> Result<Network> {
-        Network::new(Arc::new(DynamicsModel::load(path)?), params)
-    }
-
-    /// A network of the bytes of a dynamics file (not kept).
-    pub fn from_bytes(bytes: &[u8], params: &ModelParams) -> Result<Network> {
-        Network::new(Arc::new(DynamicsModel::from_bytes(bytes)?), params)
-    }
-
-    /// A network of an already loaded dynamics model, with a fresh (zero) state.
-    pub fn new(dynamics: Arc<DynamicsModel>, params: &ModelParams) -> Result<Network> {
-        let kernels = kernels_for(params)?;
-        let dynamics = match params.dense_weights {
-            WeightStorage::AsStored => dynamics,
-            storage => Arc::new(DynamicsModel::clone(&dynamics).with_dense_weights(storage)?),
-        };
-        let state = dynamics.new_state();
-        Ok(Network { dynamics, state, kernels })
-    }
-
-    /// The dynamics model.
-    pub fn dynamics(&self) -> &DynamicsModel {
-        &self.dynamics
-    }
-    /// Width of one frame's input vector.
-    pub fn input_width(&self) -> usize {
-        self.dynamics.input_width()
-    }
-    /// Width of one frame's output vector (after the decoder and denormalization, if any).
-    pub fn output_width(&self) -> usize {
-        self.dynamics.output_width()
-    }
-    /// True for raw-input files.
-    pub fn is_raw(&self) -> bool {
-        self.dynamics.is_raw()
-    }
-
-    /// One frame: normalizes `x` (width [`Network::input_width`]), runs the network (advancing
-    /// its recurrent state) and the decoder, and writes the output to `y` (width
-    /// [`Network::output_width`]). Nothing changes on error.
-    pub fn step(&mut self, x: &[f32], y: &mut [f32]) -> Result<()> {
-        self.dynamics.step_raw(&self.kernels, &mut self.state, x, y)
-    }
-
-    /// Several frames: `xs` holds `n` input vectors back to back, `ys` receives the `n` output
-    /// vectors. Continues from the current state (call [`Network::reset`] first for a new
-    /// sequence). Every input is validated before the first frame runs; nothing changes on error.
-    /// Returns `n`.
-    pub fn run(&mut self, xs: &[f32], ys: &mut [f32]) -> Result<usize> {
-        let (wi, wo) = (self.input_width(), self.output_width());
-        if !xs.len().is_multiple_of(wi) {
-            return Err(Error::InvalidArgument(format!(
-                "network inputs: {} values is not a whole number of frames of {wi}",
-                xs.len()
-            )));
-        }
-        let n = xs.len() / wi;
-        if ys.len() != n * wo {
-            return Err(Error::Length {
-                what: format!("network outputs ({n} frames of {wo})"),
-                expected: n * wo,
-                got: ys.len(),
-            });
-        }
-        check_finite("network inputs", xs)?;
-        for (x, y) in xs.chunks_exact(wi).zip(ys.chunks_exact_mut(wo)) {
-            self.dynamics.step_raw(&self.kernels, &mut self.state, x, y)?;
-        }
-        Ok(n)
-    }
-
-    /// Clears the recurrent state (and any feature history): the next step starts a sequence.
-    pub fn reset(&mut self) {
-        self.state.reset();
-    }
-
-    /// The recurrent state of all layers (flat, layer order).
-    pub fn state_values(&self) -> &[f32] {
-        self.state.network().values()
-    }
-
-    /// The latent of the last step (the network's output before the decoder).
-    pub fn latent(&self) -> &[f32] {
-        self.state.latent()
     }
 }

@@ -12,7 +12,8 @@ mod dyn_support;
 
 use dsnet::character::{Character, STATE_HEADER_LEN, STATE_VERSION};
 use dsnet::dynamics::DynamicsModel;
-use dsnet::model::{Model, ModelParams, Network};
+use dsnet::model::{Model, ModelParams};
+use dsnet::runner::NetworkRunner;
 use dsnet::Error;
 use dyn_support::{max_abs_diff, Fixture};
 use std::path::PathBuf;
@@ -461,7 +462,7 @@ fn network_handle_runs_raw_input_files() {
         ("keras_gru_small.dsnet.safetensors", "keras_gru_small.cases.safetensors", 2),
         ("torch_gru_small.dsnet.safetensors", "torch_gru_small.cases.safetensors", 2),
     ] {
-        let mut net = Network::load(fixture_path(file), &ModelParams::default()).unwrap();
+        let mut net = NetworkRunner::load(fixture_path(file), &ModelParams::default()).unwrap();
         assert!(net.is_raw());
         let (wi, wo) = (net.input_width(), net.output_width());
         let c = Fixture::open(cases);
@@ -505,7 +506,7 @@ fn characters_are_send_and_models_send_sync() {
     fn send<T: Send>() {}
     fn send_sync<T: Send + Sync>() {}
     send::<Character>();
-    send::<Network>();
+    send::<NetworkRunner>();
     send_sync::<Model>();
 }
 

@@ -6,7 +6,8 @@
 mod alloc_support;
 
 use dsnet::character::Character;
-use dsnet::model::{Model, ModelParams, Network};
+use dsnet::model::{Model, ModelParams};
+use dsnet::runner::NetworkRunner;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -61,7 +62,8 @@ fn dynamics_character_steps_allocate_nothing() {
 #[test]
 fn network_steps_allocate_nothing() {
     let mut net =
-        Network::load(fixture("keras_small.dsnet.safetensors"), &ModelParams::default()).unwrap();
+        NetworkRunner::load(fixture("keras_small.dsnet.safetensors"), &ModelParams::default())
+            .unwrap();
     let (wi, wo) = (net.input_width(), net.output_width());
     let xs: Vec<f32> = (0..8 * wi).map(|i| (i as f32 * 0.11).sin()).collect();
     let mut ys = vec![0.0f32; 8 * wo];

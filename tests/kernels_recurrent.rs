@@ -13,8 +13,9 @@
 //!   `gru_bound`).
 
 use dsnet::kernels::{scalar, Isa, Kernels, PackedGates, PackedView, Weights, PACK_CHUNK};
-use dsnet::model::{ModelParams, Network};
+use dsnet::model::ModelParams;
 use dsnet::network::{Activation, Dense, Gru, Lstm};
+use dsnet::runner::NetworkRunner;
 use half::{bf16, f16};
 use std::time::Instant;
 
@@ -388,7 +389,7 @@ fn timing_fused_vs_reference() {
         let path =
             concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/keras_small.dsnet.safetensors");
         let params = ModelParams { isa: Some(k.isa()), ..Default::default() };
-        let mut net = Network::load(path, &params).unwrap();
+        let mut net = NetworkRunner::load(path, &params).unwrap();
         let mut y = vec![0.0; 100];
         let f = time(2000, || net.step(&x[..82], &mut y).unwrap());
         eprintln!("{:>6} slides network step: {f:7.0} ns", k.isa());

@@ -1,7 +1,7 @@
 //! A deterministic corpus of malformed dynamics files, derived from the valid fixtures
 //! (research_small, keras_small, keras_gru_small, torch_gru_small) and the embedded demo
 //! dynamics, replayed through `DynamicsModel::from_bytes`, the model build against the body
-//! (`Model::from_bytes` / `Model::from_parts`, `Network::from_bytes`) and the C API's memory
+//! (`Model::from_bytes` / `Model::from_parts`, `NetworkRunner::from_bytes`) and the C API's memory
 //! loaders. Cases: truncations, bit flips and byte corruption across header and data, lying
 //! header lengths and offsets, metadata JSON mutations (unknown layers, wrong widths, huge,
 //! negative and fractional sizes, wrong types, missing keys, deep nesting, non-UTF-8), missing
@@ -23,7 +23,8 @@ use dsnet::character::Character;
 use dsnet::dynamics::demo::{demo_dynamics_bytes, DemoLatent};
 use dsnet::dynamics::DynamicsModel;
 use dsnet::format::Json;
-use dsnet::model::{Model, ModelParams, Network};
+use dsnet::model::{Model, ModelParams};
+use dsnet::runner::NetworkRunner;
 use safetensors::SafeTensors;
 use std::ffi::CStr;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -81,14 +82,14 @@ fn c_message() -> String {
 fn build_and_step(case: &str, bytes: &[u8], dm: DynamicsModel, body: Body) -> dsnet::Result<()> {
     let params = ModelParams::default();
     if dm.is_raw() {
-        let mut net = Network::new(Arc::new(dm), &params)?;
+        let mut net = NetworkRunner::new(Arc::new(dm), &params)?;
         let x: Vec<f32> = (0..net.input_width()).map(|i| 0.01 * (i % 13) as f32).collect();
         let mut y = vec![0.0; net.output_width()];
         for _ in 0..2 {
             net.step(&x, &mut y)?;
         }
         // The byte route gives the same network.
-        Network::from_bytes(bytes, &params)?;
+        NetworkRunner::from_bytes(bytes, &params)?;
         return Ok(());
     }
     let model = match body {

@@ -7,7 +7,9 @@
 mod dyn_support;
 
 use dsnet::kernels::{Kernels, Weights};
-use dsnet::network::{fold_batch_norms, Activation, BatchNorm, Dense, Gru, Layer, Lstm, Network};
+use dsnet::network::{
+    fold_batch_norms, Activation, BatchNorm, Dense, Gru, Layer, LayerStack, Lstm,
+};
 use dyn_support::Fixture;
 
 /// Transposes a row-major `[rows, cols]` matrix (Keras kernels are `[in, out]`).
@@ -23,7 +25,13 @@ fn transpose(m: &[f32], rows: usize, cols: usize) -> Vec<f32> {
 
 /// Streams `seqs` sequences of `frames` inputs through `net` (state zero per sequence) and
 /// returns the largest absolute difference to `expected`.
-fn max_error(net: &Network, inputs: &[f32], expected: &[f64], seqs: usize, frames: usize) -> f64 {
+fn max_error(
+    net: &LayerStack,
+    inputs: &[f32],
+    expected: &[f64],
+    seqs: usize,
+    frames: usize,
+) -> f64 {
     let k = Kernels::scalar();
     let (wi, wo) = (net.input_width(), net.output_width());
     let mut state = net.new_state();
@@ -71,7 +79,7 @@ fn torch_gru_small_matches_pytorch() {
         )
         .unwrap(),
     ));
-    let net = Network::new(i, layers).unwrap();
+    let net = LayerStack::new(i, layers).unwrap();
     let inputs = cases.f32("inputs", &[2, 25, 24]);
     let expected = cases.f64("outputs", &[2, 25, 8]);
     let e = max_error(&net, &inputs, &expected, 2, 25);
@@ -139,10 +147,10 @@ fn keras_small_matches_keras_unfolded_and_folded() {
     let inputs = cases.f32("inputs", &[2, 30, 82]);
     let expected = cases.f64("outputs", &[2, 30, 100]);
     let layers = keras_small_layers();
-    let unfolded = Network::new(82, layers.clone()).unwrap();
+    let unfolded = LayerStack::new(82, layers.clone()).unwrap();
     let folded_layers = fold_batch_norms(layers);
     assert_eq!(folded_layers.len(), 4, "the batch norm folds into Dense(60, tanh)");
-    let folded = Network::new(82, folded_layers).unwrap();
+    let folded = LayerStack::new(82, folded_layers).unwrap();
     let e_unfolded = max_error(&unfolded, &inputs, &expected, 2, 30);
     let e_folded = max_error(&folded, &inputs, &expected, 2, 30);
     println!("keras_small: max abs error {e_unfolded:.3e} unfolded, {e_folded:.3e} with the batch norm folded");
@@ -183,7 +191,7 @@ fn research_small_lstm_and_head_give_the_latents() {
         )
         .unwrap(),
     ));
-    let net = Network::new(i, layers).unwrap();
+    let net = LayerStack::new(i, layers).unwrap();
     let features = cases.f32("features", &[38, 204]);
     let latents = cases.f64("latents", &[38, 8]);
     let e = max_error(&net, &features, &latents, 1, 38);

@@ -13,7 +13,8 @@ use dsnet::body::BodyModel;
 use dsnet::character::Character;
 use dsnet::dynamics::DynamicsModel;
 use dsnet::format::Json;
-use dsnet::model::{Model, ModelParams, Network};
+use dsnet::model::{Model, ModelParams};
+use dsnet::runner::NetworkRunner;
 use libfuzzer_sys::fuzz_target;
 use std::sync::{Arc, OnceLock};
 
@@ -69,7 +70,7 @@ fn exercise(bytes: &[u8]) {
     let Ok(dynamics) = DynamicsModel::from_bytes(bytes) else { return };
     let params = ModelParams::default();
     if dynamics.is_raw() {
-        let mut net = Network::from_bytes(bytes, &params).expect("a raw file that loads");
+        let mut net = NetworkRunner::from_bytes(bytes, &params).expect("a raw file that loads");
         let x = vec![0.25f32; net.input_width()];
         let mut y = vec![0.0f32; net.output_width()];
         let _ = net.step(&x, &mut y);

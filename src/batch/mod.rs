@@ -25,7 +25,7 @@ pub mod pool;
 
 use crate::character::Character;
 use crate::decoder::DecoderScratch;
-use crate::error::{check_input, Error, Result};
+use crate::error::{Error, Result};
 use crate::kernels::{Kernels, Weights};
 use crate::model::Model;
 use crate::network::Layer;
@@ -336,8 +336,7 @@ impl Batch {
                     "batch character {i} belongs to another model than the batch's"
                 )))
             } else {
-                check_input("pose", &poses[i * pose_len..(i + 1) * pose_len], pose_len)
-                    .and_then(|_| check_input("transl", &transls[3 * i..3 * i + 3], 3))
+                c.check_frame(&poses[i * pose_len..(i + 1) * pose_len], &transls[3 * i..3 * i + 3])
             };
             self.valid[i] = r.is_ok();
             status[i] = r.err();
@@ -379,12 +378,16 @@ impl Batch {
                 }
                 let pose = &poses[i * pose_len..(i + 1) * pose_len];
                 let transl = &transls[3 * i..3 * i + 3];
-                match ch.as_mut().batch_begin(pose, transl, x, pf) {
+                let ch = ch.as_mut();
+                match ch.begin_frame(pose, transl) {
                     Ok(a) => {
                         *active = a;
-                        if !a {
+                        if a {
+                            x.copy_from_slice(ch.network_input());
+                        } else {
                             x.fill(0.0);
                         }
+                        pf.copy_from_slice(ch.pose_feature());
                     }
                     Err(e) => {
                         *valid = false;
@@ -430,14 +433,11 @@ impl Batch {
 
         // Stage 4, per character: decoder, pose correctives plus dynamic offsets, skinning.
         {
-            let latent_width = model.dynamics().map_or(0, |d| d.network().output_width());
-            let latents = &self.ping[..n * latent_width];
             let blend = &self.blend[..chunks * chunk_stride];
             let pose_features = &self.pose_feature[..n * pdim];
             let active = &self.active[..n];
             let valid = &self.valid[..n];
             let chars_p = Parts::new(chars, 1);
-            let status_p = Parts::new(status, 1);
             let scratch_p = Parts::new(&mut self.decoder_scratch, 1);
             pool.run(n, &|participant, i| {
                 if !valid[i] {
@@ -445,31 +445,23 @@ impl Batch {
                 }
                 // SAFETY: the pool runs each index `i` exactly once, and a participant id
                 // belongs to one thread during a run (no scratch without a decoder: empty).
-                let (ch, st, scratch) = unsafe {
-                    (
-                        &mut chars_p.get(i)[0],
-                        &mut status_p.get(i)[0],
-                        scratch_p.get(participant).first_mut(),
-                    )
-                };
-                let z = active[i].then(|| &latents[i * latent_width..(i + 1) * latent_width]);
-                let gather = |rest: &mut [f32]| {
-                    if !batched_blend {
-                        rest.fill(0.0);
-                        let pf = &pose_features[i * pdim..(i + 1) * pdim];
-                        kernels.vecmat_acc(&body.pose_dirs, pdim, cols, pf, rest);
-                        return;
-                    }
+                let (ch, scratch) =
+                    unsafe { (&mut chars_p.get(i)[0], scratch_p.get(participant).first_mut()) };
+                let ch = ch.as_mut();
+                let rest = ch.rest_offsets_mut();
+                if batched_blend {
                     for c in 0..chunks {
                         let c0 = c * BLEND_CHUNK_COLUMNS;
                         let w = BLEND_CHUNK_COLUMNS.min(cols - c0);
                         let at = c * chunk_stride + i * w;
                         rest[c0..c0 + w].copy_from_slice(&blend[at..at + w]);
                     }
-                };
-                if let Err(e) = ch.as_mut().batch_finish(z, scratch, gather) {
-                    *st = Some(e);
+                } else {
+                    rest.fill(0.0);
+                    let pf = &pose_features[i * pdim..(i + 1) * pdim];
+                    kernels.vecmat_acc(&body.pose_dirs, pdim, cols, pf, rest);
                 }
+                ch.finish_frame(active[i], scratch);
             });
         }
         Ok(status.iter().filter(|s| s.is_none()).count())
@@ -508,7 +500,7 @@ impl Batch {
                     let hm = &mut self.hidden[..n * h];
                     for (i, c) in chars.iter_mut().enumerate().take(n) {
                         let row = &mut hm[i * h..(i + 1) * h];
-                        match (self.active[i], c.as_mut().batch_recurrent_mut()) {
+                        match (self.active[i], c.as_mut().network_parts_mut().map(|(r, _)| r)) {
                             (true, Some(state)) => row.copy_from_slice(&state[range.clone()][..h]),
                             _ => row.fill(0.0),
                         }
@@ -520,7 +512,10 @@ impl Batch {
                     kernels.matmul_acc(hm, n, h, whh, g, gh);
                     for (i, c) in chars.iter_mut().enumerate().take(n) {
                         let y = &mut dst[i * h..(i + 1) * h];
-                        let state = match (self.active[i], c.as_mut().batch_recurrent_mut()) {
+                        let state = match (
+                            self.active[i],
+                            c.as_mut().network_parts_mut().map(|(r, _)| r),
+                        ) {
                             (true, Some(state)) => &mut state[range.clone()],
                             _ => {
                                 y.fill(0.0);
@@ -553,7 +548,10 @@ impl Batch {
                     for (i, c) in chars.iter_mut().enumerate().take(n) {
                         let (x, y) =
                             (&src[i * win..(i + 1) * win], &mut dst[i * wout..(i + 1) * wout]);
-                        let state = match (self.active[i], c.as_mut().batch_recurrent_mut()) {
+                        let state = match (
+                            self.active[i],
+                            c.as_mut().network_parts_mut().map(|(r, _)| r),
+                        ) {
                             (true, Some(state)) => &mut state[range.clone()],
                             _ => {
                                 y.fill(0.0);
@@ -581,6 +579,13 @@ impl Batch {
                 _ => unreachable!("the plan is made from these layers"),
             }
             std::mem::swap(&mut self.ping, &mut self.pong);
+        }
+        // Each active character's network output where its own step would leave it.
+        let wout = net.output_width();
+        for (i, c) in chars.iter_mut().enumerate().take(n) {
+            if let (true, Some((_, y))) = (self.active[i], c.as_mut().network_parts_mut()) {
+                y.copy_from_slice(&self.ping[i * wout..(i + 1) * wout]);
+            }
         }
     }
 }

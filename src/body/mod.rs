@@ -8,6 +8,7 @@
 pub mod demo;
 pub mod fingerprint;
 pub mod normals;
+pub mod posing;
 pub mod rotation;
 pub mod skinning;
 
@@ -110,24 +111,6 @@ impl BodyModel {
         usize::try_from(self.parents[j]).ok()
     }
 
-    /// Reads a body from the bytes of a `*.body.safetensors` file, validating everything.
-    pub fn from_bytes(bytes: &[u8]) -> Result<BodyModel> {
-        crate::format::body_file::read_body(bytes)
-    }
-
-    /// Reads a body file from `path`.
-    pub fn load(path: impl AsRef<std::path::Path>) -> Result<BodyModel> {
-        let path = path.as_ref();
-        let bytes = std::fs::read(path)
-            .map_err(|source| Error::Io { path: path.display().to_string(), source })?;
-        Self::from_bytes(&bytes)
-    }
-
-    /// Writes this body as a `*.body.safetensors` file.
-    pub fn to_bytes(&self) -> Vec<u8> {
-        crate::format::body_file::write_body(self)
-    }
-
     /// The topology fingerprint (FORMAT.md): FNV-1a over the sorted undirected edges.
     pub fn fingerprint_topology(&self) -> String {
         fingerprint::hex(fingerprint::topology(&self.triangles))
@@ -149,7 +132,7 @@ impl BodyModel {
                 format!("has {} values, expected a non-empty [V, 3]", t.len()),
             ));
         }
-        crate::format::check_finite_tensor("template", t.iter().copied())?;
+        crate::error::check_finite_tensor("template", t.iter().copied())?;
         let v = self.num_vertices();
         let j = self.num_joints();
         validate_parents(&self.parents)?;
@@ -214,7 +197,7 @@ fn check_weights(name: &str, w: &Weights, rows: usize, cols: usize) -> Result<()
             format!("has {} values, expected [{rows}, {cols}] = {n}", w.len()),
         ));
     }
-    crate::format::check_finite_tensor(name, (0..w.len()).map(|i| w.get(i)))
+    crate::error::check_finite_tensor(name, (0..w.len()).map(|i| w.get(i)))
 }
 
 fn check_csr(name: &str, m: &Csr, rows: usize, cols: usize) -> Result<()> {
@@ -240,7 +223,7 @@ fn check_csr(name: &str, m: &Csr, rows: usize, cols: usize) -> Result<()> {
             format!("entry {k} has index {}, out of range 0..{cols}", m.indices[k]),
         ));
     }
-    crate::format::check_finite_tensor(name, m.values.iter().copied())
+    crate::error::check_finite_tensor(name, m.values.iter().copied())
 }
 
 fn check_skinning_sums(s: &Csr) -> Result<()> {

@@ -7,7 +7,7 @@ use super::args;
 use super::dsnet_status;
 use super::model::{dsnet_model_params, model_params};
 use super::status::{guard, guard_value, CResult, Failure};
-use crate::model::Network;
+use crate::runner::NetworkRunner as Network;
 
 /// A dynamics file's network (and decoder, if any) with its recurrent state: the caller supplies
 /// each frame's input vector. For raw-input files (a trained sequence network checked on its own);

@@ -408,7 +408,7 @@ impl DemoParts {
         let list = |items: Vec<&String>| {
             format!("[{}]", items.into_iter().cloned().collect::<Vec<_>>().join(","))
         };
-        w.metadata("format", super::FORMAT_NAME)
+        w.metadata("format", crate::format::dynamics_file::FORMAT_NAME)
             .metadata("format_version", "1")
             .metadata("frame_rate", format!("{FRAME_RATE}"))
             .metadata("startup", "research")

@@ -37,6 +37,27 @@ fn json_int_list(file: &TensorFile, key: &str) -> Result<Vec<i32>> {
         .collect()
 }
 
+impl BodyModel {
+    /// Reads a body from the bytes of a `*.body.safetensors` file, validating everything
+    /// ([`read_body`]).
+    pub fn from_bytes(bytes: &[u8]) -> Result<BodyModel> {
+        read_body(bytes)
+    }
+
+    /// Reads a body file from `path`.
+    pub fn load(path: impl AsRef<std::path::Path>) -> Result<BodyModel> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path)
+            .map_err(|source| Error::Io { path: path.display().to_string(), source })?;
+        read_body(&bytes)
+    }
+
+    /// Writes this body as a `*.body.safetensors` file ([`write_body`]).
+    pub fn to_bytes(&self) -> Vec<u8> {
+        write_body(self)
+    }
+}
+
 /// Reads and validates a body model from the bytes of a body file.
 pub fn read_body(bytes: &[u8]) -> Result<BodyModel> {
     let file = TensorFile::parse(bytes)?;

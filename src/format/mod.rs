@@ -7,9 +7,11 @@
 //! metadata and named tensors back to bytes (deterministically: keys sorted).
 
 pub mod body_file;
+pub mod dynamics_file;
 pub mod json;
+pub mod state_blob;
 
-use crate::error::{Error, Result};
+use crate::error::{check_finite_tensor, Error, Result};
 use crate::kernels::{Csr, Weights};
 use half::{bf16, f16};
 use safetensors::tensor::{Dtype, SafeTensorError, SafeTensors};
@@ -305,16 +307,6 @@ impl<'a> TensorFile<'a> {
             values,
         })
     }
-}
-
-/// Checks that every value of tensor `name` is finite.
-pub fn check_finite_tensor(name: &str, values: impl Iterator<Item = f32>) -> Result<()> {
-    for (i, v) in values.enumerate() {
-        if !v.is_finite() {
-            return Err(Error::tensor(name, format!("value {i} is not finite ({v})")));
-        }
-    }
-    Ok(())
 }
 
 /// The number of elements of `shape`, or an error naming `name` on overflow.

@@ -1,9 +1,9 @@
 //! The recurrent network of a dynamics model: an ordered list of layers (dense, LSTM, GRU, batch
 //! norm, activation) run one time step at a time.
 //!
-//! The layers ([`Network`]) are immutable and shared by every character of a model; everything a
+//! The layers ([`LayerStack`]) are immutable and shared by every character of a model; everything a
 //! step writes ([`NetworkState`]: the recurrent state and the scratch buffers) belongs to one
-//! character and is allocated once, so [`Network::step`] never allocates.
+//! character and is allocated once, so [`LayerStack::step`] never allocates.
 
 pub mod activation;
 pub mod batch_norm;
@@ -204,7 +204,7 @@ pub fn fold_batch_norms(layers: Vec<Layer>) -> Vec<Layer> {
 
 /// An ordered list of layers with checked widths.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Network {
+pub struct LayerStack {
     layers: Vec<Layer>,
     input_width: usize,
     output_width: usize,
@@ -215,10 +215,10 @@ pub struct Network {
     scratch_len: usize,
 }
 
-impl Network {
+impl LayerStack {
     /// Checks that each layer's input width equals the previous layer's output width (the first
     /// layer's equals `input_width`); a mismatch names the layer by index.
-    pub fn new(input_width: usize, layers: Vec<Layer>) -> Result<Network> {
+    pub fn new(input_width: usize, layers: Vec<Layer>) -> Result<LayerStack> {
         if input_width == 0 {
             return Err(Error::InvalidArgument("network input width must be positive".into()));
         }
@@ -247,7 +247,14 @@ impl Network {
             state_offsets.push(state_offsets[i] + layer.state_len());
         }
         let scratch_len = layers.iter().map(Layer::scratch_len).max().unwrap_or(0);
-        Ok(Network { layers, input_width, output_width: width, widths, state_offsets, scratch_len })
+        Ok(LayerStack {
+            layers,
+            input_width,
+            output_width: width,
+            widths,
+            state_offsets,
+            scratch_len,
+        })
     }
 
     /// The layers, in order.
@@ -334,7 +341,7 @@ impl Network {
     }
 }
 
-/// The per-character state of a [`Network`]: the recurrent state of every layer (one flat f32
+/// The per-character state of a [`LayerStack`]: the recurrent state of every layer (one flat f32
 /// slice, for state blobs) and preallocated scratch buffers.
 #[derive(Clone, Debug, PartialEq)]
 pub struct NetworkState {
@@ -410,7 +417,7 @@ mod tests {
         )
     }
 
-    fn run(net: &Network, xs: &[Vec<f32>]) -> Vec<Vec<f32>> {
+    fn run(net: &LayerStack, xs: &[Vec<f32>]) -> Vec<Vec<f32>> {
         let mut st = net.new_state();
         xs.iter()
             .map(|x| {
@@ -442,11 +449,11 @@ mod tests {
             dense(50, 3, 3, Activation::Linear),
             bn(60, 3),
         ];
-        let unfolded = Network::new(5, layers.clone()).unwrap();
+        let unfolded = LayerStack::new(5, layers.clone()).unwrap();
         let folded_layers = fold_batch_norms(layers);
         assert_eq!(folded_layers.len(), 4);
         assert!(folded_layers.iter().all(|l| !matches!(l, Layer::BatchNorm(_))));
-        let folded = Network::new(5, folded_layers).unwrap();
+        let folded = LayerStack::new(5, folded_layers).unwrap();
         let xs: Vec<Vec<f32>> = (0..6).map(|t| pseudo(100 + t, 5, 1.0)).collect();
         for (a, b) in run(&unfolded, &xs).iter().zip(run(&folded, &xs)) {
             for (x, y) in a.iter().zip(&b) {
@@ -464,7 +471,7 @@ mod tests {
 
     #[test]
     fn width_mismatch_names_the_layer() {
-        let e = Network::new(
+        let e = LayerStack::new(
             5,
             vec![dense(1, 5, 6, Activation::Relu), dense(2, 7, 3, Activation::Linear)],
         )
@@ -474,7 +481,7 @@ mod tests {
             e.contains("layer 1") && e.contains("layer 0") && e.contains('7') && e.contains('6'),
             "{e}"
         );
-        let e = Network::new(4, vec![dense(1, 5, 6, Activation::Relu)]).unwrap_err().to_string();
+        let e = LayerStack::new(4, vec![dense(1, 5, 6, Activation::Relu)]).unwrap_err().to_string();
         assert!(e.contains("layer 0") && e.contains("network input"), "{e}");
     }
 
@@ -491,7 +498,7 @@ mod tests {
             )
             .unwrap(),
         );
-        let net = Network::new(3, vec![gru, dense(5, 4, 2, Activation::Sigmoid)]).unwrap();
+        let net = LayerStack::new(3, vec![gru, dense(5, 4, 2, Activation::Sigmoid)]).unwrap();
         assert_eq!(net.state_len(), 4);
         let k = Kernels::scalar();
         let mut st = net.new_state();
