@@ -23,7 +23,7 @@ use criterion::{
 };
 use dsnet::batch::Batch;
 use dsnet::character::Character;
-use dsnet::dynamics::demo::DemoLatent;
+use dsnet::demo::dynamics::DemoLatent;
 use dsnet::kernels::{DecoderCompute, Isa, WeightStorage};
 use dsnet::model::{Model, ModelParams};
 use dsnet::Error;

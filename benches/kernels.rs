@@ -43,7 +43,7 @@ fn bytes_of(w: &Weights) -> u64 {
 /// The demo body's mesh Laplacian pattern (vertex plus its edge neighbours, about 7 entries a
 /// row), normalized like a Chebyshev operator.
 fn mesh_operator() -> Csr {
-    let body = dsnet::body::demo::demo_body();
+    let body = dsnet::demo::body::demo_body();
     let v = body.num_vertices();
     let mut nbrs: Vec<Vec<u32>> = (0..v as u32).map(|i| vec![i]).collect();
     for t in &body.triangles {

@@ -26,7 +26,7 @@ mod common;
 use common::{check_precision, walk_cycle, CYCLE};
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
 use dsnet::character::Character;
-use dsnet::dynamics::demo::DemoLatent;
+use dsnet::demo::dynamics::DemoLatent;
 use dsnet::kernels::{DecoderCompute, Isa, WeightStorage};
 use dsnet::model::{Model, ModelParams};
 use std::sync::Arc;
@@ -228,7 +228,7 @@ fn demo_z100(c: &mut Criterion) {
 fn smpl(c: &mut Criterion) {
     let mut g = c.benchmark_group("smpl");
     for v in variants().into_iter().filter(|v| v.times("smpl")) {
-        let model = Arc::new(Model::from_body(dsnet::body::demo::demo_body(), &v.params).unwrap());
+        let model = Arc::new(Model::from_body(dsnet::demo::body::demo_body(), &v.params).unwrap());
         check_precision(&model, &v.params);
         let mut ch = Character::new(Arc::clone(&model), &BETAS).unwrap();
         let mut walk = Walk::new(model.num_joints());

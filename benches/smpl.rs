@@ -20,9 +20,9 @@ mod common;
 
 use common::{walk_cycle, CYCLE};
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use dsnet::body::demo::build_demo_body;
 use dsnet::body::{rotation, skinning, BodyModel};
 use dsnet::character::Character;
+use dsnet::demo::body::build_demo_body;
 use dsnet::kernels::{Isa, Kernels, WeightStorage};
 use dsnet::model::{Model, ModelParams};
 use std::sync::Arc;
@@ -49,7 +49,7 @@ const STORAGES: [(&str, WeightStorage); 3] =
 
 fn model(isa: Isa, pbs: WeightStorage) -> Arc<Model> {
     let params = ModelParams { isa: Some(isa), pose_blend_shapes: pbs, ..Default::default() };
-    Arc::new(Model::from_body(dsnet::body::demo::demo_body(), &params).unwrap())
+    Arc::new(Model::from_body(dsnet::demo::body::demo_body(), &params).unwrap())
 }
 
 fn smpl_step(c: &mut Criterion) {
@@ -76,7 +76,7 @@ fn smpl_step(c: &mut Criterion) {
 
 fn smpl_stages(c: &mut Criterion) {
     let poses = walk_cycle(24);
-    let body = dsnet::body::demo::demo_body();
+    let body = dsnet::demo::body::demo_body();
     let (nj, nv) = (body.num_joints(), body.num_vertices());
     // A posed character supplies realistic stage inputs (rest joints, transforms, vertices).
     let mut ch = Character::new(model(Isa::Scalar, WeightStorage::F32), &BETAS).unwrap();
@@ -166,7 +166,7 @@ fn read_words(words: &[u64]) -> u64 {
 }
 
 fn memory_read(c: &mut Criterion) {
-    let body = dsnet::body::demo::demo_body();
+    let body = dsnet::demo::body::demo_body();
     let n = body.pose_dirs.len();
     let mut g = c.benchmark_group("memory_read");
     for (label, bytes) in [("f32", 4 * n), ("16bit", 2 * n)] {

@@ -14,7 +14,7 @@
 //! otherwise.
 
 use dsnet::character::Character;
-use dsnet::dynamics::demo::DemoLatent;
+use dsnet::demo::dynamics::DemoLatent;
 use dsnet::model::{Model, ModelParams};
 use std::path::PathBuf;
 use std::sync::Arc;

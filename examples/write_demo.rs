@@ -4,8 +4,8 @@
 //! Run: `cargo run --release --example write_demo -- BODY_OUT DYNAMICS_OUT [demo|demo-z100]`
 //! (defaults: `demo.body.safetensors`, `demo.dsnet.safetensors`, `demo`).
 
-use dsnet::body::demo::demo_body;
-use dsnet::dynamics::demo::{demo_dynamics_bytes, demo_hierarchy, DemoLatent};
+use dsnet::demo::body::demo_body;
+use dsnet::demo::dynamics::{demo_dynamics_bytes, demo_hierarchy, DemoLatent};
 use dsnet::dynamics::DynamicsModel;
 use std::process::ExitCode;
 use std::time::Instant;

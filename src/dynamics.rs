@@ -8,8 +8,6 @@
 //!
 //! The file is read by [`crate::format::dynamics_file`].
 
-pub mod demo;
-
 use crate::body::BodyModel;
 use crate::decoder::{Decoder, DecoderScratch, Stage};
 use crate::error::{check_input, Error, Result};

@@ -12,6 +12,8 @@
 //! - [`model`]: a body plus optional dynamics, shared between characters.
 //! - [`character`]: the per-character streaming state.
 //! - [`batch`]: batch steps of many characters of one model (batched products, worker threads).
+//! - `demo` (cargo feature `demo`, on by default): the embedded demo body and dynamics.
+//! - [`runner`]: a dynamics file run on given network inputs, without a body.
 //! - [`kernels`]: the numeric kernels every stage calls (scalar reference and SIMD levels).
 //! - [`capi`]: the C ABI (`include/dsnet.h`).
 
@@ -20,6 +22,8 @@ pub mod body;
 pub mod capi;
 pub mod character;
 pub mod decoder;
+#[cfg(feature = "demo")]
+pub mod demo;
 pub mod dynamics;
 pub mod error;
 pub mod features;

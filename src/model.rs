@@ -4,12 +4,23 @@
 
 use crate::body::fingerprint::{fnv1a, FNV_OFFSET};
 use crate::body::BodyModel;
-use crate::dynamics::demo::DemoLatent;
+#[cfg(feature = "demo")]
+use crate::demo::{dynamics::DemoLatent, DemoLease};
 use crate::dynamics::DynamicsModel;
 use crate::error::{Error, Result};
 use crate::kernels::{DecoderCompute, Isa, Kernels, WeightStorage};
 use std::path::Path;
 use std::sync::Arc;
+
+/// The message of a call that needs the embedded demo in a build without it.
+pub const NO_DEMO: &str =
+    "built without the embedded demo (cargo feature `demo`): give a body file (and a dynamics file)";
+
+/// The lease a demo-body model keeps (nothing in a build without the demo).
+#[cfg(feature = "demo")]
+type DemoLeaseSlot = DemoLease;
+#[cfg(not(feature = "demo"))]
+type DemoLeaseSlot = std::convert::Infallible;
 
 /// Options for loading a model. `Default` gives the usual choice. New fields get defaults, so
 /// build it with `ModelParams { isa: .., ..Default::default() }`.
@@ -41,6 +52,9 @@ pub struct Model {
     identity: u64,
     /// Worker threads of batch steps (none unless `ModelParams::threads > 1`).
     workers: crate::batch::pool::Pool,
+    /// Keeps the embedded demo's cache alive while this model uses it.
+    #[cfg(feature = "demo")]
+    _demo: Option<DemoLease>,
 }
 
 impl std::fmt::Debug for Model {
@@ -187,7 +201,15 @@ impl Model {
                 params.threads.saturating_sub(1)
             ))
         })?;
-        Ok(Model { body, dynamics: dynamics.map(Arc::new), kernels, identity, workers })
+        Ok(Model {
+            body,
+            dynamics: dynamics.map(Arc::new),
+            kernels,
+            identity,
+            workers,
+            #[cfg(feature = "demo")]
+            _demo: None,
+        })
     }
 
     /// A model of an already built body and, optionally, dynamics model (both validated here;
@@ -210,25 +232,55 @@ impl Model {
         Model::build(body, None, None, params)
     }
 
-    /// The embedded demo body ([`crate::body::demo::demo_body`]) without dynamics, with default
+    /// The embedded demo body ([`crate::demo::body::demo_body`]) without dynamics, with default
     /// parameters (the kernel level of `DSNET_ISA`, else the best available; an invalid
     /// `DSNET_ISA` is ignored here, [`Model::load`] reports it).
+    #[cfg(feature = "demo")]
     pub fn demo() -> Model {
-        let body = crate::body::demo::demo_body();
+        let (lease, (body, _)) = DemoLease::take(None).expect("the demo body is always valid");
         let identity = model_identity(&body, DynamicsOrigin::None);
         let kernels = Kernels::select(None).unwrap_or_else(|_| Kernels::detect());
         let workers = crate::batch::pool::Pool::new(1).expect("a pool of one thread starts none");
-        Model { body, dynamics: None, kernels, identity, workers }
+        Model { body, dynamics: None, kernels, identity, workers, _demo: Some(lease) }
     }
 
     /// The embedded demo body with the embedded demo dynamics
-    /// ([`crate::dynamics::demo::demo_dynamics`], latent 8 or 100). Its identity is that of the
-    /// demo dynamics file's bytes ([`crate::dynamics::demo::demo_dynamics_bytes`]), so it equals
+    /// ([`crate::demo::dynamics::demo_dynamics`], latent 8 or 100). Its identity is that of the
+    /// demo dynamics file's bytes ([`crate::demo::dynamics::demo_dynamics_bytes`]), so it equals
     /// the identity of `Model::from_bytes(None, Some(&bytes), ..)` with those bytes.
+    #[cfg(feature = "demo")]
     pub fn demo_with_dynamics(latent: DemoLatent, params: &ModelParams) -> Result<Model> {
-        let bytes = crate::dynamics::demo::demo_dynamics_bytes(latent);
-        let dynamics = crate::dynamics::demo::demo_dynamics(latent)?;
-        Model::build(crate::body::demo::demo_body(), Some(dynamics), Some(&bytes), params)
+        let (lease, (body, dynamics)) = DemoLease::take(Some(latent))?;
+        let (dynamics, bytes) = dynamics.expect("asked for with a latent");
+        let model = Model::build(body, Some(dynamics), Some(&bytes), params)?;
+        Ok(Model { _demo: Some(lease), ..model })
+    }
+
+    /// The body of a load call: the one given, else the embedded demo body (with the lease that
+    /// keeps the demo cached while the model lives), or an error in a build without the demo.
+    fn body_or_demo(body: Option<BodyModel>) -> Result<(BodyModel, Option<DemoLeaseSlot>)> {
+        match body {
+            Some(b) => Ok((b, None)),
+            #[cfg(feature = "demo")]
+            None => {
+                let (lease, (body, _)) = DemoLease::take(None)?;
+                Ok((body, Some(lease)))
+            }
+            #[cfg(not(feature = "demo"))]
+            None => Err(Error::Unsupported(NO_DEMO.into())),
+        }
+    }
+
+    /// The model with `lease` kept (a demo body's).
+    #[cfg_attr(not(feature = "demo"), allow(clippy::needless_pass_by_value, unused_mut))]
+    fn with_lease(mut self, lease: Option<DemoLeaseSlot>) -> Model {
+        #[cfg(feature = "demo")]
+        {
+            self._demo = lease;
+        }
+        #[cfg(not(feature = "demo"))]
+        let _ = lease;
+        self
     }
 
     /// Loads a model: the body file at `body` (the embedded demo body when `None`) and, when
@@ -238,18 +290,16 @@ impl Model {
         dynamics: Option<&Path>,
         params: &ModelParams,
     ) -> Result<Model> {
-        let body = match body {
-            Some(p) => BodyModel::load(p)?,
-            None => crate::body::demo::demo_body(),
-        };
-        match dynamics {
-            None => Model::from_body(body, params),
+        let (body, lease) = Model::body_or_demo(body.map(BodyModel::load).transpose()?)?;
+        let model = match dynamics {
+            None => Model::from_body(body, params)?,
             Some(p) => {
                 let bytes = std::fs::read(p)
                     .map_err(|source| Error::Io { path: p.display().to_string(), source })?;
-                Model::with_dynamics_bytes(body, &bytes, params)
+                Model::with_dynamics_bytes(body, &bytes, params)?
             }
-        }
+        };
+        Ok(model.with_lease(lease))
     }
 
     /// A model from the bytes of a body file (the embedded demo body when `None`) and,
@@ -259,14 +309,12 @@ impl Model {
         dynamics: Option<&[u8]>,
         params: &ModelParams,
     ) -> Result<Model> {
-        let body = match body {
-            Some(b) => BodyModel::from_bytes(b)?,
-            None => crate::body::demo::demo_body(),
+        let (body, lease) = Model::body_or_demo(body.map(BodyModel::from_bytes).transpose()?)?;
+        let model = match dynamics {
+            None => Model::from_body(body, params)?,
+            Some(bytes) => Model::with_dynamics_bytes(body, bytes, params)?,
         };
-        match dynamics {
-            None => Model::from_body(body, params),
-            Some(bytes) => Model::with_dynamics_bytes(body, bytes, params),
-        }
+        Ok(model.with_lease(lease))
     }
 
     fn with_dynamics_bytes(body: BodyModel, bytes: &[u8], params: &ModelParams) -> Result<Model> {
@@ -347,5 +395,31 @@ impl Model {
     /// Width of the dynamics model's latent (0 without dynamics).
     pub fn latent_width(&self) -> usize {
         self.dynamics().map_or(0, DynamicsModel::latent_width)
+    }
+}
+
+#[cfg(all(test, not(feature = "demo")))]
+mod no_demo_tests {
+    use super::*;
+
+    /// A build without the demo refuses every call that needs it, with a message that says so
+    /// (`cargo test --no-default-features --lib` runs this).
+    #[test]
+    fn calls_that_need_the_demo_body_are_refused_without_it() {
+        let e = Model::load(None, None, &ModelParams::default()).unwrap_err();
+        assert!(
+            matches!(e, Error::Unsupported(_))
+                && e.to_string().contains("without the embedded demo"),
+            "{e}"
+        );
+        let e = Model::from_bytes(None, None, &ModelParams::default()).unwrap_err();
+        assert!(e.to_string().contains("without the embedded demo"), "{e}");
+        let mut out = std::ptr::null_mut();
+        // SAFETY: a NULL name and params, a valid out pointer.
+        let status = unsafe {
+            crate::capi::model::dsnet_model_load_demo(std::ptr::null(), std::ptr::null(), &mut out)
+        };
+        assert_eq!(status, crate::capi::dsnet_status::Unsupported);
+        assert!(out.is_null());
     }
 }

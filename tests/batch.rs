@@ -19,7 +19,7 @@ mod dyn_support;
 
 use dsnet::batch::{Batch, NetworkProducts};
 use dsnet::character::Character;
-use dsnet::dynamics::demo::DemoLatent;
+use dsnet::demo::dynamics::DemoLatent;
 use dsnet::kernels::Weights;
 use dsnet::model::{Model, ModelParams};
 use dsnet::Error;
@@ -385,7 +385,7 @@ fn research_small_golden_parity_through_the_batch() {
 
 #[test]
 fn sixteen_bit_pose_blend_shapes_and_body_only_models() {
-    let mut body = dsnet::body::demo::demo_body();
+    let mut body = dsnet::demo::body::demo_body();
     let f32_dirs = body.pose_dirs.to_f32_vec();
     for (name, dirs) in [
         ("f32", Weights::F32(f32_dirs.clone())),

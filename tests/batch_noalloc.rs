@@ -6,7 +6,7 @@ mod alloc_support;
 
 use dsnet::batch::{Batch, NetworkProducts};
 use dsnet::character::Character;
-use dsnet::dynamics::demo::DemoLatent;
+use dsnet::demo::dynamics::DemoLatent;
 use dsnet::model::{Model, ModelParams};
 use dsnet::Error;
 use std::path::PathBuf;

@@ -6,7 +6,7 @@
 
 use dsnet::batch::Batch;
 use dsnet::character::Character;
-use dsnet::dynamics::demo::DemoLatent;
+use dsnet::demo::dynamics::DemoLatent;
 use dsnet::model::{Model, ModelParams};
 use dsnet::Error;
 use std::sync::Arc;

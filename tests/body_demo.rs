@@ -1,9 +1,10 @@
 //! The embedded demo body: SMPL's sizes, a closed outward-oriented genus-0 surface, plausible
 //! proportions, joints inside the body, skinning and blend-shape structure, file round trip.
 
-use dsnet::body::demo::{build_demo_body, demo_body, SMPL_JOINT_NAMES, SMPL_PARENTS};
 use dsnet::body::BodyModel;
+use dsnet::body::{SMPL_JOINT_NAMES, SMPL_PARENTS};
 use dsnet::character::Character;
+use dsnet::demo::body::{build_demo_body, demo_body};
 use dsnet::model::Model;
 use std::collections::HashMap;
 use std::sync::Arc;

@@ -4,7 +4,7 @@
 //! stay bounded over a walk, and a state blob saved mid-walk continues bit for bit.
 
 use dsnet::character::Character;
-use dsnet::dynamics::demo::{demo_dynamics_bytes, DemoLatent};
+use dsnet::demo::dynamics::{demo_dynamics_bytes, DemoLatent};
 use dsnet::model::{Model, ModelParams};
 use std::sync::Arc;
 

@@ -10,7 +10,7 @@ mod dyn_support;
 
 use dsnet::character::Character;
 use dsnet::decoder::{ChebConv, Stage, Upsample};
-use dsnet::dynamics::demo::DemoLatent;
+use dsnet::demo::dynamics::DemoLatent;
 use dsnet::kernels::cheb::{self, ChebOperator, DenseWeights, Subtract, UpsampleOperator};
 use dsnet::kernels::{Csr, DecoderCompute, Isa, Kernels};
 use dsnet::model::{Model, ModelParams};

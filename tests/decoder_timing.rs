@@ -9,7 +9,7 @@
 
 use dsnet::character::Character;
 use dsnet::decoder::Stage;
-use dsnet::dynamics::demo::DemoLatent;
+use dsnet::demo::dynamics::DemoLatent;
 use dsnet::kernels::aligned::AlignedVec;
 use dsnet::kernels::{DecoderCompute, Isa, Kernels};
 use dsnet::model::{Model, ModelParams};

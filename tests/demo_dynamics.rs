@@ -3,13 +3,13 @@
 //! fits the demo body, shapes of the research architecture, deterministic bytes, round trip), and
 //! its behaviour over a long vigorous motion (finite, centimetre-sized, bounded, dynamic).
 
-use dsnet::body::demo::demo_body;
-use dsnet::decoder::hierarchy::{count_components, scaled_laplacian, MeshHierarchy};
 use dsnet::decoder::Stage;
-use dsnet::dynamics::demo::{
+use dsnet::demo::body::demo_body;
+use dsnet::demo::dynamics::{
     build_demo_dynamics_bytes, demo_dynamics, demo_dynamics_bytes, demo_hierarchy, DemoLatent,
     FEATURE_WIDTH, LEVEL_SIZES, ORDER,
 };
+use dsnet::demo::hierarchy::{count_components, scaled_laplacian, MeshHierarchy};
 use dsnet::dynamics::{DynamicsModel, InputSpec};
 use dsnet::features::{FrameHistory, Startup};
 use dsnet::kernels::{Csr, Kernels};

@@ -43,7 +43,7 @@ fn research_small_streams_frames_0_to_39() {
         [remeshed.triangles[0][0], remeshed.triangles[1][1], remeshed.triangles[2][2]];
     let e = model.check_body(&remeshed).unwrap_err().to_string();
     assert!(e.contains("another mesh"), "{e}");
-    let demo = dsnet::body::demo::demo_body();
+    let demo = dsnet::demo::body::demo_body();
     let e = model.check_body(&demo).unwrap_err().to_string();
     assert!(e.contains("572 vertices") && e.contains(&demo.num_vertices().to_string()), "{e}");
 

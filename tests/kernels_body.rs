@@ -131,7 +131,7 @@ fn lbs_matches_scalar_on_odd_sizes_and_influence_counts() {
 
 #[test]
 fn lbs_matches_scalar_on_the_demo_body() {
-    let body = dsnet::body::demo::demo_body();
+    let body = dsnet::demo::body::demo_body();
     let mut rng = Rng(77);
     let j = body.num_joints();
     // Rotation-like 3x4 blocks (entries within [-1, 1], translations of decimetres).
@@ -196,7 +196,7 @@ fn normals_are_bit_identical_to_scalar() {
     for k in &levels {
         check_normals(k, &pos, &tris);
     }
-    let body = dsnet::body::demo::demo_body();
+    let body = dsnet::demo::body::demo_body();
     for k in &levels {
         check_normals(k, &body.template, &body.triangles);
     }

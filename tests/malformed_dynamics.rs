@@ -20,7 +20,7 @@ use dsnet::capi::model::{dsnet_model_free, dsnet_model_load_with_dynamics_from_m
 use dsnet::capi::network::{dsnet_network_free, dsnet_network_load_from_memory};
 use dsnet::capi::{dsnet_last_error, dsnet_status};
 use dsnet::character::Character;
-use dsnet::dynamics::demo::{demo_dynamics_bytes, DemoLatent};
+use dsnet::demo::dynamics::{demo_dynamics_bytes, DemoLatent};
 use dsnet::dynamics::DynamicsModel;
 use dsnet::format::Json;
 use dsnet::model::{Model, ModelParams};
@@ -95,7 +95,7 @@ fn build_and_step(case: &str, bytes: &[u8], dm: DynamicsModel, body: Body) -> ds
     let model = match body {
         // Model::from_bytes parses the body again: only for the cases that load.
         Body::Research => Model::from_bytes(Some(research_body_bytes()), Some(bytes), &params)?,
-        Body::Demo => Model::from_parts(dsnet::body::demo::demo_body(), Some(dm), &params)?,
+        Body::Demo => Model::from_parts(dsnet::demo::body::demo_body(), Some(dm), &params)?,
         Body::Raw => panic!("case `{case}`: a feature-input file among the raw fixtures"),
     };
     let mut ch = Character::new(Arc::new(model), &[])?;

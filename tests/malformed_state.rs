@@ -19,7 +19,7 @@ use dsnet::capi::character::{
 use dsnet::capi::model::{dsnet_model_free, dsnet_model_load_with_dynamics_from_memory};
 use dsnet::capi::{dsnet_last_error, dsnet_status};
 use dsnet::character::{Character, STATE_CHECKSUM_LEN, STATE_HEADER_LEN, STATE_VERSION};
-use dsnet::dynamics::demo::DemoLatent;
+use dsnet::demo::dynamics::DemoLatent;
 use dsnet::model::{Model, ModelParams};
 use std::ffi::CStr;
 use std::panic::{catch_unwind, AssertUnwindSafe};

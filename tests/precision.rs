@@ -17,9 +17,9 @@
 //!    of 2 (other poses, kernel levels and summation orders move the worst case a little; the
 //!    a-priori bound above is the hard limit, about 5x looser here).
 
-use dsnet::body::demo::demo_body;
 use dsnet::body::BodyModel;
 use dsnet::character::Character;
+use dsnet::demo::body::demo_body;
 use dsnet::kernels::{WeightStorage, Weights};
 use dsnet::model::{Model, ModelParams};
 use safetensors::tensor::Dtype;
@@ -324,7 +324,7 @@ fn dense_weights_and_combined_16bit_on_research_small() {
 
 #[test]
 fn dense_weights_and_combined_16bit_on_the_demo_model_over_a_walk() {
-    use dsnet::dynamics::demo::DemoLatent;
+    use dsnet::demo::dynamics::DemoLatent;
     let m32 = Arc::new(Model::demo_with_dynamics(DemoLatent::Z8, &ModelParams::default()).unwrap());
     let betas = [0.5, -0.2, 0.1, 0.3];
     for (label, pbs, dense, _, doc) in DOC_DENSE {
@@ -353,7 +353,7 @@ fn dense_weights_and_combined_16bit_on_the_demo_model_over_a_walk() {
 
 #[test]
 fn storage_is_applied_at_load_and_overflow_is_refused() {
-    use dsnet::dynamics::demo::DemoLatent;
+    use dsnet::demo::dynamics::DemoLatent;
     use dsnet::network::Layer;
     let m =
         Model::demo_with_dynamics(DemoLatent::Z8, &params(WeightStorage::Bf16, WeightStorage::F16))

@@ -79,7 +79,7 @@ fn exercise(bytes: &[u8]) {
     let Some(spec) = dynamics.body() else { return };
     // The research_small body (cheap to clone), or the demo body for a 6890-vertex file.
     let body = if spec.num_vertices == 6890 {
-        dsnet::body::demo::demo_body()
+        dsnet::demo::body::demo_body()
     } else {
         research_body().clone()
     };

@@ -5,7 +5,6 @@
 //! feature), [`skinning`] (transform chain and sparse linear blend skinning) and [`normals`]; the
 //! per-character state that drives them is [`crate::character::Character`].
 
-pub mod demo;
 pub mod fingerprint;
 pub mod normals;
 pub mod posing;
@@ -14,6 +13,38 @@ pub mod skinning;
 
 use crate::error::{Error, Result};
 use crate::kernels::{Csr, Weights};
+
+/// SMPL's joint names, in SMPL's order.
+pub const SMPL_JOINT_NAMES: [&str; 24] = [
+    "pelvis",
+    "left_hip",
+    "right_hip",
+    "spine1",
+    "left_knee",
+    "right_knee",
+    "spine2",
+    "left_ankle",
+    "right_ankle",
+    "spine3",
+    "left_foot",
+    "right_foot",
+    "neck",
+    "left_collar",
+    "right_collar",
+    "head",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_hand",
+    "right_hand",
+];
+
+/// SMPL's kinematic tree.
+pub const SMPL_PARENTS: [i32; 24] =
+    [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21];
 
 /// Largest deviation from 1 allowed for the sum of one vertex's skinning weights.
 pub const SKINNING_SUM_TOLERANCE: f32 = 1e-4;
@@ -55,7 +86,7 @@ impl Family {
 
 /// A body model: V vertices, J joints, F triangles; immutable once validated.
 ///
-/// Fields are public so that a body can be built in code (see [`demo`]); [`BodyModel::validate`]
+/// Fields are public so that a body can be built in code (see `crate::demo::body`); [`BodyModel::validate`]
 /// checks every invariant the runtime relies on and is run by every constructor of a model.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BodyModel {

@@ -608,7 +608,7 @@ pub unsafe extern "C" fn dsnet_character_frame_index(character: *const dsnet_cha
     })
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "demo"))]
 mod tests {
     use super::*;
     use crate::model::Model;

@@ -6,7 +6,8 @@ use std::sync::Arc;
 use super::args;
 use super::dsnet_status;
 use super::status::{guard, guard_value, CResult, Failure};
-use crate::dynamics::demo::DemoLatent;
+#[cfg(feature = "demo")]
+use crate::demo::dynamics::DemoLatent;
 use crate::kernels::{DecoderCompute, Isa, WeightStorage};
 use crate::model::{Model, ModelParams};
 
@@ -375,7 +376,9 @@ pub unsafe extern "C" fn dsnet_model_load_with_dynamics(
 /// Loads the embedded demo body with the embedded demo dynamics named `dynamics`: `"demo"` (or
 /// `"demo-z8"`, latent 8, the research code's architecture at full size) or `"demo-z100"` (latent
 /// 100); NULL gives the demo body without dynamics (as `dsnet_model_load(NULL, ...)`). Needs no
-/// file. An unknown name is `DSNET_STATUS_INVALID_ARGUMENT`. Otherwise as `dsnet_model_load()`.
+/// file. An unknown name is `DSNET_STATUS_INVALID_ARGUMENT`; a library built without the demo
+/// (cargo feature `demo`) gives `DSNET_STATUS_UNSUPPORTED` here and wherever the demo body is
+/// asked for (a NULL body path). Otherwise as `dsnet_model_load()`.
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_model_load_demo(
     dynamics: *const c_char,
@@ -384,31 +387,48 @@ pub unsafe extern "C" fn dsnet_model_load_demo(
 ) -> dsnet_status {
     guard(|| {
         let out = args::out_pointer("out_model", out_model)?;
-        let latent = if dynamics.is_null() {
-            None
-        } else {
-            // SAFETY: a non-null `dynamics` is NUL-terminated by the caller's contract.
-            let name = unsafe { CStr::from_ptr(dynamics) };
-            let name = name.to_str().ok().and_then(DemoLatent::from_name).ok_or_else(|| {
-                Failure::invalid(format!(
-                    "dynamics {:?} is not a demo dynamics model (expected \"demo\", \"demo-z8\" or \"demo-z100\")",
-                    name.to_string_lossy()
-                ))
-            })?;
-            Some(name)
-        };
+        // SAFETY: forwarded from the caller (NULL or a NUL-terminated name).
+        let latent = unsafe { demo_latent(dynamics) }?;
         // SAFETY: the caller passes NULL or a readable dsnet_model_params.
         let params = unsafe { model_params(params) }?;
         let model = match latent {
             None => Model::load_body(None, &params)?,
-            Some(latent) => {
-                let bytes = crate::dynamics::demo::demo_dynamics_bytes(latent);
-                Model::from_bytes(None, Some(&bytes), &params)?
-            }
+            #[cfg(feature = "demo")]
+            Some(latent) => Model::demo_with_dynamics(latent, &params)?,
         };
         store_model(out, model, params);
         Ok(())
     })
+}
+
+/// The demo dynamics a `dsnet_model_load_demo()` name asks for (`None` for NULL).
+///
+/// # Safety
+/// A non-null `name` must be NUL-terminated.
+#[cfg(feature = "demo")]
+unsafe fn demo_latent(name: *const c_char) -> CResult<Option<DemoLatent>> {
+    if name.is_null() {
+        return Ok(None);
+    }
+    // SAFETY: a non-null `name` is NUL-terminated by the caller's contract.
+    let name = unsafe { CStr::from_ptr(name) };
+    let latent = name.to_str().ok().and_then(DemoLatent::from_name).ok_or_else(|| {
+        Failure::invalid(format!(
+            "dynamics {:?} is not a demo dynamics model (expected \"demo\", \"demo-z8\" or \"demo-z100\")",
+            name.to_string_lossy()
+        ))
+    })?;
+    Ok(Some(latent))
+}
+
+/// In a build without the demo, every `dsnet_model_load_demo()` call is
+/// `DSNET_STATUS_UNSUPPORTED` ("built without the embedded demo").
+///
+/// # Safety
+/// None needed: `name` is not read.
+#[cfg(not(feature = "demo"))]
+unsafe fn demo_latent(_name: *const c_char) -> CResult<Option<std::convert::Infallible>> {
+    Err(crate::Error::Unsupported(crate::model::NO_DEMO.into()).into())
 }
 
 /// Loads a model from the `body_len` bytes of a body file at `body_bytes` (which must not be NULL;

@@ -8,7 +8,6 @@
 //! ([`DecoderScratch`]) are allocated once per character, so [`Decoder::forward`] never allocates.
 
 pub mod cheb_conv;
-pub mod hierarchy;
 pub mod upsample;
 
 pub use cheb_conv::ChebConv;

@@ -6,7 +6,7 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicIsize, AtomicUsize, Ordering};
 
 /// The counting allocator.
 pub struct Counting;
@@ -17,6 +17,8 @@ static GLOBAL: Counting = Counting;
 /// Allocations on every thread while [`EVERY_THREAD`] is on.
 static ALL: AtomicUsize = AtomicUsize::new(0);
 static EVERY_THREAD: AtomicBool = AtomicBool::new(false);
+/// Bytes allocated and not yet freed, on every thread.
+static LIVE: AtomicIsize = AtomicIsize::new(0);
 
 thread_local! {
     /// Counting on this thread only (the harness's other threads may allocate).
@@ -38,15 +40,18 @@ fn count() {
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         count();
+        LIVE.fetch_add(layout.size() as isize, Ordering::SeqCst);
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        LIVE.fetch_sub(layout.size() as isize, Ordering::SeqCst);
         // SAFETY: `ptr` was allocated by `System` with `layout`.
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         count();
+        LIVE.fetch_add(new_size as isize - layout.size() as isize, Ordering::SeqCst);
         // SAFETY: same contract as the caller's.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -77,4 +82,10 @@ pub fn on_every_thread(f: impl FnOnce()) -> usize {
     let n = ALL.load(Ordering::SeqCst) - before;
     assert!(n >= 1, "the counting allocator is not active");
     n - 1
+}
+
+/// Bytes allocated and not yet freed on every thread (sound to compare only in a binary with a
+/// single test, where no other test allocates meanwhile).
+pub fn live_bytes() -> isize {
+    LIVE.load(Ordering::SeqCst)
 }

@@ -13,9 +13,10 @@
 //! The numbers are not SMPL's (the arms hang down instead of SMPL's T-pose, and the blend shapes
 //! are synthetic); they are deterministic: every build gives the same bytes.
 
-use super::{BodyModel, Family};
+use super::cache::{Lease, Shared};
+use super::rng::SplitMix64;
+use crate::body::{BodyModel, Family, SMPL_JOINT_NAMES, SMPL_PARENTS};
 use crate::kernels::{Csr, Weights};
-use std::sync::OnceLock;
 
 /// The seed of the demo body's pseudo-random numbers.
 pub const DEMO_SEED: u64 = 0x0d5e_7de0_b0d1_0001;
@@ -30,38 +31,6 @@ const RINGS: usize = 123;
 const SEGMENTS: usize = 56;
 const DISK_RINGS: usize = 6;
 const HEIGHT: f64 = 1.70;
-
-/// SMPL's joint names, in SMPL's order.
-pub const SMPL_JOINT_NAMES: [&str; 24] = [
-    "pelvis",
-    "left_hip",
-    "right_hip",
-    "spine1",
-    "left_knee",
-    "right_knee",
-    "spine2",
-    "left_ankle",
-    "right_ankle",
-    "spine3",
-    "left_foot",
-    "right_foot",
-    "neck",
-    "left_collar",
-    "right_collar",
-    "head",
-    "left_shoulder",
-    "right_shoulder",
-    "left_elbow",
-    "right_elbow",
-    "left_wrist",
-    "right_wrist",
-    "left_hand",
-    "right_hand",
-];
-
-/// SMPL's kinematic tree.
-pub const SMPL_PARENTS: [i32; 24] =
-    [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21];
 
 /// Where each joint should be (x, y, z) and the radius of the band of vertices that regresses it.
 const JOINT_TARGETS: [([f64; 3], f64); 24] = [
@@ -119,27 +88,6 @@ const PARTS: [Part; 13] = [
     part([0.11, 0.0, -0.02], [0.11, 0.07, -0.02], 0.045, 0.04), // heel
     part([0.12, 0.0, 0.10], [0.12, 0.05, 0.09], 0.042, 0.04), // toes
 ];
-
-/// splitmix64: a tiny, well-mixed deterministic generator.
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [0, 1).
-    fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    /// Uniform in [-1, 1).
-    fn signed(&mut self) -> f64 {
-        2.0 * self.unit() - 1.0
-    }
-}
 
 /// Horizontal cross-section (center x, z and radius) of a part at height `y`, if it reaches it.
 fn cross_section(p: &Part, mirror: f64, y: f64) -> Option<(f64, f64, f64)> {
@@ -449,7 +397,7 @@ fn pose_dirs(pos: &[f64], joints: &[[f64; 3]], rng: &mut SplitMix64) -> Vec<f32>
 }
 
 fn build() -> BodyModel {
-    let mut rng = SplitMix64(DEMO_SEED);
+    let mut rng = SplitMix64::new(DEMO_SEED);
     let (pos, triangles) = template_and_triangles();
     let joint_regressor = joint_regressor(&pos);
     let joints = regress(&joint_regressor, &pos);
@@ -472,10 +420,17 @@ fn build() -> BodyModel {
     }
 }
 
-/// The demo body (built once per process, then cloned).
+/// The cache of the demo body.
+static DEMO: Shared<BodyModel> = Shared::new();
+
+/// A lease of the demo body: built on first use, released with the last lease.
+pub(crate) fn demo_body_lease() -> Lease<BodyModel> {
+    DEMO.lease(|| Ok::<_, std::convert::Infallible>(build())).unwrap_or_else(|e| match e {})
+}
+
+/// The demo body (a copy of the cached one while a demo model keeps it alive, else built anew).
 pub fn demo_body() -> BodyModel {
-    static DEMO: OnceLock<BodyModel> = OnceLock::new();
-    DEMO.get_or_init(build).clone()
+    BodyModel::clone(&demo_body_lease())
 }
 
 /// Builds the demo body from scratch (what [`demo_body`] does the first time); for timing.

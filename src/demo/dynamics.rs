@@ -1,5 +1,5 @@
 //! The embedded demo dynamics model: an untrained DSNet with the research code's architecture at
-//! full size, made for the demo body ([`crate::body::demo::demo_body`]), with seeded weights.
+//! full size, made for the demo body ([`super::body::demo_body`]), with seeded weights.
 //!
 //! It is built the way an exporter would write it — as dynamics-file bytes
 //! ([`demo_dynamics_bytes`]) — and loaded with [`DynamicsModel::from_bytes`], so the demo goes
@@ -38,15 +38,16 @@
 //! 2000 frames of a vigorous motion the largest |offset| is 0.8 cm (z = 8) and 2.5 cm (z = 100),
 //! standing still about 1.5 mm.
 
-use crate::body::demo::demo_body;
+use super::body::demo_body;
+use super::cache::{Lease, Shared};
+use super::hierarchy::{scaled_laplacian, MeshHierarchy};
+use super::rng::SplitMix64;
 use crate::body::BodyModel;
-use crate::decoder::hierarchy::{scaled_laplacian, MeshHierarchy};
 use crate::dynamics::DynamicsModel;
 use crate::error::{Error, Result};
 use crate::format::json::write_string;
 use crate::format::TensorWriter;
 use crate::kernels::{Csr, Kernels, Weights};
-use std::sync::OnceLock;
 
 /// Seed of every random number of the demo dynamics.
 pub const DEMO_DYNAMICS_SEED: u64 = 0x0d5e_7d3a_0c0a_2018;
@@ -120,27 +121,33 @@ pub fn demo_hierarchy() -> Result<MeshHierarchy> {
     MeshHierarchy::build(&body.template, &body.triangles, &LEVEL_SIZES)
 }
 
-/// The demo dynamics model (built and loaded once per process and variant, then cloned).
-pub fn demo_dynamics(latent: DemoLatent) -> Result<DynamicsModel> {
-    static CACHE: [OnceLock<DynamicsModel>; 2] = [OnceLock::new(), OnceLock::new()];
-    let cell = &CACHE[latent.index()];
-    if let Some(m) = cell.get() {
-        return Ok(m.clone());
-    }
-    let model = DynamicsModel::from_bytes(&demo_dynamics_bytes(latent))?;
-    Ok(cell.get_or_init(|| model).clone())
+/// The caches of the demo dynamics files' bytes and models, per variant.
+static BYTES: [Shared<Vec<u8>>; 2] = [Shared::new(), Shared::new()];
+static MODELS: [Shared<DynamicsModel>; 2] = [Shared::new(), Shared::new()];
+
+/// A lease of the demo dynamics file's bytes of `latent`: built on first use, released with the
+/// last lease.
+pub(crate) fn demo_dynamics_bytes_lease(latent: DemoLatent) -> Lease<Vec<u8>> {
+    BYTES[latent.index()]
+        .lease(|| build_demo_dynamics_bytes(latent))
+        .expect("the demo dynamics is built from embedded data and always valid")
 }
 
-/// The demo dynamics model's file bytes (cached per variant; the same bytes every time and on
-/// every machine: the calibration uses the scalar kernels).
+/// A lease of the loaded demo dynamics model of `latent`.
+pub(crate) fn demo_dynamics_lease(latent: DemoLatent) -> Result<Lease<DynamicsModel>> {
+    MODELS[latent.index()].lease(|| DynamicsModel::from_bytes(&demo_dynamics_bytes_lease(latent)))
+}
+
+/// The demo dynamics model (a copy of the cached one while a demo model keeps it alive).
+pub fn demo_dynamics(latent: DemoLatent) -> Result<DynamicsModel> {
+    let lease = demo_dynamics_lease(latent)?;
+    Ok(DynamicsModel::clone(&lease))
+}
+
+/// The demo dynamics model's file bytes (the same bytes every time and on every machine: the
+/// calibration uses the scalar kernels).
 pub fn demo_dynamics_bytes(latent: DemoLatent) -> Vec<u8> {
-    static CACHE: [OnceLock<Vec<u8>>; 2] = [OnceLock::new(), OnceLock::new()];
-    CACHE[latent.index()]
-        .get_or_init(|| {
-            build_demo_dynamics_bytes(latent)
-                .expect("the demo dynamics is built from embedded data and always valid")
-        })
-        .clone()
+    demo_dynamics_bytes_lease(latent).to_vec()
 }
 
 /// Builds the demo dynamics file from scratch (what [`demo_dynamics_bytes`] does the first
@@ -170,44 +177,6 @@ fn rest_output(model: &DynamicsModel) -> Result<Vec<f32>> {
     let mut out = vec![0.0f32; model.output_width()];
     model.decode(&kernels, &mut state, &latent, &mut out)?;
     Ok(out)
-}
-
-/// splitmix64 with Box-Muller normals: a tiny deterministic generator.
-struct Rng {
-    state: u64,
-    spare: Option<f64>,
-}
-
-impl Rng {
-    fn new(seed: u64) -> Rng {
-        Rng { state: seed, spare: None }
-    }
-    fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    /// Uniform in (0, 1].
-    fn unit(&mut self) -> f64 {
-        ((self.next_u64() >> 11) + 1) as f64 / (1u64 << 53) as f64
-    }
-    /// A standard normal number.
-    fn normal(&mut self) -> f64 {
-        if let Some(s) = self.spare.take() {
-            return s;
-        }
-        let (u1, u2) = (self.unit(), self.unit());
-        let r = (-2.0 * u1.ln()).sqrt();
-        let t = std::f64::consts::TAU * u2;
-        self.spare = Some(r * t.sin());
-        r * t.cos()
-    }
-    /// `n` normal numbers of standard deviation `std`.
-    fn normals(&mut self, n: usize, std: f64) -> Vec<f32> {
-        (0..n).map(|_| (self.normal() * std) as f32).collect()
-    }
 }
 
 /// One tensor of a layer: name suffix, shape, values.
@@ -244,7 +213,7 @@ pub const LOW_PASS: [f32; 3] = [0.375, -0.5, 0.125];
 /// [`LOW_PASS`] response, plus 5 % independent noise on every `W_k`, so that the hidden layers
 /// smooth over the mesh instead of amplifying the up-sampling's roughness as fully random
 /// filters do.
-fn low_pass_cheb(rng: &mut Rng, cin: usize, cout: usize, std: f64) -> Vec<f32> {
+fn low_pass_cheb(rng: &mut SplitMix64, cin: usize, cout: usize, std: f64) -> Vec<f32> {
     let mixing = rng.normals(cin * cout, std);
     let mut w = rng.normals(ORDER * cin * cout, 0.05 * std);
     for (k, wk) in w.chunks_exact_mut(cin * cout).enumerate() {
@@ -255,7 +224,12 @@ fn low_pass_cheb(rng: &mut Rng, cin: usize, cout: usize, std: f64) -> Vec<f32> {
 }
 
 /// A smooth seeded field on the full mesh: normal values on level `level`, up-sampled to level 0.
-fn smooth_field(h: &MeshHierarchy, level: usize, channels: usize, rng: &mut Rng) -> Vec<f32> {
+fn smooth_field(
+    h: &MeshHierarchy,
+    level: usize,
+    channels: usize,
+    rng: &mut SplitMix64,
+) -> Vec<f32> {
     let mut x = rng.normals(h.levels[level].num_vertices() * channels, 1.0);
     for u in h.upsample[..level].iter().rev() {
         let mut y = vec![0.0f32; u.rows * channels];
@@ -273,7 +247,7 @@ impl DemoParts {
                 "the demo dynamics needs the demo body (levels {LEVEL_SIZES:?}, >= {FEATURE_JOINTS} joints)"
             )));
         }
-        let mut rng = Rng::new(DEMO_DYNAMICS_SEED ^ latent.width() as u64);
+        let mut rng = SplitMix64::new(DEMO_DYNAMICS_SEED ^ latent.width() as u64);
         let z = latent.width();
         let mut body_json = String::new();
         body_json.push_str(&format!(

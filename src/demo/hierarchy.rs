@@ -126,17 +126,11 @@ impl MeshHierarchy {
     }
 }
 
-/// The sorted, unique undirected edges `(min, max)` of a triangle mesh, self loops (degenerate
-/// triangles) dropped.
+/// The sorted, unique undirected edges `(min, max)` of a triangle mesh
+/// ([`crate::body::fingerprint::edges`]), self loops (degenerate triangles) dropped.
 pub fn triangle_edges(triangles: &[[u32; 3]]) -> Vec<(u32, u32)> {
-    let mut e: Vec<(u32, u32)> = triangles
-        .iter()
-        .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
-        .filter(|(a, b)| a != b)
-        .map(|(a, b)| (a.min(b), a.max(b)))
-        .collect();
-    e.sort_unstable();
-    e.dedup();
+    let mut e = crate::body::fingerprint::edges(triangles);
+    e.retain(|(a, b)| a != b);
     e
 }
 
