@@ -14,6 +14,7 @@
 //! - [`batch`]: batch steps of many characters of one model (batched products, worker threads).
 //! - `demo` (cargo feature `demo`, on by default): the embedded demo body and dynamics.
 //! - [`runner`]: a dynamics file run on given network inputs, without a body.
+//! - `views` (cargo feature `ndarray`): `ndarray` views of a character's outputs.
 //! - [`kernels`]: the numeric kernels every stage calls (scalar reference and SIMD levels).
 //! - [`capi`]: the C ABI (`include/dsnet.h`).
 
@@ -32,5 +33,7 @@ pub mod kernels;
 pub mod model;
 pub mod network;
 pub mod runner;
+#[cfg(feature = "ndarray")]
+pub mod views;
 
 pub use error::{Error, Result};
