@@ -345,7 +345,9 @@ dsnet_status dsnet_model_load_with_dynamics(const char *body_path,
  * Loads the embedded demo body with the embedded demo dynamics named `dynamics`: `"demo"` (or
  * `"demo-z8"`, latent 8, the research code's architecture at full size) or `"demo-z100"` (latent
  * 100); NULL gives the demo body without dynamics (as `dsnet_model_load(NULL, ...)`). Needs no
- * file. An unknown name is `DSNET_STATUS_INVALID_ARGUMENT`. Otherwise as `dsnet_model_load()`.
+ * file. An unknown name is `DSNET_STATUS_INVALID_ARGUMENT`; a library built without the demo
+ * (cargo feature `demo`) gives `DSNET_STATUS_UNSUPPORTED` here and wherever the demo body is
+ * asked for (a NULL body path). Otherwise as `dsnet_model_load()`.
  */
 dsnet_status dsnet_model_load_demo(const char *dynamics,
                                    const dsnet_model_params *params,

@@ -414,12 +414,5 @@ mod no_demo_tests {
         );
         let e = Model::from_bytes(None, None, &ModelParams::default()).unwrap_err();
         assert!(e.to_string().contains("without the embedded demo"), "{e}");
-        let mut out = std::ptr::null_mut();
-        // SAFETY: a NULL name and params, a valid out pointer.
-        let status = unsafe {
-            crate::capi::model::dsnet_model_load_demo(std::ptr::null(), std::ptr::null(), &mut out)
-        };
-        assert_eq!(status, crate::capi::dsnet_status::Unsupported);
-        assert!(out.is_null());
     }
 }

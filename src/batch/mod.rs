@@ -328,7 +328,30 @@ impl Batch {
         check_len("statuses", n, status.len())?;
         self.reserve(n);
 
-        // Validate every character before any changes.
+        self.validate(chars, poses, transls, status);
+        self.begin_frames(chars, poses, transls, status);
+        if self.model.has_dynamics() && self.active[..n].iter().any(|&a| a) {
+            let model = Arc::clone(&self.model);
+            self.run_network(model.kernels(), chars, n);
+        }
+        let batched_blend = n >= BLEND_MIN_BATCH;
+        if batched_blend {
+            self.pose_correctives(n);
+        }
+        self.finish_frames(chars, batched_blend);
+        Ok(status.iter().filter(|s| s.is_none()).count())
+    }
+
+    /// Validates every character before any changes (stage 0): its model, its pose and
+    /// translation. `status[i]` gets the error of a character that is not stepped.
+    fn validate<C: AsMut<Character>>(
+        &mut self,
+        chars: &mut [C],
+        poses: &[f32],
+        transls: &[f32],
+        status: &mut [Option<Error>],
+    ) {
+        let pose_len = 3 * self.model.num_joints();
         for (i, c) in chars.iter_mut().enumerate() {
             let c = c.as_mut();
             let r = if !Arc::ptr_eq(c.model(), &self.model) {
@@ -341,15 +364,21 @@ impl Batch {
             self.valid[i] = r.is_ok();
             status[i] = r.err();
         }
+    }
 
-        let model = Arc::clone(&self.model);
-        let kernels = model.kernels();
-        let pool = model.workers();
-        let body = model.body();
-        let input = model.feature_width();
-        let pdim = body.pose_feature_len();
-
-        // Stage 1, per character: history and features, pose and pose feature.
+    /// Frame stage 1, per character ([`Character::begin_frame`]): history and features, pose and
+    /// pose feature, gathered into the batch's network-input and pose-feature rows.
+    fn begin_frames<C: AsMut<Character> + Send>(
+        &mut self,
+        chars: &mut [C],
+        poses: &[f32],
+        transls: &[f32],
+        status: &mut [Option<Error>],
+    ) {
+        let n = chars.len();
+        let pose_len = 3 * self.model.num_joints();
+        let (input, pdim) = (self.model.feature_width(), self.model.body().pose_feature_len());
+        let pool = self.model.workers();
         {
             let chars_p = Parts::new(chars, 1);
             let status_p = Parts::new(status, 1);
@@ -398,40 +427,49 @@ impl Batch {
                 }
             });
         }
+    }
 
-        // Stage 2, batched, on this thread: the network for the characters past start-up.
-        if model.has_dynamics() && self.active[..n].iter().any(|&a| a) {
-            self.run_network(kernels, chars, n);
-        }
-
-        // Stage 3, fixed column chunks: the pose blend shapes of all characters at once.
+    /// Frame stage 3, fixed column chunks: the pose blend shapes of all `n` characters at once,
+    /// `P [n, 9(J-1)] pose_dirs`, into `blend` (chunk-major).
+    fn pose_correctives(&mut self, n: usize) {
+        let model = Arc::clone(&self.model);
+        let (kernels, pool, body) = (model.kernels(), model.workers(), model.body());
+        let pdim = body.pose_feature_len();
         let cols = 3 * model.num_vertices();
         let chunks = cols.div_ceil(BLEND_CHUNK_COLUMNS);
         let chunk_stride = n * BLEND_CHUNK_COLUMNS;
-        let batched_blend = n >= BLEND_MIN_BATCH;
-        if batched_blend {
-            let packed_p = Parts::new(&mut self.packed, pdim * BLEND_CHUNK_COLUMNS);
-            let blend_p = Parts::new(&mut self.blend[..chunks * chunk_stride], chunk_stride);
-            let pf = &self.pose_feature[..n * pdim];
-            let fast_product = gemm::available(kernels);
-            pool.run(chunks, &|participant, c| {
-                let c0 = c * BLEND_CHUNK_COLUMNS;
-                let w = BLEND_CHUNK_COLUMNS.min(cols - c0);
-                // SAFETY: a participant id belongs to one thread during a run, and the pool
-                // runs each chunk index once.
-                let (buf, y) = unsafe { (packed_p.get(participant), blend_p.get(c)) };
-                let (buf, y) = (&mut buf[..pdim * w], &mut y[..n * w]);
-                y.fill(0.0);
-                widen_columns(&body.pose_dirs, cols, c0, w, buf);
-                if fast_product {
-                    gemm::matmul_acc(kernels, pf, n, pdim, buf, w, y);
-                } else {
-                    kernels.matmul_acc(pf, n, pdim, buf, w, y);
-                }
-            });
-        }
+        let packed_p = Parts::new(&mut self.packed, pdim * BLEND_CHUNK_COLUMNS);
+        let blend_p = Parts::new(&mut self.blend[..chunks * chunk_stride], chunk_stride);
+        let pf = &self.pose_feature[..n * pdim];
+        let fast_product = gemm::available(kernels);
+        pool.run(chunks, &|participant, c| {
+            let c0 = c * BLEND_CHUNK_COLUMNS;
+            let w = BLEND_CHUNK_COLUMNS.min(cols - c0);
+            // SAFETY: a participant id belongs to one thread during a run, and the pool
+            // runs each chunk index once.
+            let (buf, y) = unsafe { (packed_p.get(participant), blend_p.get(c)) };
+            let (buf, y) = (&mut buf[..pdim * w], &mut y[..n * w]);
+            y.fill(0.0);
+            widen_columns(&body.pose_dirs, cols, c0, w, buf);
+            if fast_product {
+                gemm::matmul_acc(kernels, pf, n, pdim, buf, w, y);
+            } else {
+                kernels.matmul_acc(pf, n, pdim, buf, w, y);
+            }
+        });
+    }
 
-        // Stage 4, per character: decoder, pose correctives plus dynamic offsets, skinning.
+    /// Frame stage 4, per character ([`Character::finish_frame`]): the pose correctives into its
+    /// rest offsets (from `blend`, or its own product for a small batch), then the decoder, the
+    /// dynamic offsets and skinning.
+    fn finish_frames<C: AsMut<Character> + Send>(&mut self, chars: &mut [C], batched_blend: bool) {
+        let n = chars.len();
+        let model = Arc::clone(&self.model);
+        let (kernels, pool, body) = (model.kernels(), model.workers(), model.body());
+        let pdim = body.pose_feature_len();
+        let cols = 3 * model.num_vertices();
+        let chunks = cols.div_ceil(BLEND_CHUNK_COLUMNS);
+        let chunk_stride = n * BLEND_CHUNK_COLUMNS;
         {
             let blend = &self.blend[..chunks * chunk_stride];
             let pose_features = &self.pose_feature[..n * pdim];
@@ -464,7 +502,6 @@ impl Batch {
                 ch.finish_frame(active[i], scratch);
             });
         }
-        Ok(status.iter().filter(|s| s.is_none()).count())
     }
 
     /// The network of every active character, batched: layer by layer, `ping` holds the rows
@@ -491,51 +528,24 @@ impl Batch {
                     }
                 }
                 (Layer::Lstm(_) | Layer::Gru(_), LayerPlan::Recurrent(wih, whh)) => {
-                    let (h, g) = match layer {
-                        Layer::Lstm(l) => (l.hidden(), 4 * l.hidden()),
-                        Layer::Gru(l) => (l.hidden(), 3 * l.hidden()),
-                        _ => unreachable!("matched above"),
+                    let gates = GateProducts {
+                        hidden: &mut self.hidden,
+                        gx: &mut self.gx,
+                        gh: &mut self.gh,
                     };
                     let range = net.state_range(li);
-                    let hm = &mut self.hidden[..n * h];
-                    for (i, c) in chars.iter_mut().enumerate().take(n) {
-                        let row = &mut hm[i * h..(i + 1) * h];
-                        match (self.active[i], c.as_mut().network_parts_mut().map(|(r, _)| r)) {
-                            (true, Some(state)) => row.copy_from_slice(&state[range.clone()][..h]),
-                            _ => row.fill(0.0),
-                        }
-                    }
-                    let (gx, gh) = (&mut self.gx[..n * g], &mut self.gh[..n * g]);
-                    gx.fill(0.0);
-                    gh.fill(0.0);
-                    kernels.matmul_acc(src, n, win, wih, g, gx);
-                    kernels.matmul_acc(hm, n, h, whh, g, gh);
-                    for (i, c) in chars.iter_mut().enumerate().take(n) {
-                        let y = &mut dst[i * h..(i + 1) * h];
-                        let state = match (
-                            self.active[i],
-                            c.as_mut().network_parts_mut().map(|(r, _)| r),
-                        ) {
-                            (true, Some(state)) => &mut state[range.clone()],
-                            _ => {
-                                y.fill(0.0);
-                                continue;
-                            }
-                        };
-                        let (gxi, ghi) = (&gx[i * g..(i + 1) * g], &gh[i * g..(i + 1) * g]);
-                        match layer {
-                            Layer::Lstm(l) => {
-                                let (hs, cs) = state.split_at_mut(h);
-                                kernels.lstm_cell(gxi, ghi, l.bias(), cs, hs);
-                                y.copy_from_slice(hs);
-                            }
-                            Layer::Gru(l) => {
-                                kernels.gru_cell(gxi, ghi, l.bias_ih(), l.bias_hh(), state);
-                                y.copy_from_slice(state);
-                            }
-                            _ => unreachable!("matched above"),
-                        }
-                    }
+                    let active = &self.active[..n];
+                    recurrent_gemm(
+                        kernels,
+                        layer,
+                        range,
+                        (wih, whh),
+                        (src, win),
+                        dst,
+                        chars,
+                        active,
+                        gates,
+                    );
                 }
                 (Layer::Dense(d), LayerPlan::RowWise) => {
                     for (x, y) in src.chunks_exact(win).zip(dst.chunks_exact_mut(wout)) {
@@ -548,15 +558,10 @@ impl Batch {
                     for (i, c) in chars.iter_mut().enumerate().take(n) {
                         let (x, y) =
                             (&src[i * win..(i + 1) * win], &mut dst[i * wout..(i + 1) * wout]);
-                        let state = match (
-                            self.active[i],
-                            c.as_mut().network_parts_mut().map(|(r, _)| r),
-                        ) {
-                            (true, Some(state)) => &mut state[range.clone()],
-                            _ => {
-                                y.fill(0.0);
-                                continue;
-                            }
+                        let Some(state) = recurrent_state(c.as_mut(), self.active[i], &range)
+                        else {
+                            y.fill(0.0);
+                            continue;
                         };
                         match layer {
                             Layer::Lstm(l) => l.forward(kernels, x, state, scratch, y),
@@ -586,6 +591,82 @@ impl Batch {
             if let (true, Some((_, y))) = (self.active[i], c.as_mut().network_parts_mut()) {
                 y.copy_from_slice(&self.ping[i * wout..(i + 1) * wout]);
             }
+        }
+    }
+}
+
+/// The recurrent state of one layer (`range` of the flat state) of an active character.
+fn recurrent_state<'a>(
+    c: &'a mut Character,
+    active: bool,
+    range: &std::ops::Range<usize>,
+) -> Option<&'a mut [f32]> {
+    let (state, _) = c.network_parts_mut().filter(|_| active)?;
+    Some(&mut state[range.clone()])
+}
+
+/// The batch's buffers of one recurrent layer's batched products.
+struct GateProducts<'a> {
+    /// Hidden states `[n, H]`.
+    hidden: &'a mut [f32],
+    /// Input gate products `[n, gates]`.
+    gx: &'a mut [f32],
+    /// Recurrent gate products `[n, gates]`.
+    gh: &'a mut [f32],
+}
+
+/// One LSTM or GRU layer of the batched network as two matrix products: `X W_ih^T` and
+/// `H W_hh^T` for all `n` characters (transposed weights `wt`), then each active character's
+/// cell on its own state; inactive rows of `dst` are zero.
+#[allow(clippy::too_many_arguments)]
+fn recurrent_gemm<C: AsMut<Character>>(
+    kernels: &Kernels,
+    layer: &Layer,
+    range: std::ops::Range<usize>,
+    (wih, whh): (&[f32], &[f32]),
+    (src, win): (&[f32], usize),
+    dst: &mut [f32],
+    chars: &mut [C],
+    active: &[bool],
+    bufs: GateProducts<'_>,
+) {
+    let n = active.len();
+    let (h, g) = match layer {
+        Layer::Lstm(l) => (l.hidden(), 4 * l.hidden()),
+        Layer::Gru(l) => (l.hidden(), 3 * l.hidden()),
+        _ => unreachable!("a recurrent layer"),
+    };
+    let hm = &mut bufs.hidden[..n * h];
+    for (i, c) in chars.iter_mut().enumerate().take(n) {
+        let row = &mut hm[i * h..(i + 1) * h];
+        match recurrent_state(c.as_mut(), active[i], &range) {
+            Some(state) => row.copy_from_slice(&state[..h]),
+            None => row.fill(0.0),
+        }
+    }
+    let (gx, gh) = (&mut bufs.gx[..n * g], &mut bufs.gh[..n * g]);
+    gx.fill(0.0);
+    gh.fill(0.0);
+    kernels.matmul_acc(src, n, win, wih, g, gx);
+    kernels.matmul_acc(hm, n, h, whh, g, gh);
+    for (i, c) in chars.iter_mut().enumerate().take(n) {
+        let y = &mut dst[i * h..(i + 1) * h];
+        let Some(state) = recurrent_state(c.as_mut(), active[i], &range) else {
+            y.fill(0.0);
+            continue;
+        };
+        let (gxi, ghi) = (&gx[i * g..(i + 1) * g], &gh[i * g..(i + 1) * g]);
+        match layer {
+            Layer::Lstm(l) => {
+                let (hs, cs) = state.split_at_mut(h);
+                kernels.lstm_cell(gxi, ghi, l.bias(), cs, hs);
+                y.copy_from_slice(hs);
+            }
+            Layer::Gru(l) => {
+                kernels.gru_cell(gxi, ghi, l.bias_ih(), l.bias_hh(), state);
+                y.copy_from_slice(state);
+            }
+            _ => unreachable!("a recurrent layer"),
         }
     }
 }

@@ -748,3 +748,19 @@ pub unsafe extern "C" fn dsnet_model_get_params(
         Ok(())
     })
 }
+
+#[cfg(all(test, not(feature = "demo")))]
+mod no_demo_tests {
+    use super::*;
+
+    /// A build without the demo answers the demo load with `DSNET_STATUS_UNSUPPORTED`
+    /// (`cargo test --no-default-features --lib` runs this).
+    #[test]
+    fn the_demo_load_is_unsupported_without_the_demo() {
+        let mut out = std::ptr::null_mut();
+        // SAFETY: a NULL name and params, a valid out pointer.
+        let status = unsafe { dsnet_model_load_demo(std::ptr::null(), std::ptr::null(), &mut out) };
+        assert_eq!(status, dsnet_status::Unsupported);
+        assert!(out.is_null());
+    }
+}
