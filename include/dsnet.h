@@ -839,7 +839,7 @@ dsnet_status dsnet_batch_step(dsnet_batch *batch,
 /**
  * The message of character `index` of the batch's last `dsnet_batch_step()` (NUL-terminated,
  * valid until the next step or the batch's release), or NULL when that character was stepped,
- * `index` is out of range or `batch` is NULL.
+ * `index` is out of range, `batch` is NULL or unusable.
  */
 const char *dsnet_batch_error(const dsnet_batch *batch, size_t index);
 

@@ -38,6 +38,26 @@ pub(crate) unsafe fn handle<'a, T>(what: &str, ptr: *const T) -> CResult<&'a T> 
     Ok(unsafe { &*ptr })
 }
 
+/// Borrows the handle `ptr` points to, element `index` of the caller's array `what`, as [`handle`]
+/// does; the name `what[index]` is formatted only for the error message, so a check that passes
+/// allocates nothing.
+///
+/// # Safety
+/// As [`handle`].
+pub(crate) unsafe fn element_handle<'a, T>(
+    what: &str,
+    index: usize,
+    ptr: *const T,
+) -> CResult<&'a T> {
+    if ptr.is_null() || !ptr.is_aligned() {
+        // SAFETY: forwarded from the caller; fails (NULL or misaligned), dereferencing nothing.
+        return unsafe { handle(&format!("{what}[{index}]"), ptr) };
+    }
+    // A live handle spans one `T`, far below isize::MAX bytes: `check_layout` would pass.
+    // SAFETY: non-null and aligned (checked); live and unaliased by the caller's contract.
+    Ok(unsafe { &*ptr })
+}
+
 /// Borrows the handle `ptr` points to, mutably.
 ///
 /// # Safety

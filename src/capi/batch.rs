@@ -8,6 +8,7 @@ use std::sync::Arc;
 use super::args;
 use super::character::dsnet_character;
 use super::dsnet_status;
+use super::handle::{self, opaque_handle, with_mut, Handle, Opaque};
 use super::model::dsnet_model;
 use super::status::{guard, guard_value, CResult, Failure};
 use crate::batch::Batch;
@@ -21,7 +22,11 @@ use crate::Error;
 ///
 /// Made by `dsnet_batch_new()`, released by `dsnet_batch_free()`. It holds its own reference to
 /// its model.
-pub struct dsnet_batch {
+pub struct dsnet_batch(Handle<BatchState>);
+opaque_handle!(dsnet_batch(BatchState), "batch");
+
+/// What a batch handle holds.
+pub(crate) struct BatchState {
     batch: Batch,
     /// The characters of the current step (reused, so a step allocates nothing once warm).
     slots: Vec<Slot>,
@@ -29,15 +34,7 @@ pub struct dsnet_batch {
     errors: Vec<Option<Error>>,
     /// Per character of the last step: its message, for `dsnet_batch_error()`.
     messages: Vec<Option<CString>>,
-    /// Set while a step runs; still set after a caught panic, which makes the batch unusable.
-    busy: bool,
 }
-
-// The C API promises that a batch may move between threads.
-const _: () = {
-    const fn movable<T: Send>() {}
-    movable::<dsnet_batch>()
-};
 
 /// A character of a batch step: a live handle that `dsnet_batch_step()` has checked and marked
 /// busy for the duration of the step, and that appears once in the step.
@@ -50,7 +47,7 @@ unsafe impl Send for Slot {}
 impl AsMut<Character> for Slot {
     fn as_mut(&mut self) -> &mut Character {
         // SAFETY: see `Slot`: live, aligned (checked), and exclusively this slot's during the step.
-        unsafe { &mut (*self.0).character }
+        unsafe { (*self.0).handle_mut().value_mut() }
     }
 }
 
@@ -69,16 +66,13 @@ pub unsafe extern "C" fn dsnet_batch_new(
         if capacity > isize::MAX as usize / 4 {
             return Err(Failure::invalid(format!("capacity {capacity} is too large")));
         }
-        let batch = dsnet_batch {
+        let batch = BatchState {
             batch: Batch::new(Arc::clone(&model.model), capacity),
             slots: Vec::with_capacity(capacity),
             errors: Vec::with_capacity(capacity),
             messages: Vec::with_capacity(capacity),
-            busy: false,
         };
-        let handle = Box::into_raw(Box::new(batch));
-        // SAFETY: `out` was checked non-null and aligned, and the caller guarantees it is writable.
-        unsafe { out.as_ptr().write(handle) };
+        handle::store(out, batch);
         Ok(())
     })
 }
@@ -87,48 +81,40 @@ pub unsafe extern "C" fn dsnet_batch_new(
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_batch_free(batch: *mut dsnet_batch) {
     guard_value((), || {
-        if !batch.is_null() {
-            // SAFETY: a non-null `batch` was made by Box::into_raw in `dsnet_batch_new` and, by
-            // the caller's contract, is freed once.
-            drop(unsafe { Box::from_raw(batch) });
-        }
+        // SAFETY: NULL or a handle made by `handle::store`, freed once (the caller's contract).
+        unsafe { handle::free(batch) }
     })
 }
 
 /// Checks the character handles of a step and marks them busy; on failure none is left marked.
+/// Allocates nothing unless it fails (the messages name `characters[i]`).
 ///
 /// # Safety
 /// Each non-null pointer of `characters` is a live character handle not used by another thread.
 unsafe fn mark_busy(characters: &[*mut dsnet_character]) -> CResult<()> {
     for (i, &c) in characters.iter().enumerate() {
         // SAFETY: forwarded from the caller.
-        let handle = unsafe { args::handle(&format!("characters[{i}]"), c.cast_const()) }?;
-        if handle.busy {
-            return Err(Failure::new(
-                dsnet_status::Panic,
-                format!(
-                    "characters[{i}] is unusable: an internal error (panic) interrupted an \
-                     earlier call on it; free it"
-                ),
-            ));
+        let handle = unsafe { args::element_handle("characters", i, c.cast_const()) }?;
+        if handle.handle().is_busy() {
+            return Err(handle::poisoned(&format!("characters[{i}]")));
         }
     }
     for (i, &c) in characters.iter().enumerate() {
         // SAFETY: checked live and aligned above; only this thread uses it (caller's contract).
-        let handle = unsafe { &mut *c };
-        if handle.busy {
+        let handle = unsafe { (*c).handle_mut() };
+        if handle.is_busy() {
             // Not poisoned (checked above): marked by this loop, so it is a repeated handle.
             let first = characters.iter().position(|&d| d == c).unwrap_or(0);
             for &d in &characters[..i] {
                 // SAFETY: as above.
-                unsafe { (*d).busy = false };
+                unsafe { (*d).handle_mut().set_busy(false) };
             }
             return Err(Failure::invalid(format!(
                 "characters[{i}] is characters[{first}] again: a character can be stepped once \
                  per batch step"
             )));
         }
-        handle.busy = true;
+        handle.set_busy(true);
     }
     Ok(())
 }
@@ -167,15 +153,8 @@ pub unsafe extern "C" fn dsnet_batch_step(
     out_len: usize,
     out_stepped: *mut usize,
 ) -> dsnet_status {
-    guard(|| {
-        // SAFETY: the caller passes NULL or a live batch handle used by no other thread now.
-        let b = unsafe { args::handle_mut("batch", batch) }?;
-        if b.busy {
-            return Err(Failure::new(
-                dsnet_status::Panic,
-                "batch is unusable: an internal error (panic) interrupted an earlier step; free it",
-            ));
-        }
+    // The step on the batch's state, run by `with_mut` (which keeps the busy flag).
+    let step = |b: &mut BatchState| {
         // SAFETY: the caller guarantees `count` readable pointers at `characters`.
         let chars = unsafe { args::input("characters", characters, count) }?;
         // SAFETY: the caller guarantees the lengths of the arrays.
@@ -222,7 +201,6 @@ pub unsafe extern "C" fn dsnet_batch_step(
 
         // SAFETY: the caller passes live character handles used by no other thread now.
         unsafe { mark_busy(chars) }?;
-        b.busy = true;
         b.slots.clear();
         b.slots.extend(chars.iter().map(|&c| Slot(c)));
         b.errors.clear();
@@ -230,9 +208,8 @@ pub unsafe extern "C" fn dsnet_batch_step(
         let result = b.batch.step(&mut b.slots, poses, transls, &mut b.errors);
         for &c in chars {
             // SAFETY: live and marked by `mark_busy`; only this thread uses it.
-            unsafe { (*c).busy = false };
+            unsafe { (*c).handle_mut().set_busy(false) };
         }
-        b.busy = false;
         let stepped = result?;
 
         // Outputs: statuses, vertices of the stepped characters, messages of the refused ones.
@@ -245,7 +222,7 @@ pub unsafe extern "C" fn dsnet_batch_step(
                     statuses[i] = dsnet_status::Ok;
                     if !vertices.is_empty() {
                         // SAFETY: stepped, so live; no longer marked but still only ours.
-                        let v = unsafe { (*chars[i]).character.vertices() };
+                        let v = unsafe { (*chars[i]).handle().value().vertices() };
                         vertices[i * verts_len..(i + 1) * verts_len].copy_from_slice(v);
                     }
                 }
@@ -273,12 +250,16 @@ pub unsafe extern "C" fn dsnet_batch_step(
                 ),
             ))
         }
+    };
+    guard(|| {
+        // SAFETY: the caller passes NULL or a live batch handle used by no other thread now.
+        unsafe { with_mut(batch, step) }
     })
 }
 
 /// The message of character `index` of the batch's last `dsnet_batch_step()` (NUL-terminated,
 /// valid until the next step or the batch's release), or NULL when that character was stepped,
-/// `index` is out of range or `batch` is NULL.
+/// `index` is out of range, `batch` is NULL or unusable.
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_batch_error(
     batch: *const dsnet_batch,
@@ -286,13 +267,13 @@ pub unsafe extern "C" fn dsnet_batch_error(
 ) -> *const c_char {
     guard_value(std::ptr::null(), || {
         // SAFETY: the caller passes NULL or a live batch handle.
-        match unsafe { args::handle("batch", batch) } {
-            Ok(b) => b
-                .messages
-                .get(index)
-                .and_then(|m| m.as_ref())
-                .map_or(std::ptr::null(), |m| m.as_ptr()),
-            Err(_) => std::ptr::null(),
+        unsafe {
+            handle::query(batch, std::ptr::null(), |b| {
+                b.messages
+                    .get(index)
+                    .and_then(|m| m.as_ref())
+                    .map_or(std::ptr::null(), |m| m.as_ptr())
+            })
         }
     })
 }
@@ -302,6 +283,6 @@ pub unsafe extern "C" fn dsnet_batch_error(
 pub unsafe extern "C" fn dsnet_batch_capacity(batch: *const dsnet_batch) -> usize {
     guard_value(0, || {
         // SAFETY: the caller passes NULL or a live batch handle.
-        unsafe { args::handle("batch", batch) }.map_or(0, |b| b.batch.capacity())
+        unsafe { handle::query(batch, 0, |b| b.batch.capacity()) }
     })
 }

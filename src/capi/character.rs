@@ -4,8 +4,9 @@ use std::sync::Arc;
 
 use super::args;
 use super::dsnet_status;
+use super::handle::{self, opaque_handle, with_mut, with_ref, Handle};
 use super::model::dsnet_model;
-use super::status::{guard, guard_value, CResult, Failure};
+use super::status::{guard, guard_value, Failure};
 use crate::character::Character;
 
 /// One character: a shape, the outputs of its last step and (with dynamics) its frame history.
@@ -14,69 +15,8 @@ use crate::character::Character;
 ///
 /// Made by `dsnet_character_new()` or `dsnet_character_clone()`, released by
 /// `dsnet_character_free()`. It holds its own reference to its model.
-pub struct dsnet_character {
-    pub(crate) character: Character,
-    /// Set while a call is inside the Rust code; still set after a caught panic, which marks the
-    /// character unusable (its state may be half updated).
-    pub(crate) busy: bool,
-}
-
-// The C API promises that a character may move between threads.
-const _: () = {
-    const fn movable<T: Send>() {}
-    movable::<dsnet_character>()
-};
-
-/// The error of every call on a character that a panic interrupted earlier.
-fn poisoned() -> Failure {
-    Failure::new(
-        dsnet_status::Panic,
-        "character is unusable: an internal error (panic) interrupted an earlier call on it; free it",
-    )
-}
-
-/// Runs `f` on the live character behind `ptr`, marking it unusable if `f` panics.
-///
-/// # Safety
-/// A non-null `ptr` must be a live character handle not used by another thread during the call.
-unsafe fn with_character<T>(
-    ptr: *mut dsnet_character,
-    f: impl FnOnce(&mut Character) -> CResult<T>,
-) -> CResult<T> {
-    // SAFETY: forwarded from the caller.
-    let handle = unsafe { args::handle_mut("character", ptr) }?;
-    if handle.busy {
-        return Err(poisoned());
-    }
-    handle.busy = true;
-    let result = f(&mut handle.character);
-    handle.busy = false;
-    result
-}
-
-/// Runs `f` on the live character behind `ptr`, read-only.
-///
-/// # Safety
-/// A non-null `ptr` must be a live character handle not used by another thread during the call.
-unsafe fn with_character_ref<T>(
-    ptr: *const dsnet_character,
-    f: impl FnOnce(&Character) -> CResult<T>,
-) -> CResult<T> {
-    // SAFETY: forwarded from the caller.
-    let handle = unsafe { args::handle("character", ptr) }?;
-    if handle.busy {
-        return Err(poisoned());
-    }
-    f(&handle.character)
-}
-
-/// Stores a new character handle in `*out`.
-fn store_character(out: std::ptr::NonNull<*mut dsnet_character>, character: Character) {
-    let handle = Box::into_raw(Box::new(dsnet_character { character, busy: false }));
-    // SAFETY: `out` was checked non-null and aligned by `args::out_pointer`, and the caller
-    // guarantees it is writable.
-    unsafe { out.as_ptr().write(handle) };
-}
+pub struct dsnet_character(Handle<Character>);
+opaque_handle!(dsnet_character(Character), "character");
 
 /// Makes a character of `model` with the shape coefficients `betas[0..num_betas]`, at most
 /// `dsnet_model_num_betas()` of them; missing ones are zero (`betas` may be NULL when `num_betas` is
@@ -99,7 +39,7 @@ pub unsafe extern "C" fn dsnet_character_new(
         // SAFETY: the caller guarantees `num_betas` readable values at `betas`.
         let betas = unsafe { args::input("betas", betas, num_betas) }?;
         let character = Character::new(Arc::clone(&model.model), betas)?;
-        store_character(out, character);
+        handle::store(out, character);
         Ok(())
     })
 }
@@ -115,8 +55,8 @@ pub unsafe extern "C" fn dsnet_character_clone(
     guard(|| {
         let out = args::out_pointer("out_character", out_character)?;
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
-        let copy = unsafe { with_character_ref(character, |c| Ok(c.clone())) }?;
-        store_character(out, copy);
+        let copy = unsafe { with_ref(character, |c| Ok(c.clone())) }?;
+        handle::store(out, copy);
         Ok(())
     })
 }
@@ -125,11 +65,8 @@ pub unsafe extern "C" fn dsnet_character_clone(
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_character_free(character: *mut dsnet_character) {
     guard_value((), || {
-        if !character.is_null() {
-            // SAFETY: a non-null `character` was made by Box::into_raw in `store_character` and, by
-            // the caller's contract, is freed once.
-            drop(unsafe { Box::from_raw(character) });
-        }
+        // SAFETY: NULL or a handle made by `handle::store`, freed once (the caller's contract).
+        unsafe { handle::free(character) }
     })
 }
 
@@ -146,7 +83,7 @@ pub unsafe extern "C" fn dsnet_character_set_betas(
         // SAFETY: the caller guarantees `num_betas` readable values at `betas`.
         let betas = unsafe { args::input("betas", betas, num_betas) }?;
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
-        unsafe { with_character(character, |c| Ok(c.set_betas(betas)?)) }
+        unsafe { with_mut(character, |c| Ok(c.set_betas(betas)?)) }
     })
 }
 
@@ -180,7 +117,7 @@ pub unsafe extern "C" fn dsnet_character_step(
         let transl = unsafe { args::input("transl", transl, 3) }?;
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
         unsafe {
-            with_character(character, |c| {
+            with_mut(character, |c| {
                 let needed =
                     if out_vertices.is_null() && out_len == 0 { 0 } else { c.vertices().len() };
                 args::check_disjoint(
@@ -226,7 +163,7 @@ unsafe fn copy_output(
     guard(|| {
         // SAFETY: forwarded from the caller.
         unsafe {
-            with_character_ref(character, |c| {
+            with_ref(character, |c| {
                 let values = get(c);
                 // SAFETY: forwarded from the caller.
                 let out = args::output(what, out, out_len, values.len())?;
@@ -331,7 +268,7 @@ pub unsafe extern "C" fn dsnet_character_get_normals(
     guard(|| {
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
         unsafe {
-            with_character(character, |c| {
+            with_mut(character, |c| {
                 let needed = c.vertices().len();
                 // SAFETY: the caller guarantees `out_len` writable values at `out_normals`.
                 let out = args::output("out_normals", out_normals, out_len, needed)?;
@@ -373,7 +310,7 @@ pub unsafe extern "C" fn dsnet_character_get_latent(
 pub unsafe extern "C" fn dsnet_character_state_size(character: *const dsnet_character) -> usize {
     guard_value(0, || {
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
-        unsafe { with_character_ref(character, |c| Ok(c.state_size())) }.unwrap_or(0)
+        unsafe { handle::query(character, 0, |c| c.state_size()) }
     })
 }
 
@@ -397,7 +334,7 @@ pub unsafe extern "C" fn dsnet_character_save_state(
         }
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
         let written = unsafe {
-            with_character_ref(character, |c| {
+            with_ref(character, |c| {
                 let size = c.state_size();
                 // SAFETY: the caller guarantees `out_len` writable bytes at `out_blob`.
                 let out = args::output("out_blob", out_blob, out_len, size)?;
@@ -430,7 +367,7 @@ pub unsafe extern "C" fn dsnet_character_restore_state(
         // SAFETY: the caller guarantees `blob_len` readable bytes at the non-null `blob`.
         let blob = unsafe { args::input("blob", blob, blob_len) }?;
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
-        unsafe { with_character(character, |c| Ok(c.restore_state(blob)?)) }
+        unsafe { with_mut(character, |c| Ok(c.restore_state(blob)?)) }
     })
 }
 
@@ -447,7 +384,7 @@ pub unsafe extern "C" fn dsnet_character_features(
     guard(|| {
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
         unsafe {
-            with_character_ref(character, |c| {
+            with_ref(character, |c| {
                 let needed = c.model().feature_width();
                 // SAFETY: the caller guarantees `out_len` writable values at `out_features`.
                 let out = args::output("out_features", out_features, out_len, needed)?;
@@ -474,7 +411,7 @@ pub unsafe extern "C" fn dsnet_character_network_step(
         let x = unsafe { args::input("features", features, features_len) }?;
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
         unsafe {
-            with_character(character, |c| {
+            with_mut(character, |c| {
                 let needed = c.model().latent_width();
                 args::check_disjoint(
                     "features",
@@ -509,7 +446,7 @@ pub unsafe extern "C" fn dsnet_character_decode(
         let z = unsafe { args::input("latent", latent, latent_len) }?;
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
         unsafe {
-            with_character(character, |c| {
+            with_mut(character, |c| {
                 let needed = c.vertices().len();
                 args::check_disjoint(
                     "latent",
@@ -557,7 +494,7 @@ pub unsafe extern "C" fn dsnet_character_pose_with_offsets(
         let offsets = unsafe { args::input("offsets", offsets, offsets_len) }?;
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
         unsafe {
-            with_character(character, |c| {
+            with_mut(character, |c| {
                 let needed =
                     if out_vertices.is_null() && out_len == 0 { 0 } else { c.vertices().len() };
                 for (what, input) in [("pose", pose), ("transl", transl), ("offsets", offsets)] {
@@ -591,7 +528,7 @@ pub unsafe extern "C" fn dsnet_character_reset(character: *mut dsnet_character) 
     guard(|| {
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
         unsafe {
-            with_character(character, |c| {
+            with_mut(character, |c| {
                 c.reset();
                 Ok(())
             })
@@ -604,24 +541,23 @@ pub unsafe extern "C" fn dsnet_character_reset(character: *mut dsnet_character) 
 pub unsafe extern "C" fn dsnet_character_frame_index(character: *const dsnet_character) -> u64 {
     guard_value(0, || {
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
-        unsafe { with_character_ref(character, |c| Ok(c.frame_index())) }.unwrap_or(0)
+        unsafe { handle::query(character, 0, |c| c.frame_index()) }
     })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::capi::status::CResult;
     use crate::model::Model;
 
     #[test]
     fn a_panic_inside_a_call_makes_the_character_unusable() {
         let model = Arc::new(Model::demo());
-        let mut handle =
-            dsnet_character { character: Character::new(model, &[]).unwrap(), busy: false };
+        let mut handle = dsnet_character(Handle::new(Character::new(model, &[]).unwrap()));
         let ptr: *mut dsnet_character = &mut handle;
         // SAFETY: `ptr` is a live handle used by this thread only.
-        let status =
-            guard(|| unsafe { with_character(ptr, |_| -> CResult<()> { panic!("inside") }) });
+        let status = guard(|| unsafe { with_mut(ptr, |_| -> CResult<()> { panic!("inside") }) });
         assert_eq!(status, dsnet_status::Panic);
         // SAFETY: as above.
         let status = unsafe { dsnet_character_reset(ptr) };

@@ -49,6 +49,8 @@ pub mod batch;
 
 pub(crate) mod args;
 
+pub(crate) mod handle;
+
 pub use batch::dsnet_batch;
 pub use character::dsnet_character;
 pub use model::{

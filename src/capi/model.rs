@@ -134,6 +134,42 @@ struct ParamsFirstVersion {
 /// The smallest `struct_size` accepted: `sizeof` of the first published version.
 pub const PARAMS_MIN_SIZE: usize = std::mem::size_of::<ParamsFirstVersion>();
 
+/// A field of `dsnet_model_params` after `struct_size`: its name and byte range.
+struct ParamsField {
+    name: &'static str,
+    start: usize,
+    end: usize,
+}
+
+/// `size_of` the field `get` reads (a `const` way to size a field by its name).
+const fn field_size<T>(_get: fn(&dsnet_model_params) -> &T) -> usize {
+    std::mem::size_of::<T>()
+}
+
+/// The [`ParamsField`] of `dsnet_model_params.$name`.
+macro_rules! params_field {
+    ($name:ident) => {{
+        let start = std::mem::offset_of!(dsnet_model_params, $name);
+        ParamsField {
+            name: stringify!($name),
+            start,
+            end: start + field_size(|p: &dsnet_model_params| &p.$name),
+        }
+    }};
+}
+
+/// Every field of `dsnet_model_params` after `struct_size`, in order: the one table the params
+/// reader (which refuses a `struct_size` ending inside a field) and `dsnet_model_get_params()`
+/// (which writes whole fields only) use. A unit test checks it covers the struct.
+const PARAMS_FIELDS: [ParamsField; 6] = [
+    params_field!(isa),
+    params_field!(reserved0),
+    params_field!(pose_blend_shapes),
+    params_field!(dense_weights),
+    params_field!(decoder_compute),
+    params_field!(threads),
+];
+
 /// The largest `struct_size` considered at all (a larger one is surely not a size).
 const PARAMS_MAX_SIZE: usize = 4096;
 
@@ -283,29 +319,20 @@ pub(crate) unsafe fn model_params(params: *const dsnet_model_params) -> CResult<
             unsafe { std::slice::from_raw_parts_mut(std::ptr::addr_of_mut!(p).cast::<u8>(), ours) };
         dst[..n].copy_from_slice(&bytes[..n]);
     }
-    // A field cut by the caller's size takes its default, and so must be whole or absent.
-    macro_rules! field {
-        ($name:ident) => {{
-            let start = std::mem::offset_of!(dsnet_model_params, $name);
-            let end = start + std::mem::size_of_val(&p.$name);
-            if n <= start {
-                dsnet_model_default_params().$name
-            } else if n < end {
-                return Err(Failure::invalid(format!(
-                    "params.struct_size is {struct_size}: it ends inside field {} (bytes \
-                     {start}..{end}); accepted: {sizes}",
-                    stringify!($name)
-                )));
-            } else {
-                p.$name
-            }
-        }};
+    // A field cut by the caller's size takes its default, and so must be whole or absent: then
+    // the fields past `n` still hold the defaults `p` started with.
+    if let Some(cut) = PARAMS_FIELDS.iter().find(|f| f.start < n && n < f.end) {
+        return Err(Failure::invalid(format!(
+            "params.struct_size is {struct_size}: it ends inside field {} (bytes {}..{}); \
+             accepted: {sizes}",
+            cut.name, cut.start, cut.end
+        )));
     }
-    let isa = isa_from_code(field!(isa))?;
-    let pose_blend_shapes = storage_from_code("pose_blend_shapes", field!(pose_blend_shapes))?;
-    let dense_weights = storage_from_code("dense_weights", field!(dense_weights))?;
-    let decoder_compute = compute_from_code(field!(decoder_compute))?;
-    let threads = field!(threads) as usize;
+    let isa = isa_from_code(p.isa)?;
+    let pose_blend_shapes = storage_from_code("pose_blend_shapes", p.pose_blend_shapes)?;
+    let dense_weights = storage_from_code("dense_weights", p.dense_weights)?;
+    let decoder_compute = compute_from_code(p.decoder_compute)?;
+    let threads = p.threads as usize;
     // `..Default::default()`: fields the C struct does not (yet) carry keep their defaults.
     #[allow(clippy::needless_update)]
     Ok(ModelParams {
@@ -692,30 +719,12 @@ pub unsafe extern "C" fn dsnet_model_get_params(
         }
         let mut p = c_params(&m.params);
         p.isa = isa_code(Some(m.model.kernels().isa())) as c_int;
-        let ours = std::mem::size_of::<dsnet_model_params>();
         // Whole fields only, after struct_size: a partly covered field is left alone.
-        let mut n = size.min(ours);
-        for end in [
-            std::mem::offset_of!(dsnet_model_params, isa) + std::mem::size_of::<c_int>(),
-            std::mem::offset_of!(dsnet_model_params, reserved0) + std::mem::size_of::<c_int>(),
-            std::mem::offset_of!(dsnet_model_params, pose_blend_shapes)
-                + std::mem::size_of::<c_int>(),
-            std::mem::offset_of!(dsnet_model_params, dense_weights) + std::mem::size_of::<c_int>(),
-            std::mem::offset_of!(dsnet_model_params, decoder_compute)
-                + std::mem::size_of::<c_int>(),
-            ours,
-        ]
-        .into_iter()
-        .rev()
-        {
-            if end <= n {
-                n = end;
-                break;
-            }
-        }
+        let n = PARAMS_FIELDS.iter().map(|f| f.end).filter(|&end| end <= size).max().unwrap_or(0);
         let start = std::mem::size_of::<usize>();
         if n > start {
-            // SAFETY: `p` is a local repr(C) struct of `ours >= n` bytes; the caller guarantees
+            // SAFETY: `p` is a local repr(C) struct of at least `n` bytes (`n` is the end of one
+            // of its fields); the caller guarantees
             // `size >= n` writable bytes at `out_params`; the two do not overlap.
             unsafe {
                 std::ptr::copy_nonoverlapping(
@@ -727,4 +736,21 @@ pub unsafe extern "C" fn dsnet_model_get_params(
         }
         Ok(())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_field_table_covers_the_params_struct() {
+        let mut end = std::mem::size_of::<usize>();
+        for f in &PARAMS_FIELDS {
+            assert_eq!(f.start, end, "field {} does not follow the one before", f.name);
+            end = f.end;
+        }
+        assert_eq!(end, std::mem::size_of::<dsnet_model_params>(), "fields missing from the table");
+        // The first version's size covers isa and its padding, which became reserved0.
+        assert_eq!(PARAMS_FIELDS[1].end, PARAMS_MIN_SIZE);
+    }
 }

@@ -5,8 +5,9 @@ use std::ffi::c_char;
 
 use super::args;
 use super::dsnet_status;
+use super::handle::{self, opaque_handle, with_mut, with_ref, Handle};
 use super::model::{dsnet_model_params, model_params};
-use super::status::{guard, guard_value, CResult, Failure};
+use super::status::{guard, guard_value, Failure};
 use crate::model::Network;
 
 /// A dynamics file's network (and decoder, if any) with its recurrent state: the caller supplies
@@ -16,87 +17,8 @@ use crate::model::Network;
 /// Per-stream state, like a character: use it from one thread at a time (it may move between
 /// threads). Made by `dsnet_network_load()`, `dsnet_network_load_from_memory()` or
 /// `dsnet_network_clone()`, released by `dsnet_network_free()`.
-pub struct dsnet_network {
-    network: Network,
-    /// Set while a call is inside the Rust code; still set after a caught panic, which marks the
-    /// network unusable.
-    busy: bool,
-}
-
-// The C API promises that a network may move between threads.
-const _: () = {
-    const fn movable<T: Send>() {}
-    movable::<dsnet_network>()
-};
-
-/// The error of every call on a network that a panic interrupted earlier.
-fn unusable() -> Failure {
-    Failure::new(
-        dsnet_status::Panic,
-        "network is unusable: an internal error (panic) interrupted an earlier call on it; free it",
-    )
-}
-
-/// Runs `f` on the live network behind `ptr`, marking it unusable if `f` panics.
-///
-/// # Safety
-/// A non-null `ptr` must be a live network handle not used by another thread during the call.
-unsafe fn with_network<T>(
-    ptr: *mut dsnet_network,
-    f: impl FnOnce(&mut Network) -> CResult<T>,
-) -> CResult<T> {
-    // SAFETY: forwarded from the caller.
-    let handle = unsafe { args::handle_mut("network", ptr) }?;
-    if handle.busy {
-        return Err(unusable());
-    }
-    handle.busy = true;
-    let result = f(&mut handle.network);
-    handle.busy = false;
-    result
-}
-
-/// Runs `f` on the live network behind `ptr`, read-only.
-///
-/// # Safety
-/// As `with_network`.
-unsafe fn with_network_ref<T>(
-    ptr: *const dsnet_network,
-    f: impl FnOnce(&Network) -> CResult<T>,
-) -> CResult<T> {
-    // SAFETY: forwarded from the caller.
-    let handle = unsafe { args::handle("network", ptr) }?;
-    if handle.busy {
-        return Err(unusable());
-    }
-    f(&handle.network)
-}
-
-/// Runs a query on a network; `on_null` when `ptr` is NULL or the network is unusable.
-///
-/// # Safety
-/// As `with_network`.
-unsafe fn query<T: Copy>(
-    ptr: *const dsnet_network,
-    on_null: T,
-    f: impl FnOnce(&Network) -> T,
-) -> T {
-    guard_value(on_null, || {
-        // SAFETY: forwarded from the caller.
-        match unsafe { args::handle("network", ptr) } {
-            Ok(h) if !h.busy => f(&h.network),
-            _ => on_null,
-        }
-    })
-}
-
-/// Stores a new network handle in `*out`.
-fn store_network(out: std::ptr::NonNull<*mut dsnet_network>, network: Network) {
-    let handle = Box::into_raw(Box::new(dsnet_network { network, busy: false }));
-    // SAFETY: `out` was checked non-null and aligned by `args::out_pointer`, and the caller
-    // guarantees it is writable.
-    unsafe { out.as_ptr().write(handle) };
-}
+pub struct dsnet_network(Handle<Network>);
+opaque_handle!(dsnet_network(Network), "network");
 
 /// Loads the dynamics file at `path` (`*.dsnet.safetensors`) as a network with a zero state.
 /// `params` may be NULL for the defaults. On success stores a new handle in `*out_network`;
@@ -114,7 +36,7 @@ pub unsafe extern "C" fn dsnet_network_load(
         let path = unsafe { args::path("path", path) }?.ok_or_else(|| Failure::null("path"))?;
         // SAFETY: the caller passes NULL or a readable dsnet_model_params.
         let params = unsafe { model_params(params) }?;
-        store_network(out, Network::load(path, &params)?);
+        handle::store(out, Network::load(path, &params)?);
         Ok(())
     })
 }
@@ -137,7 +59,7 @@ pub unsafe extern "C" fn dsnet_network_load_from_memory(
         let bytes = unsafe { args::input("bytes", bytes, len) }?;
         // SAFETY: the caller passes NULL or a readable dsnet_model_params.
         let params = unsafe { model_params(params) }?;
-        store_network(out, Network::from_bytes(bytes, &params)?);
+        handle::store(out, Network::from_bytes(bytes, &params)?);
         Ok(())
     })
 }
@@ -152,8 +74,8 @@ pub unsafe extern "C" fn dsnet_network_clone(
     guard(|| {
         let out = args::out_pointer("out_network", out_network)?;
         // SAFETY: the caller passes NULL or a live network handle used by no other thread now.
-        let copy = unsafe { with_network_ref(network, |n| Ok(n.clone())) }?;
-        store_network(out, copy);
+        let copy = unsafe { with_ref(network, |n| Ok(n.clone())) }?;
+        handle::store(out, copy);
         Ok(())
     })
 }
@@ -162,11 +84,8 @@ pub unsafe extern "C" fn dsnet_network_clone(
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_network_free(network: *mut dsnet_network) {
     guard_value((), || {
-        if !network.is_null() {
-            // SAFETY: a non-null `network` was made by Box::into_raw in `store_network` and, by
-            // the caller's contract, is freed once.
-            drop(unsafe { Box::from_raw(network) });
-        }
+        // SAFETY: NULL or a handle made by `handle::store`, freed once (the caller's contract).
+        unsafe { handle::free(network) }
     })
 }
 
@@ -174,7 +93,7 @@ pub unsafe extern "C" fn dsnet_network_free(network: *mut dsnet_network) {
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_network_input_width(network: *const dsnet_network) -> usize {
     // SAFETY: the caller passes NULL or a live network handle.
-    unsafe { query(network, 0, |n| n.input_width()) }
+    guard_value(0, || unsafe { handle::query(network, 0, |n| n.input_width()) })
 }
 
 /// Width of one frame's output vector, after the decoder and denormalization if the file has them
@@ -182,7 +101,7 @@ pub unsafe extern "C" fn dsnet_network_input_width(network: *const dsnet_network
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_network_output_width(network: *const dsnet_network) -> usize {
     // SAFETY: the caller passes NULL or a live network handle.
-    unsafe { query(network, 0, |n| n.output_width()) }
+    guard_value(0, || unsafe { handle::query(network, 0, |n| n.output_width()) })
 }
 
 /// 1 if the file declares raw input (the caller supplies each frame's vector), 0 if it declares
@@ -190,7 +109,7 @@ pub unsafe extern "C" fn dsnet_network_output_width(network: *const dsnet_networ
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_network_is_raw(network: *const dsnet_network) -> std::ffi::c_int {
     // SAFETY: the caller passes NULL or a live network handle.
-    unsafe { query(network, 0, |n| std::ffi::c_int::from(n.is_raw())) }
+    guard_value(0, || unsafe { handle::query(network, 0, |n| std::ffi::c_int::from(n.is_raw())) })
 }
 
 /// Width of the latent, the network's output before the decoder (equal to the output width for a
@@ -198,7 +117,7 @@ pub unsafe extern "C" fn dsnet_network_is_raw(network: *const dsnet_network) -> 
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_network_latent_width(network: *const dsnet_network) -> usize {
     // SAFETY: the caller passes NULL or a live network handle.
-    unsafe { query(network, 0, |n| n.dynamics().latent_width()) }
+    guard_value(0, || unsafe { handle::query(network, 0, |n| n.dynamics().latent_width()) })
 }
 
 /// Runs one frame: `input` holds `input_len` = `dsnet_network_input_width()` values; the output
@@ -218,7 +137,7 @@ pub unsafe extern "C" fn dsnet_network_step(
         let x = unsafe { args::input("input", input, input_len) }?;
         // SAFETY: the caller passes NULL or a live network handle used by no other thread now.
         unsafe {
-            with_network(network, |n| {
+            with_mut(network, |n| {
                 let needed = n.output_width();
                 args::check_disjoint(
                     "input",
@@ -257,7 +176,7 @@ pub unsafe extern "C" fn dsnet_network_run(
         let xs = unsafe { args::input("inputs", inputs, inputs_len) }?;
         // SAFETY: the caller passes NULL or a live network handle used by no other thread now.
         unsafe {
-            with_network(network, |n| {
+            with_mut(network, |n| {
                 let (wi, wo) = (n.input_width(), n.output_width());
                 let expected = num_frames
                     .checked_mul(wi)
@@ -302,7 +221,7 @@ pub unsafe extern "C" fn dsnet_network_get_latent(
     guard(|| {
         // SAFETY: the caller passes NULL or a live network handle used by no other thread now.
         unsafe {
-            with_network_ref(network, |n| {
+            with_ref(network, |n| {
                 let latent = n.latent();
                 // SAFETY: the caller guarantees `out_len` writable values at `out_latent`.
                 let out = args::output("out_latent", out_latent, out_len, latent.len())?;
@@ -319,7 +238,7 @@ pub unsafe extern "C" fn dsnet_network_reset(network: *mut dsnet_network) -> dsn
     guard(|| {
         // SAFETY: the caller passes NULL or a live network handle used by no other thread now.
         unsafe {
-            with_network(network, |n| {
+            with_mut(network, |n| {
                 n.reset();
                 Ok(())
             })
