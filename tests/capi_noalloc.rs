@@ -33,7 +33,8 @@ fn c_steps_allocate_nothing_when_warm() {
         assert_eq!(s, dsnet_status::Ok, "{}", last_error());
         let model = ModelHandle(m);
         // SAFETY: a live model.
-        let (j, v) = unsafe { (dsnet_model_num_joints(model.0), dsnet_model_num_vertices(model.0)) };
+        let (j, v) =
+            unsafe { (dsnet_model_num_joints(model.0), dsnet_model_num_vertices(model.0)) };
         let n = 6;
         let chars: Vec<CharacterHandle> = (0..n)
             .map(|i| {
@@ -110,7 +111,10 @@ fn c_steps_allocate_nothing_when_warm() {
                 assert_eq!(s, dsnet_status::Ok);
             }
         });
-        assert_eq!(count, 0, "threads {threads}: {count} allocations in 3 dsnet_character_step calls");
+        assert_eq!(
+            count, 0,
+            "threads {threads}: {count} allocations in 3 dsnet_character_step calls"
+        );
 
         // The counter sees a C step that must allocate: one beyond the batch's capacity.
         let mut cold = null_mut();
