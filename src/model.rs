@@ -27,8 +27,25 @@ pub struct ModelParams {
     pub decoder_compute: DecoderCompute,
     /// Threads for batch steps ([`crate::batch::Batch`]): 0 or 1 runs a batch on the calling
     /// thread; `n > 1` splits it over the calling thread and `n - 1` persistent worker threads
-    /// started once, at load (they end when the model drops). Results do not depend on it.
+    /// started once, at load (they end when the model drops). Results do not depend on it. At
+    /// most [`MAX_THREADS`]; more is an [`Error::InvalidArgument`] before any thread starts.
     pub threads: usize,
+}
+
+/// The largest [`ModelParams::threads`] (`DSNET_MAX_THREADS` in C): a fixed bound, the same on
+/// every machine (a configuration valid on one is valid on all), above the core count of any
+/// current machine, so that a typo (100000) fails at once instead of starting thousands of threads.
+pub const MAX_THREADS: usize = 256;
+
+/// Checks `params.threads` against [`MAX_THREADS`].
+fn check_threads(params: &ModelParams) -> Result<()> {
+    if params.threads > MAX_THREADS {
+        return Err(Error::InvalidArgument(format!(
+            "params.threads is {}, more than the maximum {MAX_THREADS} (DSNET_MAX_THREADS)",
+            params.threads
+        )));
+    }
+    Ok(())
 }
 
 /// A body model, optionally with a dynamics model fitted to it, ready for characters:
@@ -141,7 +158,7 @@ fn check_dynamics_for_body(dynamics: &DynamicsModel, body: &BodyModel) -> Result
     if dynamics.is_raw() {
         return Err(Error::Mismatch(
             "the dynamics model takes raw input (the caller supplies each frame's vector), so it cannot \
-             drive a character: run it with dsnet::model::Network instead"
+             drive a character: run it with Network (Rust) or dsnet_network_load() (C) instead"
                 .into(),
         ));
     }
@@ -165,6 +182,7 @@ impl Model {
         file: Option<&[u8]>,
         params: &ModelParams,
     ) -> Result<Model> {
+        check_threads(params)?;
         body.validate()?;
         if let Some(d) = &dynamics {
             check_dynamics_for_body(d, &body)?;
@@ -374,6 +392,7 @@ impl Network {
 
     /// A network of an already loaded dynamics model, with a fresh (zero) state.
     pub fn new(dynamics: Arc<DynamicsModel>, params: &ModelParams) -> Result<Network> {
+        check_threads(params)?;
         let kernels = kernels_for(params)?;
         let dynamics = match params.dense_weights {
             WeightStorage::AsStored => dynamics,

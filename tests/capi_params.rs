@@ -478,3 +478,97 @@ fn pose_blend_shape_storage_reaches_the_model() {
         assert!(d <= bound_um, "{storage:?} pose blend shapes: {d} um > {bound_um} um");
     }
 }
+
+#[test]
+fn threads_above_the_maximum_are_refused_before_any_thread_starts() {
+    use dsnet::model::{Model, ModelParams, MAX_THREADS};
+    assert_eq!(MAX_THREADS, 256, "docs/C_API.md and DSNET_MAX_THREADS state 256");
+    // The Rust API: refused at once (starting 100000 threads took seconds before failing).
+    for threads in [MAX_THREADS + 1, 1000, 100_000, usize::MAX] {
+        let started = std::time::Instant::now();
+        let e =
+            Model::load(None, None, &ModelParams { threads, ..Default::default() }).unwrap_err();
+        let elapsed = started.elapsed();
+        assert!(matches!(e, dsnet::Error::InvalidArgument(_)), "{threads}: {e}");
+        let m = e.to_string();
+        assert!(m.contains(&format!("params.threads is {threads}")) && m.contains("256"), "{m}");
+        assert!(elapsed.as_secs_f64() < 1.0, "{threads} threads refused after {elapsed:?}");
+    }
+    let e = dsnet::model::Network::load(
+        concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/keras_small.dsnet.safetensors"),
+        &ModelParams { threads: MAX_THREADS + 1, ..Default::default() },
+    )
+    .unwrap_err();
+    assert!(matches!(e, dsnet::Error::InvalidArgument(_)), "{e}");
+    // The C API: the same limit, for models and networks.
+    for threads in [MAX_THREADS as u32 + 1, 100_000, u32::MAX] {
+        let p = dsnet_model_params { threads, ..dsnet_model_default_params() };
+        let started = std::time::Instant::now();
+        let (s, m) = load_with(&p);
+        assert_fails(
+            s,
+            dsnet_status::InvalidArgument,
+            &[&format!("params.threads is {threads}"), "maximum 256", "DSNET_MAX_THREADS"],
+        );
+        assert!(m.is_null());
+        assert!(started.elapsed().as_secs_f64() < 1.0, "{threads}: {:?}", started.elapsed());
+        let mut n = null_mut();
+        let raw = std::ffi::CString::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/keras_small.dsnet.safetensors"
+        ))
+        .unwrap();
+        // SAFETY: a valid path, params and out-pointer.
+        let s = unsafe { dsnet::capi::network::dsnet_network_load(raw.as_ptr(), &p, &mut n) };
+        assert_fails(s, dsnet_status::InvalidArgument, &["params.threads", "256"]);
+        assert!(n.is_null());
+    }
+    // The maximum itself is accepted (its workers start and end with the model).
+    let p = dsnet_model_params { threads: MAX_THREADS as u32, ..dsnet_model_default_params() };
+    let (s, m) = load_with(&p);
+    assert_eq!(s, dsnet_status::Ok, "{}", last_error());
+    // SAFETY: a live model.
+    assert_eq!(unsafe { dsnet_model_threads(m) }, MAX_THREADS);
+    free(m);
+}
+
+#[test]
+fn dsnet_model_isa_names_the_dsnet_isa_value_in_use() {
+    // Every level's dsnet_isa value, its name as dsnet_model_isa() returns it (the enumerator's
+    // name without DSNET_ISA_, in lower case) and as DSNET_ISA spells it.
+    let levels = [
+        (dsnet_isa::Scalar, 1, "scalar", Isa::Scalar),
+        (dsnet_isa::Avx2, 2, "avx2", Isa::Avx2),
+        (dsnet_isa::Avx512, 3, "avx512", Isa::Avx512),
+        (dsnet_isa::Neon, 4, "neon", Isa::Neon),
+    ];
+    assert_eq!(dsnet_isa::Auto as c_int, 0);
+    let header = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/include/dsnet.h"))
+        .expect("read include/dsnet.h");
+    for (isa, value, name, level) in levels {
+        assert_eq!(isa as c_int, value, "{name}");
+        assert_eq!(level.name(), name, "DSNET_ISA spells {name} so");
+        let enumerator = format!("DSNET_ISA_{} = {value},", name.to_uppercase());
+        assert!(header.contains(&enumerator), "include/dsnet.h lacks {enumerator}");
+        let p = dsnet_model_params { isa: value, ..dsnet_model_default_params() };
+        let (s, m) = load_with(&p);
+        if !level.is_available() {
+            assert_eq!(s, dsnet_status::Unsupported, "{name}: {}", last_error());
+            continue;
+        }
+        assert_eq!(s, dsnet_status::Ok, "{name}: {}", last_error());
+        // SAFETY: a live model; dsnet_model_isa returns a static NUL-terminated string.
+        let got = unsafe { CStr::from_ptr(dsnet_model_isa(m)) }.to_str().unwrap().to_owned();
+        assert_eq!(got, name, "dsnet_model_isa at DSNET_ISA_{}", name.to_uppercase());
+        assert_eq!(params_of(m).isa, value, "dsnet_model_get_params().isa at {name}");
+        free(m);
+    }
+    // The default picks a level and reports it both ways, consistently.
+    let (s, m) = load_with(null());
+    assert_eq!(s, dsnet_status::Ok);
+    // SAFETY: as above.
+    let got = unsafe { CStr::from_ptr(dsnet_model_isa(m)) }.to_str().unwrap().to_owned();
+    let code = params_of(m).isa;
+    assert_eq!(levels.iter().find(|l| l.1 == code).map(|l| l.2), Some(got.as_str()));
+    free(m);
+}

@@ -7,8 +7,8 @@ use std::mem::{align_of, size_of};
 use std::path::Path;
 use std::ptr::NonNull;
 
+use super::dsnet_status;
 use super::status::{CResult, Failure};
-use crate::Error;
 
 /// Checks that `len` values of `T` at `ptr` (non-null) are aligned and span at most `isize::MAX` bytes,
 /// the requirements of `slice::from_raw_parts`.
@@ -88,13 +88,26 @@ pub(crate) unsafe fn input<'a, T>(what: &str, ptr: *const T, len: usize) -> CRes
     Ok(unsafe { std::slice::from_raw_parts(ptr, len) })
 }
 
+/// An element type of the caller's output buffers, with the unit messages count it in.
+pub(crate) trait Element {
+    /// The plural the messages use: `values` (numbers, statuses), `bytes` (byte buffers).
+    const UNIT: &'static str = "values";
+}
+impl Element for f32 {}
+impl Element for u32 {}
+impl Element for i32 {}
+impl Element for super::dsnet_status {}
+impl Element for u8 {
+    const UNIT: &'static str = "bytes";
+}
+
 /// Borrows the first `needed` values of the caller's output buffer of `len` values. `ptr` may be
 /// NULL only when `needed` is 0; `len` less than `needed` is `DSNET_STATUS_BUFFER_TOO_SMALL`.
 ///
 /// # Safety
 /// When `needed > 0` and `ptr` is non-null, `ptr` must point to `len` values writable and not
 /// otherwise accessed during `'a`.
-pub(crate) unsafe fn output<'a, T>(
+pub(crate) unsafe fn output<'a, T: Element>(
     what: &str,
     ptr: *mut T,
     len: usize,
@@ -107,7 +120,10 @@ pub(crate) unsafe fn output<'a, T>(
         return Err(Failure::null(what));
     }
     if len < needed {
-        return Err(Error::BufferTooSmall { what: what.into(), needed, got: len }.into());
+        return Err(Failure::new(
+            dsnet_status::BufferTooSmall,
+            format!("{what}: buffer holds {len} {}, {needed} needed", T::UNIT),
+        ));
     }
     check_layout(what, ptr.cast_const(), needed)?;
     // SAFETY: non-null, aligned, at most isize::MAX bytes (checked); `needed <= len` values are
@@ -178,7 +194,6 @@ pub(crate) unsafe fn path<'a>(what: &str, ptr: *const c_char) -> CResult<Option<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::capi::dsnet_status;
 
     #[test]
     fn input_checks_null_and_alignment() {
@@ -208,6 +223,11 @@ mod tests {
         // SAFETY: NULL is checked before use.
         let e = unsafe { output("out", std::ptr::null_mut::<f32>(), 4, 3) }.unwrap_err();
         assert_eq!(e.status, dsnet_status::NullPointer);
+        let mut bytes = [0u8; 4];
+        // SAFETY: a pointer into `bytes` with its length.
+        let e = unsafe { output("out_blob", bytes.as_mut_ptr(), 4, 100) }.unwrap_err();
+        assert_eq!(e.status, dsnet_status::BufferTooSmall);
+        assert_eq!(e.message, "out_blob: buffer holds 4 bytes, 100 needed");
     }
 
     #[test]
