@@ -212,17 +212,39 @@ fn header_compiles_as_cxx() {
     assert!(stdout.contains("C++ header test: passed"));
 }
 
+/// The SONAME policy of docs/C_API.md ("Versions"): `libdsnet.so.<major>`, so `libdsnet.so.0`
+/// for the whole 0.x series; read from the built library with `readelf -d` (skipped, saying so,
+/// only when readelf is not installed: `apt-get install binutils`).
 #[test]
-fn library_has_versioned_soname() {
+fn library_has_the_documented_soname() {
     let lib = built_library();
-    let output = Command::new("readelf").arg("-d").arg(&lib).output();
-    let Ok(output) = output else {
-        eprintln!("readelf not available; SONAME not checked");
-        return;
+    let output = match Command::new("readelf").arg("-d").arg(&lib).output() {
+        Ok(output) => output,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            eprintln!("SKIPPED: readelf is not installed (binutils), so the SONAME is not checked");
+            return;
+        }
+        Err(e) => panic!("cannot run readelf: {e}"),
     };
     let text = String::from_utf8_lossy(&output.stdout);
-    let expected = format!("[libdsnet.so.{}]", env!("CARGO_PKG_VERSION_MAJOR"));
-    assert!(text.contains(&expected), "SONAME {expected} missing:\n{text}");
+    assert!(output.status.success(), "readelf -d {} failed:\n{text}", lib.display());
+    let sonames: Vec<&str> = text
+        .lines()
+        .filter(|l| l.contains("(SONAME)"))
+        .filter_map(|l| l.split_once("Library soname: [").and_then(|(_, r)| r.strip_suffix(']')))
+        .collect();
+    let major = env!("CARGO_PKG_VERSION_MAJOR");
+    let expected = format!("libdsnet.so.{major}");
+    assert_eq!(sonames, [expected.as_str()], "SONAME of {}:\n{text}", lib.display());
+    if major == "0" {
+        assert_eq!(expected, "libdsnet.so.0");
+    }
+    let guide = std::fs::read_to_string(root().join("docs/C_API.md")).unwrap();
+    let guide = guide.split_whitespace().collect::<Vec<_>>().join(" ");
+    assert!(
+        guide.contains("SONAME is `libdsnet.so.<major>`: `libdsnet.so.0` for the whole 0.x series"),
+        "docs/C_API.md states another SONAME policy"
+    );
 }
 
 /// The C program of docs/C_API.md ("A complete example", between the `example:begin` and

@@ -177,3 +177,61 @@ fn every_declaration_is_documented() {
         undocumented.join("\n")
     );
 }
+
+/// `DSNET_MAX_THREADS` (written by cbindgen.toml's `after_includes`) is the crate's limit.
+#[test]
+fn max_threads_macro_matches_the_crate() {
+    let header = committed_header();
+    assert_eq!(define(&header, "DSNET_MAX_THREADS"), dsnet::model::MAX_THREADS.to_string());
+}
+
+/// The names `name(` of `text`: identifiers starting with `dsnet_` directly followed by `(`.
+fn called_names(text: &str) -> Vec<String> {
+    let mut names = Vec::new();
+    let mut rest = text;
+    while let Some(at) = rest.find("dsnet_") {
+        let preceded =
+            rest[..at].chars().next_back().is_some_and(|c| c.is_alphanumeric() || c == '_');
+        let tail = &rest[at..];
+        let len =
+            tail.find(|c: char| !(c.is_ascii_alphanumeric() || c == '_')).unwrap_or(tail.len());
+        if !preceded && tail[len..].starts_with('(') {
+            names.push(tail[..len].to_owned());
+        }
+        rest = &tail[len..];
+    }
+    names
+}
+
+/// Every function the header's comments and docs/C_API.md mention (`dsnet_x()`) is one the header
+/// declares (a mention of a function that does not exist, such as `dsnet_model_step_batch()`,
+/// fails); and the conventions are stated once, in the overview.
+#[test]
+fn every_function_mentioned_exists_and_the_conventions_are_stated_once() {
+    let header = committed_header();
+    let is_comment = |l: &str| {
+        let t = l.trim_start();
+        t.starts_with("/*") || t.starts_with('*')
+    };
+    let code: String = header.lines().filter(|l| !is_comment(l)).collect::<Vec<_>>().join("\n");
+    let comments: String = header.lines().filter(|l| is_comment(l)).collect::<Vec<_>>().join("\n");
+    let declared = called_names(&code);
+    assert!(declared.len() > 50 && declared.iter().any(|n| n == "dsnet_batch_step"));
+    let guide = std::fs::read_to_string(root().join("docs/C_API.md")).expect("read docs/C_API.md");
+    for (what, text) in [("include/dsnet.h comments", &comments), ("docs/C_API.md", &guide)] {
+        let unknown: Vec<_> =
+            called_names(text).into_iter().filter(|n| !declared.contains(n)).collect();
+        assert!(unknown.is_empty(), "{what} mentions functions the header lacks: {unknown:?}");
+    }
+    assert_eq!(header.matches("\n * Conventions\n").count(), 1, "one conventions overview");
+    for (what, text) in [
+        ("docs/C_API.md", guide.as_str()),
+        ("src/capi/mod.rs", &std::fs::read_to_string(root().join("src/capi/mod.rs")).unwrap()),
+    ] {
+        assert!(
+            !text.contains("Conventions, which the header repeats"),
+            "{what} keeps its own copy of the conventions"
+        );
+        assert!(text.contains("overview"), "{what} does not refer to the header overview");
+    }
+}

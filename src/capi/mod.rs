@@ -1,28 +1,24 @@
 //! The C ABI of the library, declared in `include/dsnet.h` (generated from this module by cbindgen).
 //!
-//! Conventions, which the header repeats for C users:
-//!
-//! - Handles are opaque pointers made by a `*_new` / `*_load*` function and released by the matching
-//!   `*_free`, which accepts NULL.
-//! - Every fallible function returns a [`dsnet_status`] (`DSNET_STATUS_OK` = 0). On failure the
-//!   thread's last-error message ([`dsnet_last_error`]) says what went wrong, and no output is written:
-//!   out-pointers and caller buffers are touched only on success, and a character's state is unchanged.
-//! - Every buffer is passed as `(pointer, length in elements)`; the length is checked against the size
-//!   needed and the error message states that size. Buffers passed to one call must not overlap.
-//! - A Rust panic never crosses the boundary: every exported function body runs inside one helper
-//!   (`status::guard`) that catches it and reports `DSNET_STATUS_PANIC`.
+//! The conventions every exported function follows (handles and threads, statuses and the
+//! last error, buffers, panics, coordinates and layouts, determinism, versions) are stated once,
+//! in the header's overview: the `header` text of `cbindgen.toml`, at the top of
+//! `include/dsnet.h`. docs/C_API.md is the guide.
 //!
 //! # Safety
 //!
 //! The exported functions taking pointers are `unsafe`: they rely on C's side of the contract,
-//! which is the same for all of them and is stated once here and in the header rather than on every
-//! function: a handle argument is NULL or a live handle of its type (a character used by one thread
-//! at a time); a `(pointer, length)` array is NULL (where allowed) or points to `length` readable
-//! (inputs) or writable (outputs) elements; a string is NULL (where allowed) or NUL-terminated.
-//! NULL, misalignment, wrong lengths and overlapping buffers are detected and reported.
+//! which is the same for all of them and is the header overview's (so it is not repeated on every
+//! function): a handle argument is NULL or a live handle of its type (a per-stream handle used by
+//! one thread at a time); a `(pointer, length)` array is NULL (where allowed) or points to
+//! `length` readable (inputs) or writable (outputs) elements; a string is NULL (where allowed) or
+//! NUL-terminated. NULL, misalignment, wrong lengths and overlapping buffers are detected and
+//! reported. A panic never crosses the boundary: every exported function body runs inside
+//! `status::guard` (or `guard_value`), and `handle` marks a handle a panic interrupted unusable.
 //!
 //! Layout: [`status`] (status codes, last error, the panic boundary), `args` (checked conversion of
-//! raw pointers), [`version`], and the handles: [`model`] (`dsnet_model`, shared, immutable) and
+//! raw pointers), `handle` (the busy/poisoned wrapper of the per-stream handles), [`version`], and
+//! the handles: [`model`] (`dsnet_model`, shared, immutable) and
 //! [`character`] (`dsnet_character`, per-character streaming state), [`network`]
 //! (`dsnet_network`, a dynamics file run on given inputs) and [`batch`] (`dsnet_batch`, many
 //! characters of one model stepped together).

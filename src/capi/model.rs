@@ -43,7 +43,9 @@ impl dsnet_model {
     }
 }
 
-/// Kernel instruction-set levels, for `dsnet_model_params.isa`.
+/// Kernel instruction-set levels, for `dsnet_model_params.isa`. `dsnet_model_isa()` names the
+/// level in use as its enumerator without `DSNET_ISA_`, in lower case (`DSNET_ISA_AVX2`: `"avx2"`),
+/// the spelling `DSNET_ISA` takes too.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum dsnet_isa {
@@ -52,9 +54,9 @@ pub enum dsnet_isa {
     Auto = 0,
     /// Portable scalar code, the reference all other levels are tested against.
     Scalar = 1,
-    /// x86-64 AVX2 + FMA.
+    /// x86-64 AVX2 + FMA + F16C.
     Avx2 = 2,
-    /// x86-64 AVX-512F.
+    /// x86-64 AVX-512F + AVX-512BW + AVX-512VL (all three are required).
     Avx512 = 3,
     /// aarch64 NEON.
     Neon = 4,
@@ -117,9 +119,10 @@ pub struct dsnet_model_params {
     /// Arithmetic of the decoder's Chebyshev convolutions, a `dsnet_decoder_compute` value
     /// (`DSNET_DECODER_COMPUTE_F32` by default). [struct v2]
     pub decoder_compute: c_int,
-    /// Worker threads for batch steps (`dsnet_model_step_batch()`): 0 or 1 runs a batch on the
-    /// calling thread; more starts that many persistent workers once, at load (0 by default).
-    /// [struct v2]
+    /// Threads for batch steps (`dsnet_batch_step()`): 0 or 1 runs a batch on the calling thread;
+    /// n > 1 on the calling thread and n - 1 persistent workers started once, at load (0 by
+    /// default). At most `DSNET_MAX_THREADS` (256); more is `DSNET_STATUS_INVALID_ARGUMENT` at
+    /// load, before any thread starts. [struct v2]
     pub threads: u32,
 }
 
@@ -659,8 +662,9 @@ fn isa_name(isa: Isa) -> &'static CStr {
     }
 }
 
-/// The kernel level the model runs at, as a static NUL-terminated name (`"scalar"`, `"avx2"`,
-/// `"avx512"`, `"neon"`), or NULL if `model` is NULL.
+/// The kernel level the model runs at, as a static NUL-terminated name: that of its `dsnet_isa`
+/// value (`DSNET_ISA_SCALAR`: `"scalar"`, `_AVX2`: `"avx2"`, `_AVX512`: `"avx512"`, `_NEON`:
+/// `"neon"`; `dsnet_model_get_params()` gives the value), or NULL if `model` is NULL.
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_model_isa(model: *const dsnet_model) -> *const c_char {
     // SAFETY: the caller passes NULL or a live model handle.

@@ -22,7 +22,8 @@ pub enum dsnet_status {
     InvalidArgument = 2,
     /// An input array has the wrong number of values (the message gives the number expected).
     WrongLength = 3,
-    /// An output buffer is too small (the message gives the number of values needed).
+    /// An output buffer is too small (the message gives the number of elements needed: values,
+    /// or bytes for a byte buffer).
     BufferTooSmall = 4,
     /// An input contains NaN or infinity (the message gives the first bad index).
     NonFinite = 5,
