@@ -257,8 +257,18 @@ fn every_c_error_message_names_c_things_in_the_right_units() {
         let s =
             dsnet_character_network_step(ch.0, pose.as_ptr(), 2, verts.as_mut_ptr(), verts.len());
         w.check("network_step short features", s, WrongLength, false);
+        assert!(
+            last_error().starts_with("features: expected"),
+            "network_step short features names its C argument: {}",
+            last_error()
+        );
         let s = dsnet_character_decode(ch.0, pose.as_ptr(), 3, verts.as_mut_ptr(), verts.len());
         w.check("decode short latent", s, WrongLength, false);
+        assert!(
+            last_error().starts_with("latent: expected"),
+            "decode short latent names its C argument: {}",
+            last_error()
+        );
         let s = dsnet_character_pose_with_offsets(
             ch.0,
             pose.as_ptr(),
@@ -270,6 +280,11 @@ fn every_c_error_message_names_c_things_in_the_right_units() {
             0,
         );
         w.check("pose_with_offsets short offsets", s, WrongLength, false);
+        assert!(
+            last_error().starts_with("offsets: expected"),
+            "pose_with_offsets short offsets names its C argument: {}",
+            last_error()
+        );
 
         // State blobs: the byte buffers.
         let size = dsnet_character_state_size(ch.0);
@@ -382,6 +397,11 @@ fn every_c_error_message_names_c_things_in_the_right_units() {
         let mut y = vec![0.0f32; 3 * wo];
         let s = dsnet_network_step(net.0, x.as_ptr(), wi - 1, y.as_mut_ptr(), wo);
         w.check("network_step short input", s, WrongLength, false);
+        assert!(
+            last_error().starts_with("input: expected"),
+            "network_step short input names its C argument: {}",
+            last_error()
+        );
         let s = dsnet_network_step(net.0, x.as_ptr(), wi, y.as_mut_ptr(), wo - 1);
         w.check("network_step short output", s, BufferTooSmall, false);
         let s = dsnet_network_run(net.0, x.as_ptr(), 3 * wi, 2, y.as_mut_ptr(), y.len());

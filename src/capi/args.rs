@@ -131,6 +131,16 @@ pub(crate) unsafe fn output<'a, T: Element>(
     Ok(unsafe { std::slice::from_raw_parts_mut(ptr, needed) })
 }
 
+/// Fails with `DSNET_STATUS_WRONG_LENGTH` naming the caller's argument `what` unless its length
+/// `got` is `expected` (checked here so that the message names the C argument, not the stage).
+pub(crate) fn check_len(what: &str, got: usize, expected: usize) -> CResult<()> {
+    if got == expected {
+        Ok(())
+    } else {
+        Err(crate::Error::Length { what: what.into(), expected, got }.into())
+    }
+}
+
 /// Checks that `ptr` is non-null and aligned.
 pub(crate) fn pointer<T>(what: &str, ptr: *const T) -> CResult<()> {
     if ptr.is_null() {

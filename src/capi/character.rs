@@ -412,6 +412,7 @@ pub unsafe extern "C" fn dsnet_character_network_step(
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
         unsafe {
             with_mut(character, |c| {
+                args::check_len("features", x.len(), c.model().feature_width())?;
                 let needed = c.model().latent_width();
                 args::check_disjoint(
                     "features",
@@ -495,6 +496,7 @@ pub unsafe extern "C" fn dsnet_character_pose_with_offsets(
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
         unsafe {
             with_mut(character, |c| {
+                args::check_len("offsets", offsets.len(), c.vertices().len())?;
                 let needed =
                     if out_vertices.is_null() && out_len == 0 { 0 } else { c.vertices().len() };
                 for (what, input) in [("pose", pose), ("transl", transl), ("offsets", offsets)] {

@@ -138,6 +138,7 @@ pub unsafe extern "C" fn dsnet_network_step(
         // SAFETY: the caller passes NULL or a live network handle used by no other thread now.
         unsafe {
             with_mut(network, |n| {
+                args::check_len("input", x.len(), n.input_width())?;
                 let needed = n.output_width();
                 args::check_disjoint(
                     "input",
