@@ -167,6 +167,10 @@ static void test_params(void) {
     p = dsnet_model_default_params();
     p.decoder_compute = -3;
     CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "decoder_compute is -3");
+    p = dsnet_model_default_params();
+    p.threads = DSNET_MAX_THREADS + 1; /* refused at once, before any thread starts */
+    CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "DSNET_MAX_THREADS");
+    CHECK(m == NULL && DSNET_MAX_THREADS == 256);
 
     /* Every option set: the model reports what it was given. */
     p = dsnet_model_default_params();
