@@ -2,7 +2,7 @@
 //! Dense 82 -> 64 (linear) -> LSTM 64 -> 128 -> batch norm (folded into the next dense at load)
 //! -> Dense 128 -> 60 (tanh) -> Dense 60 -> 100 (linear). It is the Keras model of
 //! `tests/fixtures/keras_small.keras`, exported to `tests/fixtures/keras_small.dsnet.safetensors`
-//! (raw input, no decoder), run through `dsnet::model::Network`.
+//! (raw input, no decoder), run through `dsnet::runner::NetworkRunner`.
 //!
 //! Benchmark ids are `slides_network/step/variant`: the variant names the kernel level (f32, every
 //! level the host runs) or the best level with a 16-bit dense-weight suffix (`-f16dense`,

@@ -1,6 +1,6 @@
 //! A dynamics character's per-frame work allocates nothing once it exists: `step` (history,
 //! features, LSTM, decoder, SMPL with the dynamic offsets), the stage calls, `reset`, and saving
-//! and restoring the state into preallocated buffers; likewise `model::Network::step`/`run`.
+//! and restoring the state into preallocated buffers; likewise `runner::NetworkRunner::step`/`run`.
 //! A counting global allocator (this test binary only) proves it.
 
 mod alloc_support;

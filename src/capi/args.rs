@@ -7,8 +7,8 @@ use std::mem::{align_of, size_of};
 use std::path::Path;
 use std::ptr::NonNull;
 
+use super::dsnet_status;
 use super::status::{CResult, Failure};
-use crate::Error;
 
 /// Checks that `len` values of `T` at `ptr` (non-null) are aligned and span at most `isize::MAX` bytes,
 /// the requirements of `slice::from_raw_parts`.
@@ -34,6 +34,26 @@ pub(crate) unsafe fn handle<'a, T>(what: &str, ptr: *const T) -> CResult<&'a T> 
         return Err(Failure::null(what));
     }
     check_layout(what, ptr, 1)?;
+    // SAFETY: non-null and aligned (checked); live and unaliased by the caller's contract.
+    Ok(unsafe { &*ptr })
+}
+
+/// Borrows the handle `ptr` points to, element `index` of the caller's array `what`, as [`handle`]
+/// does; the name `what[index]` is formatted only for the error message, so a check that passes
+/// allocates nothing.
+///
+/// # Safety
+/// As [`handle`].
+pub(crate) unsafe fn element_handle<'a, T>(
+    what: &str,
+    index: usize,
+    ptr: *const T,
+) -> CResult<&'a T> {
+    if ptr.is_null() || !ptr.is_aligned() {
+        // SAFETY: forwarded from the caller; fails (NULL or misaligned), dereferencing nothing.
+        return unsafe { handle(&format!("{what}[{index}]"), ptr) };
+    }
+    // A live handle spans one `T`, far below isize::MAX bytes: `check_layout` would pass.
     // SAFETY: non-null and aligned (checked); live and unaliased by the caller's contract.
     Ok(unsafe { &*ptr })
 }
@@ -68,13 +88,26 @@ pub(crate) unsafe fn input<'a, T>(what: &str, ptr: *const T, len: usize) -> CRes
     Ok(unsafe { std::slice::from_raw_parts(ptr, len) })
 }
 
+/// An element type of the caller's output buffers, with the unit messages count it in.
+pub(crate) trait Element {
+    /// The plural the messages use: `values` (numbers, statuses), `bytes` (byte buffers).
+    const UNIT: &'static str = "values";
+}
+impl Element for f32 {}
+impl Element for u32 {}
+impl Element for i32 {}
+impl Element for super::dsnet_status {}
+impl Element for u8 {
+    const UNIT: &'static str = "bytes";
+}
+
 /// Borrows the first `needed` values of the caller's output buffer of `len` values. `ptr` may be
 /// NULL only when `needed` is 0; `len` less than `needed` is `DSNET_STATUS_BUFFER_TOO_SMALL`.
 ///
 /// # Safety
 /// When `needed > 0` and `ptr` is non-null, `ptr` must point to `len` values writable and not
 /// otherwise accessed during `'a`.
-pub(crate) unsafe fn output<'a, T>(
+pub(crate) unsafe fn output<'a, T: Element>(
     what: &str,
     ptr: *mut T,
     len: usize,
@@ -87,12 +120,25 @@ pub(crate) unsafe fn output<'a, T>(
         return Err(Failure::null(what));
     }
     if len < needed {
-        return Err(Error::BufferTooSmall { what: what.into(), needed, got: len }.into());
+        return Err(Failure::new(
+            dsnet_status::BufferTooSmall,
+            format!("{what}: buffer holds {len} {}, {needed} needed", T::UNIT),
+        ));
     }
     check_layout(what, ptr.cast_const(), needed)?;
     // SAFETY: non-null, aligned, at most isize::MAX bytes (checked); `needed <= len` values are
     // writable and unaliased by the caller's contract.
     Ok(unsafe { std::slice::from_raw_parts_mut(ptr, needed) })
+}
+
+/// Fails with `DSNET_STATUS_WRONG_LENGTH` naming the caller's argument `what` unless its length
+/// `got` is `expected` (checked here so that the message names the C argument, not the stage).
+pub(crate) fn check_len(what: &str, got: usize, expected: usize) -> CResult<()> {
+    if got == expected {
+        Ok(())
+    } else {
+        Err(crate::Error::Length { what: what.into(), expected, got }.into())
+    }
 }
 
 /// Checks that `ptr` is non-null and aligned.
@@ -158,7 +204,6 @@ pub(crate) unsafe fn path<'a>(what: &str, ptr: *const c_char) -> CResult<Option<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::capi::dsnet_status;
 
     #[test]
     fn input_checks_null_and_alignment() {
@@ -188,6 +233,11 @@ mod tests {
         // SAFETY: NULL is checked before use.
         let e = unsafe { output("out", std::ptr::null_mut::<f32>(), 4, 3) }.unwrap_err();
         assert_eq!(e.status, dsnet_status::NullPointer);
+        let mut bytes = [0u8; 4];
+        // SAFETY: a pointer into `bytes` with its length.
+        let e = unsafe { output("out_blob", bytes.as_mut_ptr(), 4, 100) }.unwrap_err();
+        assert_eq!(e.status, dsnet_status::BufferTooSmall);
+        assert_eq!(e.message, "out_blob: buffer holds 4 bytes, 100 needed");
     }
 
     #[test]

@@ -44,7 +44,9 @@ impl dsnet_model {
     }
 }
 
-/// Kernel instruction-set levels, for `dsnet_model_params.isa`.
+/// Kernel instruction-set levels, for `dsnet_model_params.isa`. `dsnet_model_isa()` names the
+/// level in use as its enumerator without `DSNET_ISA_`, in lower case (`DSNET_ISA_AVX2`: `"avx2"`),
+/// the spelling `DSNET_ISA` takes too.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum dsnet_isa {
@@ -53,9 +55,9 @@ pub enum dsnet_isa {
     Auto = 0,
     /// Portable scalar code, the reference all other levels are tested against.
     Scalar = 1,
-    /// x86-64 AVX2 + FMA.
+    /// x86-64 AVX2 + FMA + F16C.
     Avx2 = 2,
-    /// x86-64 AVX-512F.
+    /// x86-64 AVX-512F + AVX-512BW + AVX-512VL (all three are required).
     Avx512 = 3,
     /// aarch64 NEON.
     Neon = 4,
@@ -118,9 +120,10 @@ pub struct dsnet_model_params {
     /// Arithmetic of the decoder's Chebyshev convolutions, a `dsnet_decoder_compute` value
     /// (`DSNET_DECODER_COMPUTE_F32` by default). [struct v2]
     pub decoder_compute: c_int,
-    /// Worker threads for batch steps (`dsnet_model_step_batch()`): 0 or 1 runs a batch on the
-    /// calling thread; more starts that many persistent workers once, at load (0 by default).
-    /// [struct v2]
+    /// Threads for batch steps (`dsnet_batch_step()`): 0 or 1 runs a batch on the calling thread;
+    /// n > 1 on the calling thread and n - 1 persistent workers started once, at load (0 by
+    /// default). At most `DSNET_MAX_THREADS` (256); more is `DSNET_STATUS_INVALID_ARGUMENT` at
+    /// load, before any thread starts. [struct v2]
     pub threads: u32,
 }
 
@@ -134,6 +137,42 @@ struct ParamsFirstVersion {
 
 /// The smallest `struct_size` accepted: `sizeof` of the first published version.
 pub const PARAMS_MIN_SIZE: usize = std::mem::size_of::<ParamsFirstVersion>();
+
+/// A field of `dsnet_model_params` after `struct_size`: its name and byte range.
+struct ParamsField {
+    name: &'static str,
+    start: usize,
+    end: usize,
+}
+
+/// `size_of` the field `get` reads (a `const` way to size a field by its name).
+const fn field_size<T>(_get: fn(&dsnet_model_params) -> &T) -> usize {
+    std::mem::size_of::<T>()
+}
+
+/// The [`ParamsField`] of `dsnet_model_params.$name`.
+macro_rules! params_field {
+    ($name:ident) => {{
+        let start = std::mem::offset_of!(dsnet_model_params, $name);
+        ParamsField {
+            name: stringify!($name),
+            start,
+            end: start + field_size(|p: &dsnet_model_params| &p.$name),
+        }
+    }};
+}
+
+/// Every field of `dsnet_model_params` after `struct_size`, in order: the one table the params
+/// reader (which refuses a `struct_size` ending inside a field) and `dsnet_model_get_params()`
+/// (which writes whole fields only) use. A unit test checks it covers the struct.
+const PARAMS_FIELDS: [ParamsField; 6] = [
+    params_field!(isa),
+    params_field!(reserved0),
+    params_field!(pose_blend_shapes),
+    params_field!(dense_weights),
+    params_field!(decoder_compute),
+    params_field!(threads),
+];
 
 /// The largest `struct_size` considered at all (a larger one is surely not a size).
 const PARAMS_MAX_SIZE: usize = 4096;
@@ -284,29 +323,20 @@ pub(crate) unsafe fn model_params(params: *const dsnet_model_params) -> CResult<
             unsafe { std::slice::from_raw_parts_mut(std::ptr::addr_of_mut!(p).cast::<u8>(), ours) };
         dst[..n].copy_from_slice(&bytes[..n]);
     }
-    // A field cut by the caller's size takes its default, and so must be whole or absent.
-    macro_rules! field {
-        ($name:ident) => {{
-            let start = std::mem::offset_of!(dsnet_model_params, $name);
-            let end = start + std::mem::size_of_val(&p.$name);
-            if n <= start {
-                dsnet_model_default_params().$name
-            } else if n < end {
-                return Err(Failure::invalid(format!(
-                    "params.struct_size is {struct_size}: it ends inside field {} (bytes \
-                     {start}..{end}); accepted: {sizes}",
-                    stringify!($name)
-                )));
-            } else {
-                p.$name
-            }
-        }};
+    // A field cut by the caller's size takes its default, and so must be whole or absent: then
+    // the fields past `n` still hold the defaults `p` started with.
+    if let Some(cut) = PARAMS_FIELDS.iter().find(|f| f.start < n && n < f.end) {
+        return Err(Failure::invalid(format!(
+            "params.struct_size is {struct_size}: it ends inside field {} (bytes {}..{}); \
+             accepted: {sizes}",
+            cut.name, cut.start, cut.end
+        )));
     }
-    let isa = isa_from_code(field!(isa))?;
-    let pose_blend_shapes = storage_from_code("pose_blend_shapes", field!(pose_blend_shapes))?;
-    let dense_weights = storage_from_code("dense_weights", field!(dense_weights))?;
-    let decoder_compute = compute_from_code(field!(decoder_compute))?;
-    let threads = field!(threads) as usize;
+    let isa = isa_from_code(p.isa)?;
+    let pose_blend_shapes = storage_from_code("pose_blend_shapes", p.pose_blend_shapes)?;
+    let dense_weights = storage_from_code("dense_weights", p.dense_weights)?;
+    let decoder_compute = compute_from_code(p.decoder_compute)?;
+    let threads = p.threads as usize;
     // `..Default::default()`: fields the C struct does not (yet) carry keep their defaults.
     #[allow(clippy::needless_update)]
     Ok(ModelParams {
@@ -652,8 +682,9 @@ fn isa_name(isa: Isa) -> &'static CStr {
     }
 }
 
-/// The kernel level the model runs at, as a static NUL-terminated name (`"scalar"`, `"avx2"`,
-/// `"avx512"`, `"neon"`), or NULL if `model` is NULL.
+/// The kernel level the model runs at, as a static NUL-terminated name: that of its `dsnet_isa`
+/// value (`DSNET_ISA_SCALAR`: `"scalar"`, `_AVX2`: `"avx2"`, `_AVX512`: `"avx512"`, `_NEON`:
+/// `"neon"`; `dsnet_model_get_params()` gives the value), or NULL if `model` is NULL.
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_model_isa(model: *const dsnet_model) -> *const c_char {
     // SAFETY: the caller passes NULL or a live model handle.
@@ -712,30 +743,12 @@ pub unsafe extern "C" fn dsnet_model_get_params(
         }
         let mut p = c_params(&m.params);
         p.isa = isa_code(Some(m.model.kernels().isa())) as c_int;
-        let ours = std::mem::size_of::<dsnet_model_params>();
         // Whole fields only, after struct_size: a partly covered field is left alone.
-        let mut n = size.min(ours);
-        for end in [
-            std::mem::offset_of!(dsnet_model_params, isa) + std::mem::size_of::<c_int>(),
-            std::mem::offset_of!(dsnet_model_params, reserved0) + std::mem::size_of::<c_int>(),
-            std::mem::offset_of!(dsnet_model_params, pose_blend_shapes)
-                + std::mem::size_of::<c_int>(),
-            std::mem::offset_of!(dsnet_model_params, dense_weights) + std::mem::size_of::<c_int>(),
-            std::mem::offset_of!(dsnet_model_params, decoder_compute)
-                + std::mem::size_of::<c_int>(),
-            ours,
-        ]
-        .into_iter()
-        .rev()
-        {
-            if end <= n {
-                n = end;
-                break;
-            }
-        }
+        let n = PARAMS_FIELDS.iter().map(|f| f.end).filter(|&end| end <= size).max().unwrap_or(0);
         let start = std::mem::size_of::<usize>();
         if n > start {
-            // SAFETY: `p` is a local repr(C) struct of `ours >= n` bytes; the caller guarantees
+            // SAFETY: `p` is a local repr(C) struct of at least `n` bytes (`n` is the end of one
+            // of its fields); the caller guarantees
             // `size >= n` writable bytes at `out_params`; the two do not overlap.
             unsafe {
                 std::ptr::copy_nonoverlapping(
@@ -762,5 +775,22 @@ mod no_demo_tests {
         let status = unsafe { dsnet_model_load_demo(std::ptr::null(), std::ptr::null(), &mut out) };
         assert_eq!(status, dsnet_status::Unsupported);
         assert!(out.is_null());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_field_table_covers_the_params_struct() {
+        let mut end = std::mem::size_of::<usize>();
+        for f in &PARAMS_FIELDS {
+            assert_eq!(f.start, end, "field {} does not follow the one before", f.name);
+            end = f.end;
+        }
+        assert_eq!(end, std::mem::size_of::<dsnet_model_params>(), "fields missing from the table");
+        // The first version's size covers isa and its padding, which became reserved0.
+        assert_eq!(PARAMS_FIELDS[1].end, PARAMS_MIN_SIZE);
     }
 }
