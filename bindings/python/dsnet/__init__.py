@@ -18,8 +18,10 @@ the first model is made (from ``$DSNET_LIBRARY``, else the repository's ``target
     net = dsnet.Network("raw.dsnet.safetensors"); ys = net.run(xs)   # raw-input files
 
 Every failure the library reports raises :class:`dsnet.Error`, whose ``status`` is the status name
-(e.g. ``"WRONG_LENGTH"``) and whose ``message`` is the library's. Arrays in are any float array-like
-of the right size (converted to contiguous float32, flattened); arrays out are new numpy arrays.
+(e.g. ``"WRONG_LENGTH"``) and whose ``message`` is the library's. Arrays in are any real (float or
+integer) array-like of the right size (converted to contiguous float32, flattened); an array of
+any other dtype (complex, bool, strings, objects, datetimes) raises TypeError naming the argument
+instead of being cast. Arrays out are new numpy arrays.
 A model may be shared by threads; a character is used by one thread at a time (calls on one
 character from several threads are serialized by a lock).
 """
@@ -70,15 +72,21 @@ class BatchError(Error):
         self.stepped = stepped
 
 
+def _real(values, what: str):
+    """``values`` as a numpy array of a real dtype (float or integer), unconverted; TypeError
+    naming ``what`` for complex, bool, string, object, datetime or structured arrays (numpy would
+    cast some of them silently, e.g. complex to its real part) and for ragged lists."""
+    from ._format import real_array
+
+    return real_array(values, what)
+
+
 def _f32(values, what: str):
-    """``values`` as a contiguous, flat float32 array (``what`` names it in errors). The caller
-    keeps it alive while the library reads it."""
+    """``values`` as a contiguous, flat float32 array (``what`` names it in errors; a non-real
+    dtype is a TypeError, see :func:`_real`). The caller keeps it alive while the library reads
+    it."""
     np = _np()
-    try:
-        a = np.ascontiguousarray(np.asarray(values, dtype=np.float32).reshape(-1))
-    except (TypeError, ValueError) as e:
-        raise TypeError(f"{what}: expected an array-like of floats ({e})") from None
-    return a
+    return np.ascontiguousarray(_real(values, what).astype(np.float32).reshape(-1))
 
 
 def _ptr(a, ctype=ctypes.c_float):
@@ -662,8 +670,7 @@ class Network(_Handle):
         """Several frames: ``xs`` is ``(frames, input_width)``; returns ``(frames, output_width)``
         float32. Continues from the current state: call :meth:`reset` first for a new sequence.
         Every frame is checked before the first runs."""
-        np = _np()
-        a = np.asarray(xs, dtype=np.float32)
+        a = _real(xs, "inputs")
         frames = a.shape[0] if a.ndim >= 2 else (a.size // self.input_width if self.input_width else 0)
         a = _f32(a, "inputs")
         return self._get("dsnet_network_run", (frames, self.output_width), _ptr(a), a.size, frames)

@@ -75,9 +75,47 @@ class Tensor:
         return _DTYPE_TO_NUMPY[self.dtype].itemsize
 
 
+#: numpy dtype kinds that count as real numbers where the runtime or a file wants floats: floating
+#: point (``f``) and integers (``i``, ``u``). Everything else is refused with a TypeError rather
+#: than cast: complex (numpy would drop the imaginary part with only a ComplexWarning), bool (a
+#: mask is not a pose), strings (numpy would parse ``"1.5"``), objects (``None``, ``Decimal``),
+#: datetimes, and structured or void arrays.
+REAL_KINDS = "fiu"
+
+
+def real_array(values, what: str) -> np.ndarray:
+    """``values`` as a numpy array of a real dtype (float or integer), not yet converted.
+
+    Raises TypeError naming ``what`` when ``values`` is not an array-like of numbers (ragged
+    lists) or its dtype is not real (see :data:`REAL_KINDS`)."""
+    try:
+        a = np.asarray(values)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"{what}: expected an array-like of real numbers ({e})") from None
+    if a.dtype.kind not in REAL_KINDS:
+        raise TypeError(
+            f"{what}: expected real numbers (a float or integer array-like), got an array of dtype "
+            f"{a.dtype} ({_KIND_NAMES.get(a.dtype.kind, 'not a real number type')})"
+        )
+    return a
+
+
+_KIND_NAMES = {
+    "c": "complex values are not cast to real: pass .real explicitly if that is meant",
+    "b": "booleans are not numbers here: convert with .astype(float) if that is meant",
+    "U": "strings are not parsed",
+    "S": "bytes are not parsed",
+    "O": "an object array: some element is not a real number",
+    "M": "datetimes are not numbers",
+    "m": "timedeltas are not numbers",
+    "V": "a structured or void array",
+}
+
+
 def f32_tensor(array, name: str = "tensor") -> Tensor:
-    """An F32 tensor from any real array (float64 inputs are rounded to float32), checked finite."""
-    a = np.ascontiguousarray(np.asarray(array, dtype=np.float64))
+    """An F32 tensor from any real array (float64 inputs are rounded to float32), checked finite;
+    a non-real dtype (complex, bool, strings, objects) is a TypeError."""
+    a = np.ascontiguousarray(real_array(array, name).astype(np.float64))
     if not np.all(np.isfinite(a)):
         raise DsnetError(f"{name}: contains non-finite values")
     b = a.astype("<f4")
