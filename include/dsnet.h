@@ -545,7 +545,7 @@ void dsnet_character_free(dsnet_character *character);
 
 /**
  * Sets new shape coefficients `betas[0..num_betas]` (at most `dsnet_model_num_betas()`, missing
- * ones zero). The getters keep describing the last step until the next step. On failure the
+ * ones zero; each within +-1e3, else `DSNET_STATUS_INVALID_ARGUMENT`). The getters keep describing the last step until the next step. On failure the
  * character is unchanged.
  */
 dsnet_status dsnet_character_set_betas(dsnet_character *character,
@@ -554,8 +554,9 @@ dsnet_status dsnet_character_set_betas(dsnet_character *character,
 
 /**
  * Poses the character for one frame. `pose` holds `pose_len` = 3 J values, the axis-angle
- * rotation of each joint (root first, radians); `transl` points to 3 values, the global
- * translation (metres).
+ * rotation of each joint (root first, radians, each within +-1e4); `transl` points to 3 values,
+ * the global translation (metres, each within +-1e6). Values beyond those ranges are
+ * `DSNET_STATUS_INVALID_ARGUMENT`; every accepted input gives finite outputs.
  *
  * Copies the posed vertices (3 V values, translation included) into `out_vertices`, which holds
  * `out_len` values; `out_vertices` may be NULL with `out_len` 0 to skip the copy and read the

@@ -30,6 +30,17 @@ pub use crate::format::state_blob::{
     STATE_CHECKSUM_LEN, STATE_HEADER_LEN, STATE_MAGIC, STATE_VERSION,
 };
 
+/// Largest accepted |value| of a pose component (axis-angle, radians): far beyond any real pose
+/// (the rotation itself is computed in f64 and is exact for any finite angle), small enough that
+/// the dynamics features (angle differences times the frame rate, squared terms) stay finite.
+pub const MAX_POSE_ANGLE: f32 = 1e4;
+/// Largest accepted |value| of a translation component, in metres (1000 km: posed vertices keep
+/// about 0.1 m of f32 resolution there; larger worlds re-centre their characters).
+pub const MAX_TRANSLATION: f32 = 1e6;
+/// Largest accepted |value| of a shape coefficient (betas are in units of standard deviations:
+/// real bodies lie within about 5).
+pub const MAX_BETA: f32 = 1e3;
+
 /// One posed body, stepped frame by frame. `Send`; use from one thread at a time.
 #[derive(Debug, Clone)]
 pub struct Character {
@@ -44,7 +55,8 @@ pub struct Character {
     dynamic_offsets: Vec<f32>,
     /// The latent of the last dynamics step (empty without dynamics).
     latent: Vec<f32>,
-    /// Scratch for [`Character::restore_state`]: max(betas, history, recurrent state) values.
+    /// Scratch for [`Character::restore_state`]: max(betas, pose, history, recurrent state)
+    /// values.
     restore_scratch: Vec<f32>,
     pose: Vec<f32>,
     transl: [f32; 3],
@@ -58,7 +70,8 @@ impl Character {
         let b = model.body();
         check_betas(b.num_shape_coeffs(), betas)?;
         let dynamics = model.dynamics().map(|d| d.new_state());
-        let scratch = restore_scratch_len(b.num_shape_coeffs(), dynamics.as_ref());
+        let scratch =
+            restore_scratch_len(b.num_shape_coeffs(), 3 * b.num_joints(), dynamics.as_ref());
         let mut c = Character {
             shape: ShapedBody::new(model.kernels(), b, betas),
             body: PosedBody::new(b),
@@ -115,10 +128,13 @@ impl Character {
         Ok(self.body.vertices())
     }
 
-    /// Checks a frame's pose (3 J values) and translation (3 values): lengths and finiteness.
+    /// Checks a frame's pose (3 J values) and translation (3 values): lengths, finiteness and
+    /// the ranges [`MAX_POSE_ANGLE`] and [`MAX_TRANSLATION`].
     pub(crate) fn check_frame(&self, pose: &[f32], transl: &[f32]) -> Result<()> {
         check_input("pose", pose, self.pose.len())?;
-        check_input("transl", transl, 3)
+        check_input("transl", transl, 3)?;
+        check_range("pose", pose, MAX_POSE_ANGLE, "radians")?;
+        check_range("transl", transl, MAX_TRANSLATION, "metres")
     }
 
     /// Frame stage 1 (inputs checked by [`Character::check_frame`]): with dynamics, pushes the
@@ -394,6 +410,21 @@ impl Character {
     pub fn restore_state(&mut self, blob: &[u8]) -> Result<()> {
         let checked = state_blob::check(blob, self.model.identity(), self.blob_lengths())?;
         let n = checked.lengths();
+        // The blob's inputs must lie in the ranges a step accepts (else its outputs could
+        // overflow), checked on the scratch buffer before anything changes.
+        let mut scratch = std::mem::take(&mut self.restore_scratch);
+        let in_range = [
+            (Section::Betas, n.betas, "state blob betas", MAX_BETA, "standard deviations"),
+            (Section::Pose, n.pose, "state blob pose", MAX_POSE_ANGLE, "radians"),
+            (Section::Transl, 3, "state blob transl", MAX_TRANSLATION, "metres"),
+        ]
+        .into_iter()
+        .try_for_each(|(section, len, what, max, unit)| {
+            checked.decode(section, &mut scratch[..len]);
+            check_range(what, &scratch[..len], max, unit)
+        });
+        self.restore_scratch = scratch;
+        in_range?;
         // Everything is valid: now change the character (the scratch buffer was sized at
         // construction for betas, history and recurrent state, so this does not allocate).
         let mut scratch = std::mem::take(&mut self.restore_scratch);
@@ -419,13 +450,13 @@ impl Character {
 }
 
 /// Values [`Character::restore_state`] decodes before handing them over: the largest of the
-/// betas, the frame history and the recurrent state.
-fn restore_scratch_len(num_betas: usize, dynamics: Option<&DynamicsState>) -> usize {
+/// betas, the pose (both range-checked first), the frame history and the recurrent state.
+fn restore_scratch_len(num_betas: usize, pose: usize, dynamics: Option<&DynamicsState>) -> usize {
     let (history, recurrent) = match dynamics {
         Some(s) => (s.history().map_or(0, |h| h.values().len()), s.network().values().len()),
         None => (0, 0),
     };
-    num_betas.max(history).max(recurrent)
+    num_betas.max(pose).max(history).max(recurrent)
 }
 
 fn no_dynamics() -> Error {
@@ -450,5 +481,17 @@ fn check_betas(max: usize, betas: &[f32]) -> Result<()> {
             got: betas.len(),
         });
     }
-    check_finite("betas", betas)
+    check_finite("betas", betas)?;
+    check_range("betas", betas, MAX_BETA, "standard deviations")
+}
+
+/// Checks `|v| <= max` for every value (finite values, checked before).
+fn check_range(what: &str, values: &[f32], max: f32, unit: &str) -> Result<()> {
+    match values.iter().position(|v| v.abs() > max) {
+        Some(i) => Err(Error::InvalidArgument(format!(
+            "{what}: value {i} is {}, outside the accepted range -{max:e}..={max:e} {unit}",
+            values[i]
+        ))),
+        None => Ok(()),
+    }
 }
