@@ -20,7 +20,6 @@
 //!
 //! After the first step at a batch size (warm-up), a step allocates nothing.
 
-mod gemm;
 pub mod pool;
 
 use crate::character::Character;
@@ -410,7 +409,6 @@ impl Batch {
             let packed_p = Parts::new(&mut self.packed, pdim * BLEND_CHUNK_COLUMNS);
             let blend_p = Parts::new(&mut self.blend[..chunks * chunk_stride], chunk_stride);
             let pf = &self.pose_feature[..n * pdim];
-            let fast_product = gemm::available(kernels);
             pool.run(chunks, &|participant, c| {
                 let c0 = c * BLEND_CHUNK_COLUMNS;
                 let w = BLEND_CHUNK_COLUMNS.min(cols - c0);
@@ -418,13 +416,8 @@ impl Batch {
                 // runs each chunk index once.
                 let (buf, y) = unsafe { (packed_p.get(participant), blend_p.get(c)) };
                 let (buf, y) = (&mut buf[..pdim * w], &mut y[..n * w]);
-                y.fill(0.0);
                 widen_columns(&body.pose_dirs, cols, c0, w, buf);
-                if fast_product {
-                    gemm::matmul_acc(kernels, pf, n, pdim, buf, w, y);
-                } else {
-                    kernels.matmul_acc(pf, n, pdim, buf, w, y);
-                }
+                kernels.blend_matmul(pf, n, pdim, buf, w, y);
             });
         }
 

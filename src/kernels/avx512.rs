@@ -2,7 +2,8 @@
 //! `vcvtph2ps`, bf16 by a shift. On a Zen 4 the 512-bit FMAs are double-pumped (masked tails
 //! and fewer instructions rather than FLOPs over AVX2); on this project's Intel Xeon machine two
 //! ports run zmm FMAs (docs/KERNELS.md). The primitives (`zero`, `load`, `fma`, ...) are shared
-//! with the Chebyshev kernels (`kernels::cheb`).
+//! with the Chebyshev kernels (`kernels::cheb`). Also the batched pose blend-shape product's
+//! 8-row block ([`blend_matmul`]).
 //!
 //! Only reachable through [`super::Kernels`] after runtime detection of the three features.
 
@@ -223,3 +224,149 @@ impl Elem for bf16 {
 }
 
 simd_kernels!("avx512f,avx512bw,avx512vl");
+
+/// Columns per block of [`blend_matmul`] (two vectors).
+pub(crate) const PANEL: usize = 32;
+
+/// `Y = X W` (overwritten) for row-major `X` `[n, k]`, `W` `[k, width]`, `Y` `[n, width]`: the
+/// batched pose blend shapes ([`super::Kernels::blend_matmul`]). The general `matmul_acc`
+/// keeps 8 accumulators (4 rows x 2 vectors), just the FMA latency x throughput product of
+/// current cores, so every stall shows: the 64-character product ran at ~40% of the FMA peak.
+/// Here an 8-row x 2-vector block keeps 16 (per weight row 2 loads and 8 broadcasts for 16
+/// FMAs), with masked tails. Every output is still one FMA chain over `k` in order from zero,
+/// exactly as in `matmul_acc` and the single step's `vecmat_acc`: the same bits.
+///
+/// # Safety
+/// AVX-512F/BW/VL must be available (lengths are checked here).
+///
+/// # Panics
+/// If a length does not match the shape.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+pub(crate) unsafe fn blend_matmul(
+    x: &[f32],
+    n: usize,
+    k: usize,
+    w: &[f32],
+    width: usize,
+    y: &mut [f32],
+) {
+    let fits = |len: usize, a: usize, b: usize| a.checked_mul(b) == Some(len);
+    assert!(fits(x.len(), n, k) && fits(w.len(), k, width) && fits(y.len(), n, width));
+    y.fill(0.0);
+    for p0 in (0..width).step_by(PANEL) {
+        let pw = PANEL.min(width - p0);
+        let mut i = 0;
+        while i < n {
+            let r = if i + 8 <= n {
+                8
+            } else if i + 4 <= n {
+                4
+            } else {
+                1
+            };
+            let (xp, wp, yp) =
+                (x[i * k..].as_ptr(), w[p0..].as_ptr(), y[i * width + p0..].as_mut_ptr());
+            // SAFETY: the caller guarantees AVX-512F/BW/VL. Rows `i .. i + r` of `x` (`k`
+            // values each), columns `p0 .. p0 + pw` of the `k` rows of `w` and of rows
+            // `i .. i + r` of `y` (rows `width` apart) lie inside the slices, whose lengths are
+            // asserted above.
+            unsafe {
+                match r {
+                    8 => block::<8>(xp, k, wp, width, pw, yp, width),
+                    4 => block::<4>(xp, k, wp, width, pw, yp, width),
+                    _ => block::<1>(xp, k, wp, width, pw, yp, width),
+                }
+            }
+            i += r;
+        }
+    }
+}
+
+/// `Y[0..R, 0..pw] += X[0..R, 0..k] W[0..k, 0..pw]`: `X` rows `k` apart, `W` rows
+/// `w_stride` apart (`pw <= PANEL`), `Y` rows `y_stride` apart.
+///
+/// # Safety
+/// AVX-512F/BW must be available; `x` must be valid for reads of `R` rows of `k`, `w` of
+/// `k` rows of `pw` (`w_stride` apart), `y` for reads and writes of `R` rows of `pw`.
+#[target_feature(enable = "avx512f,avx512bw")]
+unsafe fn block<const R: usize>(
+    x: *const f32,
+    k: usize,
+    w: *const f32,
+    w_stride: usize,
+    pw: usize,
+    y: *mut f32,
+    y_stride: usize,
+) {
+    debug_assert!(pw <= PANEL);
+    let lanes = |n: usize| -> __mmask16 { ((1u32 << n.min(L)) - 1) as __mmask16 };
+    let (m0, m1) = (lanes(pw), lanes(pw.saturating_sub(L)));
+    // SAFETY (whole body): masked loads and stores touch only the lanes below `pw` of each
+    // row, which the caller guarantees valid (the second vector's address is formed with
+    // wrapping arithmetic: with `pw <= 16` it may lie past the row and is fully masked,
+    // which suppresses any access); `x` reads stay in its `R` rows of `k`.
+    unsafe {
+        let mut acc: [[__m512; 2]; R] = [[_mm512_setzero_ps(); 2]; R];
+        for (r, a) in acc.iter_mut().enumerate() {
+            let yr = y.add(r * y_stride);
+            a[0] = _mm512_maskz_loadu_ps(m0, yr);
+            a[1] = _mm512_maskz_loadu_ps(m1, yr.wrapping_add(L));
+        }
+        for p in 0..k {
+            let wr = w.add(p * w_stride);
+            let w0 = _mm512_maskz_loadu_ps(m0, wr);
+            let w1 = _mm512_maskz_loadu_ps(m1, wr.wrapping_add(L));
+            for (r, a) in acc.iter_mut().enumerate() {
+                let xb = _mm512_set1_ps(*x.add(r * k + p));
+                a[0] = _mm512_fmadd_ps(xb, w0, a[0]);
+                a[1] = _mm512_fmadd_ps(xb, w1, a[1]);
+            }
+        }
+        for (r, a) in acc.iter().enumerate() {
+            let yr = y.add(r * y_stride);
+            _mm512_mask_storeu_ps(yr, m0, a[0]);
+            _mm512_mask_storeu_ps(yr.wrapping_add(L), m1, a[1]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::PANEL;
+    use crate::kernels::{Isa, Kernels, Weights};
+
+    /// `Kernels::blend_matmul` at AVX-512 (the 8-row block): the same bits as
+    /// `Kernels::matmul_acc` from zero and as one `Kernels::vecmat_acc` per row (the single
+    /// step's product).
+    #[test]
+    fn blend_matmul_equals_the_kernels_bit_for_bit() {
+        let Ok(kernels) = Kernels::for_isa(Isa::Avx512) else {
+            println!("AVX-512 unavailable: the batched product kernel is not tested");
+            return;
+        };
+        let (k, n_max) = (37, 19);
+        let mut x: Vec<f32> =
+            (0..n_max * k).map(|i| ((i * 7919) % 113) as f32 / 57.0 - 1.0).collect();
+        x[5] = 0.0; // vecmat_acc skips zero coefficients
+        for width in [1, 5, 16, 31, PANEL, 33, 70, 190, 512] {
+            let w: Vec<f32> =
+                (0..k * width).map(|i| ((i * 104729) % 97) as f32 / 41.0 - 1.2).collect();
+            let weights = Weights::F32(w.clone());
+            for n in [0, 1, 3, 4, 7, 8, 9, 13, 16, n_max] {
+                let (mut a, mut b) = (vec![f32::NAN; n * width], vec![0.0; n * width]);
+                kernels.blend_matmul(&x[..n * k], n, k, &w, width, &mut a);
+                kernels.matmul_acc(&x[..n * k], n, k, &w, width, &mut b);
+                let mut c = vec![0.0; n * width];
+                for (xi, ci) in x[..n * k].chunks_exact(k).zip(c.chunks_exact_mut(width)) {
+                    kernels.vecmat_acc(&weights, k, width, xi, ci);
+                }
+                for (name, other) in [("matmul_acc", &b), ("vecmat_acc", &c)] {
+                    assert!(
+                        a.iter().zip(other).all(|(p, q)| p.to_bits() == q.to_bits()),
+                        "{name}: n {n} width {width}"
+                    );
+                }
+            }
+        }
+    }
+}

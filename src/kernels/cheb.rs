@@ -265,21 +265,7 @@ pub fn supports(inputs: usize, outputs: usize) -> bool {
 /// True when this CPU has `avx512_bf16` (detected once), which the bf16 mode uses at the
 /// AVX-512 level (`vdpbf16ps`); elsewhere the mode is emulated with the same numbers.
 pub fn has_avx512_bf16() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::sync::OnceLock;
-        static HAS: OnceLock<bool> = OnceLock::new();
-        *HAS.get_or_init(|| {
-            is_x86_feature_detected!("avx512f")
-                && is_x86_feature_detected!("avx512bw")
-                && is_x86_feature_detected!("avx512vl")
-                && is_x86_feature_detected!("avx512bf16")
-        })
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    super::cpu::has_avx512_bf16()
 }
 
 /// Runs `$go!(level)` for the level module of `kernels` (`avx512bf16` when `$bf16` holds and
@@ -1783,10 +1769,7 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn avx512_bf16_rounding_matches_round_bf16() {
-        if !(is_x86_feature_detected!("avx512f")
-            && is_x86_feature_detected!("avx512bw")
-            && is_x86_feature_detected!("avx512vl"))
-        {
+        if !Isa::Avx512.is_available() {
             return;
         }
         let mut values = vec![

@@ -4,12 +4,15 @@
 //! stages. Each method has a plain scalar reference in [`scalar`], which is always compiled and is
 //! what the SIMD levels are tested against. The SIMD levels share one generic body (`simd.rs`)
 //! expanded per level with that level's `#[target_feature]` primitives (`avx2.rs`, `avx512.rs`,
-//! `neon.rs`); see docs/KERNELS.md.
+//! `neon.rs`); the decoder's fused Chebyshev kernels are in [`cheb`]. This module tree is the
+//! only home of SIMD code, and `cpu.rs` the only place that detects CPU features; see
+//! docs/KERNELS.md.
 
 #[macro_use]
 mod simd;
 pub mod aligned;
 pub mod cheb;
+mod cpu;
 pub mod scalar;
 
 #[cfg(target_arch = "x86_64")]
@@ -582,26 +585,14 @@ impl Isa {
         }
     }
 
-    /// True when this build and this CPU can run the level (detected at run time).
+    /// True when this build and this CPU can run the level (detected at run time, in
+    /// `kernels::cpu`).
     pub fn is_available(self) -> bool {
         match self {
             Isa::Scalar => true,
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => {
-                is_x86_feature_detected!("avx2")
-                    && is_x86_feature_detected!("fma")
-                    && is_x86_feature_detected!("f16c")
-            }
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => {
-                is_x86_feature_detected!("avx512f")
-                    && is_x86_feature_detected!("avx512bw")
-                    && is_x86_feature_detected!("avx512vl")
-            }
-            #[cfg(target_arch = "aarch64")]
-            Isa::Neon => std::arch::is_aarch64_feature_detected!("neon"),
-            #[allow(unreachable_patterns)]
-            _ => false,
+            Isa::Avx2 => cpu::has_avx2(),
+            Isa::Avx512 => cpu::has_avx512(),
+            Isa::Neon => cpu::has_neon(),
         }
     }
 
@@ -768,6 +759,30 @@ impl Kernels {
     #[inline]
     pub fn matmul_acc(&self, x: &[f32], n: usize, k: usize, w: &[f32], m: usize, y: &mut [f32]) {
         dispatch!(self, matmul_acc(x, n, k, w, m, y))
+    }
+
+    /// `Y = X W` (overwritten) for row-major `X` `[n, k]`, `W` `[k, m]`, `Y` `[n, m]`: the
+    /// batched pose blend shapes (`n` characters' pose features times a widened weight chunk).
+    /// Every output is one FMA chain over `k` in order from zero, so the result has the same
+    /// bits as [`Kernels::matmul_acc`] from a zero `Y` and as one [`Kernels::vecmat_acc`] per
+    /// row (the single step's product). At AVX-512 an 8-row x 2-vector register block (16
+    /// accumulators, `avx512::blend_matmul`); elsewhere the level's `matmul_acc`.
+    ///
+    /// # Panics
+    /// If a length does not match the shape.
+    #[inline]
+    pub fn blend_matmul(&self, x: &[f32], n: usize, k: usize, w: &[f32], m: usize, y: &mut [f32]) {
+        match self.isa {
+            // SAFETY: a `Kernels` holds `Isa::Avx512` only after `Isa::is_available` detected
+            // AVX-512F, AVX-512BW and AVX-512VL (see `Kernels::for_isa`); the kernel checks all
+            // lengths.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => unsafe { avx512::blend_matmul(x, n, k, w, m, y) },
+            _ => {
+                y.fill(0.0);
+                self.matmul_acc(x, n, k, w, m, y);
+            }
+        }
     }
 
     /// One LSTM cell update (gate order i, f, g, o): gate pre-activations `gx + gh + bias`
