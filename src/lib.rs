@@ -27,5 +27,6 @@ pub mod format;
 pub mod kernels;
 pub mod model;
 pub mod network;
+mod pool;
 
 pub use error::{Error, Result};

@@ -40,7 +40,7 @@ pub struct Model {
     kernels: Kernels,
     identity: u64,
     /// Worker threads of batch steps (none unless `ModelParams::threads > 1`).
-    workers: crate::batch::pool::Pool,
+    workers: crate::pool::Pool,
 }
 
 impl std::fmt::Debug for Model {
@@ -181,7 +181,7 @@ impl Model {
             (Some(d), None) => DynamicsOrigin::InMemory(d),
         };
         let identity = model_identity(&body, origin);
-        let workers = crate::batch::pool::Pool::new(params.threads).map_err(|e| {
+        let workers = crate::pool::Pool::new(params.threads).map_err(|e| {
             Error::Unsupported(format!(
                 "cannot start {} batch worker threads: {e}",
                 params.threads.saturating_sub(1)
@@ -217,7 +217,7 @@ impl Model {
         let body = crate::body::demo::demo_body();
         let identity = model_identity(&body, DynamicsOrigin::None);
         let kernels = Kernels::select(None).unwrap_or_else(|_| Kernels::detect());
-        let workers = crate::batch::pool::Pool::new(1).expect("a pool of one thread starts none");
+        let workers = crate::pool::Pool::new(1).expect("a pool of one thread starts none");
         Model { body, dynamics: None, kernels, identity, workers }
     }
 
@@ -316,7 +316,7 @@ impl Model {
         self.workers.threads()
     }
     /// The batch workers (crate-internal).
-    pub(crate) fn workers(&self) -> &crate::batch::pool::Pool {
+    pub(crate) fn workers(&self) -> &crate::pool::Pool {
         &self.workers
     }
     /// Number of vertices V.

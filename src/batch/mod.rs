@@ -20,8 +20,6 @@
 //!
 //! After the first step at a batch size (warm-up), a step allocates nothing.
 
-pub mod pool;
-
 use crate::character::Character;
 use crate::decoder::DecoderScratch;
 use crate::error::{check_input, Error, Result};
