@@ -9,9 +9,9 @@
 mod dyn_support;
 
 use dsnet::character::Character;
-use dsnet::decoder::{ChebConv, Stage, Upsample};
+use dsnet::decoder::{ChebConv, ChebOperator, Stage, Upsample, UpsampleOperator};
 use dsnet::dynamics::demo::DemoLatent;
-use dsnet::kernels::cheb::{self, ChebOperator, DenseWeights, Subtract, UpsampleOperator};
+use dsnet::kernels::cheb::{self, DenseWeights, Subtract};
 use dsnet::kernels::{Csr, DecoderCompute, Isa, Kernels};
 use dsnet::model::{Model, ModelParams};
 use dsnet::network::Activation;

@@ -20,10 +20,11 @@
 //! [`ChebConv::forward_reference`] keeps the plain recurrence on the whole operator as the
 //! reference the fast paths are tested against.
 
+use super::operator::{ChebOperator, UpsampleOperator};
 use super::upsample::check_csr;
 use super::upsample::Upsample;
 use crate::error::{check_finite, Error, Result};
-use crate::kernels::cheb::{self, ChebOperator, DenseWeights, Subtract, UpsampleOperator};
+use crate::kernels::cheb::{self, DenseWeights, Subtract};
 use crate::kernels::{Csr, DecoderCompute, Kernels};
 use crate::network::Activation;
 

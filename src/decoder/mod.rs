@@ -9,14 +9,15 @@
 
 pub mod cheb_conv;
 pub mod hierarchy;
+pub mod operator;
 pub mod upsample;
 
 pub use cheb_conv::ChebConv;
+pub use operator::{ChebOperator, UpsampleOperator};
 pub use upsample::{check_csr, Upsample};
 
 use crate::error::{Error, Result};
 use crate::kernels::aligned::AlignedVec;
-use crate::kernels::cheb::UpsampleOperator;
 use crate::kernels::{DecoderCompute, Kernels};
 use crate::network::{Activation, BatchNorm, Dense};
 

@@ -266,7 +266,7 @@ macro_rules! cheb_level {
             // Vectors, so that each row's part is aligned for the volatile stores.
             let mut tbuf = [zero(); MAX_CH / L * ROWS];
             let tb = tbuf.as_mut_ptr() as *mut f32;
-            for g in &op.groups {
+            for g in op.groups {
                 let d = g.degree;
                 let mut pos = g.start;
                 macro_rules! blocks {
@@ -327,7 +327,7 @@ macro_rules! cheb_level {
             let av = splat(a);
             let wreg = preload::<CI, CO>(w);
             let mut tbuf = [0.0f32; MAX_CH];
-            for g in &op.groups {
+            for g in op.groups {
                 for pos in g.start..g.end {
                     let r = *order.add(pos) as usize;
                     let e = g.first + (pos - g.start) * g.degree;
@@ -383,7 +383,7 @@ macro_rules! cheb_level {
                     bv[j] = load(b.as_ptr().add(j * L));
                 }
             }
-            for g in &op.groups {
+            for g in op.groups {
                 for pos in g.start..g.end {
                     let r = *order.add(pos) as usize;
                     let mut acc = match n1 {
@@ -599,7 +599,7 @@ macro_rules! cheb_level {
                     bv[j] = load(b.as_ptr().add(j * L));
                 }
             }
-            for g in &op.groups {
+            for g in op.groups {
                 let d = g.degree;
                 let mut pos = g.start;
                 macro_rules! blocks {

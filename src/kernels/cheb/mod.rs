@@ -16,9 +16,11 @@
 //!   run on the coarse vertices
 //!   (`sum_k T_k(L) U x_c W_k = sum_k T_k(L) U (x_c W_k)`).
 //!
-//! The operator is laid out at load as [`ChebOperator`]: rows grouped by their number of entries,
-//! so that the inner loop over a row's entries has the same trip count for a whole group
-//! (predictable branches) and rows are handled in any order (each output row is independent).
+//! The operator is laid out at load (by the decoder's `ChebOperator`) and read here as
+//! [`ChebRows`]: rows grouped by their number of entries, so that the inner loop over a row's
+//! entries has the same trip count for a whole group (predictable branches) and rows are
+//! handled in any order (each output row is independent). The kernels take these borrowed
+//! layouts of plain slices ([`ChebRows`], [`UpRows`]); `kernels` never depends on `decoder`.
 //! Channel counts are compile-time constants: 16 and 32 input and output channels (one AVX-512
 //! vector, two AVX2 vectors, four NEON vectors per 16); [`supports`] says which shapes have a
 //! kernel, the caller falls back to the generic kernels otherwise.
@@ -32,7 +34,7 @@
 //! the same numbers everywhere (up to subnormals, which `vdpbf16ps` flushes). The f32 mode uses
 //! the same order.
 
-use super::{Csr, Isa, Kernels};
+use super::{Isa, Kernels};
 use crate::error::{Error, Result};
 use half::bf16;
 use scalar::{scalar_dense_rows, scalar_recurrence, scalar_series, scalar_upsampled_series};
@@ -52,162 +54,176 @@ mod neon;
 #[cfg(test)]
 mod tests;
 
-/// A square sparse operator laid out for the fused kernels: rows grouped by their number of
-/// entries (ascending row index within a group), each row's entries contiguous.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ChebOperator {
-    rows: usize,
-    /// Row ids in processing order.
-    order: Vec<u32>,
-    /// Groups of rows with the same entry count.
-    groups: Vec<RowGroup>,
-    /// Column of each entry (all `< rows`, checked at construction).
-    cols: Vec<u32>,
-    /// Each entry's column times [`ROW_UNIT`]: the SIMD kernels' row offsets (see there).
-    offs: Vec<u32>,
-    /// Value of each entry.
-    vals: Vec<f32>,
-}
-
 /// The SIMD kernels address a signal's rows by offsets stored as `column * ROW_UNIT` floats
 /// (the row's start in a 16-channel signal; doubled in registers for 32 channels), so that the
 /// address is one scaled-index operand instead of a shift and an add per entry (measured ~7 %
 /// of the sparse loop).
-const ROW_UNIT: usize = 16;
+pub const ROW_UNIT: usize = 16;
 
-/// Whether the rows of a signal with `n` vertices can be addressed by `u32` row offsets.
-fn row_offsets_fit(n: usize) -> bool {
-    n.checked_mul(ROW_UNIT).is_some_and(|m| m <= u32::MAX as usize)
+/// Rows `order[start..end]` of a [`ChebRows`] have `degree` entries each, from entry `first`
+/// on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RowGroup {
+    /// Entries per row.
+    pub degree: usize,
+    /// First position in the row order.
+    pub start: usize,
+    /// One past the last position in the row order.
+    pub end: usize,
+    /// Index of the group's first entry.
+    pub first: usize,
 }
 
-/// `cols` times [`ROW_UNIT`] (the caller has checked [`row_offsets_fit`] for the columns).
-fn row_offsets(cols: &[u32]) -> Vec<u32> {
-    cols.iter().map(|&c| c * ROW_UNIT as u32).collect()
+/// A square sparse operator `[rows, rows]` as the fused kernels read it, borrowed from its
+/// owner (the decoder's `ChebOperator`): rows grouped by their number of entries, so that the
+/// inner loop over a row's entries has the same trip count for a whole group; each row's
+/// entries contiguous, stored as row offsets (`column * ROW_UNIT`) and values.
+///
+/// A value is either checked by [`ChebRows::new`] or vouched for by the caller of
+/// [`ChebRows::new_unchecked`]: the SIMD kernels read the signals at these offsets without
+/// further bounds checks.
+#[derive(Clone, Copy, Debug)]
+pub struct ChebRows<'a> {
+    rows: usize,
+    /// Row ids in processing order (a permutation of `0..rows`).
+    order: &'a [u32],
+    /// The groups of rows with the same entry count, one after the other, covering `order`.
+    groups: &'a [RowGroup],
+    /// Each entry's column times [`ROW_UNIT`] (columns `< rows`).
+    offs: &'a [u32],
+    /// Value of each entry.
+    vals: &'a [f32],
 }
 
-/// Rows `order[start..end]` have `degree` entries each, from entry `first` on.
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct RowGroup {
-    degree: usize,
-    start: usize,
-    end: usize,
-    first: usize,
+/// Whether every offset is `column * ROW_UNIT` with `column < columns`.
+fn offsets_in_range(offs: &[u32], columns: usize) -> bool {
+    offs.iter().all(|&o| (o as usize).is_multiple_of(ROW_UNIT) && (o as usize) / ROW_UNIT < columns)
 }
 
-impl ChebOperator {
-    /// Lays out a square CSR operator (entry order within a row is kept).
+impl<'a> ChebRows<'a> {
+    /// Checks the layout: `order` a permutation of `0..rows`; `groups` one after the other over
+    /// all of `order`, their entries one after the other over all of `offs`; one value per
+    /// offset; every offset `column * ROW_UNIT` with `column < rows`. O(rows + entries).
     ///
     /// # Errors
-    /// [`Error::InvalidArgument`] when the matrix is not square or malformed (`indptr` not
-    /// running from 0 to nnz non-decreasing, a column out of range).
-    pub fn from_csr(m: &Csr) -> Result<ChebOperator> {
-        let bad = |what: &str| Err(Error::InvalidArgument(format!("Chebyshev operator: {what}")));
-        if m.rows != m.cols {
-            return bad(&format!("not square ([{}, {}])", m.rows, m.cols));
-        }
-        if !m.has_valid_structure() {
-            return bad("malformed CSR structure");
-        }
-        if m.indices.iter().any(|&c| c as usize >= m.rows) {
-            return bad("column out of range");
-        }
-        if !row_offsets_fit(m.rows) {
-            return bad(&format!("{} rows is too many for 32-bit row offsets", m.rows));
-        }
-        let degree = |r: usize| (m.indptr[r + 1] - m.indptr[r]) as usize;
-        let mut order: Vec<u32> = (0..m.rows as u32).collect();
-        order.sort_by_key(|&r| (degree(r as usize), r));
-        let (mut cols, mut vals) = (Vec::with_capacity(m.nnz()), Vec::with_capacity(m.nnz()));
-        let mut groups: Vec<RowGroup> = Vec::new();
-        for (pos, &r) in order.iter().enumerate() {
-            let d = degree(r as usize);
-            match groups.last_mut() {
-                Some(g) if g.degree == d => g.end = pos + 1,
-                _ => {
-                    groups.push(RowGroup { degree: d, start: pos, end: pos + 1, first: cols.len() })
-                }
+    /// [`Error::InvalidArgument`] naming the first violated condition.
+    pub fn new(
+        rows: usize,
+        order: &'a [u32],
+        groups: &'a [RowGroup],
+        offs: &'a [u32],
+        vals: &'a [f32],
+    ) -> Result<ChebRows<'a>> {
+        let bad = |what: &str| Err(Error::InvalidArgument(format!("Chebyshev rows: {what}")));
+        let mut seen = vec![false; rows];
+        for &r in order {
+            match seen.get_mut(r as usize) {
+                Some(s) if !*s => *s = true,
+                _ => return bad("the row order is not a permutation"),
             }
-            let (c, v) = m.row(r as usize);
-            cols.extend_from_slice(c);
-            vals.extend_from_slice(v);
         }
-        let offs = row_offsets(&cols);
-        Ok(ChebOperator { rows: m.rows, order, groups, cols, offs, vals })
+        if order.len() != rows {
+            return bad("the row order is not a permutation");
+        }
+        let (mut pos, mut entry) = (0usize, 0usize);
+        for g in groups {
+            let entries = (g.end.checked_sub(g.start)).and_then(|n| n.checked_mul(g.degree));
+            match entries {
+                Some(n) if g.start == pos && g.first == entry => {
+                    (pos, entry) = (g.end, entry.saturating_add(n));
+                }
+                _ => return bad("the groups do not cover the rows one after the other"),
+            }
+        }
+        if pos != rows || entry != offs.len() {
+            return bad("the groups do not cover the rows and entries");
+        }
+        if vals.len() != offs.len() {
+            return bad("not one value per entry");
+        }
+        if !offsets_in_range(offs, rows) {
+            return bad("an entry's row offset is not a column times ROW_UNIT in range");
+        }
+        Ok(ChebRows { rows, order, groups, offs, vals })
+    }
+
+    /// The layout without the checks of [`ChebRows::new`].
+    ///
+    /// # Safety
+    /// [`ChebRows::new`] must accept the same arguments (for instance: it accepted them when
+    /// the owner was built, and they have not changed since).
+    pub unsafe fn new_unchecked(
+        rows: usize,
+        order: &'a [u32],
+        groups: &'a [RowGroup],
+        offs: &'a [u32],
+        vals: &'a [f32],
+    ) -> ChebRows<'a> {
+        debug_assert!(ChebRows::new(rows, order, groups, offs, vals).is_ok());
+        ChebRows { rows, order, groups, offs, vals }
     }
 
     /// Number of rows (= columns).
     pub fn rows(&self) -> usize {
         self.rows
     }
-    /// Number of stored entries.
-    pub fn nnz(&self) -> usize {
-        self.vals.len()
-    }
 }
 
-/// An up-sampling matrix `U` `[rows, coarse]` laid out for [`upsampled_series_step`]: its rows
-/// in the processing order of one [`ChebOperator`], every row padded to the same number of
-/// entries (the longest row's; padding entries have value 0 and repeat a column of the row),
-/// so that the kernels' entry loop has one trip count.
-#[derive(Clone, Debug, PartialEq)]
-pub struct UpsampleOperator {
+/// An up-sampling matrix `U` `[rows, coarse]` as [`upsampled_series_step`] reads it, borrowed
+/// from its owner (the decoder's `UpsampleOperator`): its rows in the processing order of one
+/// [`ChebRows`], every row with the same number of entries (`degree`; the owner pads), each
+/// entry as a row offset (`coarse column * ROW_UNIT`) and a value.
+///
+/// Checked by [`UpRows::new`] or vouched for by the caller of [`UpRows::new_unchecked`], as
+/// for [`ChebRows`].
+#[derive(Clone, Copy, Debug)]
+pub struct UpRows<'a> {
     rows: usize,
     coarse: usize,
-    /// Entries per row (after padding).
+    /// Entries per row.
     degree: usize,
-    /// Coarse column of each entry, `rows * degree` (all `< coarse`, checked at construction).
-    cols: Vec<u32>,
-    /// Each entry's column times [`ROW_UNIT`] (as for [`ChebOperator`]).
-    offs: Vec<u32>,
+    /// Each entry's coarse column times [`ROW_UNIT`], `rows * degree` (columns `< coarse`).
+    offs: &'a [u32],
     /// Value of each entry, `rows * degree`.
-    vals: Vec<f32>,
-    /// Stored entries before padding.
-    nnz: usize,
+    vals: &'a [f32],
 }
 
-impl UpsampleOperator {
-    /// Lays out `u` (`[op.rows(), coarse]`) in `op`'s row order (entry order within a row is
-    /// kept, padding appended).
+impl<'a> UpRows<'a> {
+    /// Checks the layout: `rows * degree` offsets and values, every offset
+    /// `column * ROW_UNIT` with `column < coarse`. O(entries).
     ///
     /// # Errors
-    /// [`Error::InvalidArgument`] when `u` does not have `op.rows()` rows or is malformed.
-    pub fn new(op: &ChebOperator, u: &Csr) -> Result<UpsampleOperator> {
-        let bad = |what: &str| Err(Error::InvalidArgument(format!("up-sampling operator: {what}")));
-        if u.rows != op.rows {
-            return bad(&format!("{} rows for a {}-vertex operator", u.rows, op.rows));
+    /// [`Error::InvalidArgument`] naming the first violated condition.
+    pub fn new(
+        rows: usize,
+        coarse: usize,
+        degree: usize,
+        offs: &'a [u32],
+        vals: &'a [f32],
+    ) -> Result<UpRows<'a>> {
+        let bad = |what: &str| Err(Error::InvalidArgument(format!("up-sampling rows: {what}")));
+        if rows.checked_mul(degree) != Some(offs.len()) || vals.len() != offs.len() {
+            return bad("not `rows * degree` entries and values");
         }
-        if !u.has_valid_structure() {
-            return bad("malformed CSR structure");
+        if !offsets_in_range(offs, coarse) {
+            return bad("an entry's row offset is not a coarse column times ROW_UNIT in range");
         }
-        if u.indices.iter().any(|&c| c as usize >= u.cols) {
-            return bad("column out of range");
-        }
-        if !row_offsets_fit(u.cols) {
-            return bad(&format!("{} coarse vertices is too many for 32-bit row offsets", u.cols));
-        }
-        let degree = u.indptr.windows(2).map(|w| (w[1] - w[0]) as usize).max().unwrap_or(0);
-        let mut cols = Vec::with_capacity(u.rows * degree);
-        let mut vals = Vec::with_capacity(u.rows * degree);
-        for &r in &op.order {
-            let (c, v) = u.row(r as usize);
-            cols.extend_from_slice(c);
-            vals.extend_from_slice(v);
-            // Zero weights on a column the row already reads (column 0 for an empty row: some
-            // row has an entry when `degree > 0`, so the matrix has columns).
-            let pad = c.first().copied().unwrap_or(0);
-            cols.extend(std::iter::repeat_n(pad, degree - c.len()));
-            vals.extend(std::iter::repeat_n(0.0, degree - c.len()));
-        }
-        let offs = row_offsets(&cols);
-        Ok(UpsampleOperator {
-            rows: u.rows,
-            coarse: u.cols,
-            degree,
-            cols,
-            offs,
-            vals,
-            nnz: u.nnz(),
-        })
+        Ok(UpRows { rows, coarse, degree, offs, vals })
+    }
+
+    /// The layout without the checks of [`UpRows::new`].
+    ///
+    /// # Safety
+    /// [`UpRows::new`] must accept the same arguments.
+    pub unsafe fn new_unchecked(
+        rows: usize,
+        coarse: usize,
+        degree: usize,
+        offs: &'a [u32],
+        vals: &'a [f32],
+    ) -> UpRows<'a> {
+        debug_assert!(UpRows::new(rows, coarse, degree, offs, vals).is_ok());
+        UpRows { rows, coarse, degree, offs, vals }
     }
 
     /// Fine vertex count (rows).
@@ -217,10 +233,6 @@ impl UpsampleOperator {
     /// Coarse vertex count (columns).
     pub fn coarse(&self) -> usize {
         self.coarse
-    }
-    /// Stored entries of the matrix (padding not counted).
-    pub fn nnz(&self) -> usize {
-        self.nnz
     }
 }
 
@@ -293,8 +305,9 @@ macro_rules! by_level {
             // SAFETY (all arms): a `Kernels` holds a level only after runtime detection of its
             // features (`Kernels::for_isa`: AVX-512F/BW/VL, AVX2/FMA/F16C, NEON) and
             // `has_avx512_bf16` detected avx512_bf16; the callers checked every length against
-            // the shapes, and `ChebOperator` / `UpsampleOperator` guarantee their columns are in
-            // range, so the kernels' pointer reads and writes stay inside the slices.
+            // the shapes, and `ChebRows` / `UpRows` guarantee (checked by their constructors)
+            // their row order, groups and columns are in range, so the kernels' pointer reads
+            // and writes stay inside the slices.
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512 if $bf16 && has_avx512_bf16() => unsafe { $go!(avx512bf16) },
             // SAFETY: as above.
@@ -319,9 +332,9 @@ macro_rules! by_level {
 /// # Panics
 /// If the shape has no specialization ([`supports`]) or a length does not match.
 #[allow(clippy::too_many_arguments)]
-pub fn recurrence_step(
+pub fn recurrence_step<'a>(
     kernels: &Kernels,
-    op: &ChebOperator,
+    op: impl Into<ChebRows<'a>>,
     inputs: usize,
     outputs: usize,
     a: f32,
@@ -332,6 +345,7 @@ pub fn recurrence_step(
     y: &mut [f32],
     relu: bool,
 ) {
+    let op = op.into();
     let v = op.rows;
     assert!(supports(inputs, outputs), "fused cheb: no kernel for {inputs} -> {outputs}");
     assert!(p1.len() == v * inputs && y.len() == v * outputs, "fused cheb: p1 or y length");
@@ -365,9 +379,9 @@ pub fn recurrence_step(
 /// # Panics
 /// If the shape has no specialization ([`supports`]) or a length does not match.
 #[allow(clippy::too_many_arguments)]
-pub fn series_step(
+pub fn series_step<'a>(
     kernels: &Kernels,
-    op: &ChebOperator,
+    op: impl Into<ChebRows<'a>>,
     inputs: usize,
     outputs: usize,
     a: f32,
@@ -379,6 +393,7 @@ pub fn series_step(
     out: &mut [f32],
     relu: bool,
 ) {
+    let op = op.into();
     let v = op.rows;
     assert!(supports(inputs, outputs), "fused cheb: no kernel for {inputs} -> {outputs}");
     assert!(x.len() == v * inputs && out.len() == v * outputs, "fused cheb: x or out length");
@@ -422,16 +437,16 @@ pub enum Subtract<'a> {
 /// [`Subtract`]), clamped at 0 with `relu`. `n1`, `n2`, `out` are `[V, out]`; `z` holds
 /// `x_c W_k` on the coarse mesh, coarse vertex `u`'s row at `z[u * z_stride..][..out]` (all
 /// orders' products can share one `[coarse, K out]` buffer); `up` must be laid out for `op`
-/// ([`UpsampleOperator::new`]).
+/// (the decoder's `UpsampleOperator::new`).
 ///
 /// # Panics
 /// If `outputs` has no specialization (16 or 32), `up` has another row count than `op`, or a
 /// length does not match.
 #[allow(clippy::too_many_arguments)]
-pub fn upsampled_series_step(
+pub fn upsampled_series_step<'a>(
     kernels: &Kernels,
-    op: &ChebOperator,
-    up: &UpsampleOperator,
+    op: impl Into<ChebRows<'a>>,
+    up: impl Into<UpRows<'a>>,
     outputs: usize,
     a: f32,
     n1: Option<&[f32]>,
@@ -442,9 +457,10 @@ pub fn upsampled_series_step(
     out: &mut [f32],
     relu: bool,
 ) {
+    let (op, up) = (op.into(), up.into());
     let v = op.rows;
     assert!(matches!(outputs, 16 | 32), "fused cheb: no up-sampled kernel for {outputs} outputs");
-    assert!(up.rows == v && up.cols.len() == v * up.degree, "fused cheb: up-sampling rows");
+    assert!(up.rows == v, "fused cheb: up-sampling rows");
     assert!(z_stride >= outputs && out.len() == v * outputs, "fused cheb: z stride or out");
     assert!(
         up.coarse == 0 || z.len() >= (up.coarse - 1) * z_stride + outputs,
@@ -469,8 +485,8 @@ pub fn upsampled_series_step(
 
 /// Arguments of [`upsampled_series_step`] after the checks.
 struct UpArgs<'a, 'b> {
-    op: &'a ChebOperator,
-    up: &'a UpsampleOperator,
+    op: ChebRows<'a>,
+    up: UpRows<'a>,
     a: f32,
     n1: Option<&'a [f32]>,
     n2: Subtract<'a>,
@@ -584,7 +600,7 @@ pub fn vertex_map(
 
 /// Arguments of [`recurrence_step`] after the checks.
 struct RecArgs<'a, 'b> {
-    op: &'a ChebOperator,
+    op: ChebRows<'a>,
     a: f32,
     p1: &'a [f32],
     p2: Option<&'a [f32]>,
@@ -596,7 +612,7 @@ struct RecArgs<'a, 'b> {
 
 /// Arguments of [`series_step`] after the checks.
 struct SerArgs<'a, 'b> {
-    op: &'a ChebOperator,
+    op: ChebRows<'a>,
     a: f32,
     n1: Option<&'a [f32]>,
     n2: Option<&'a [f32]>,

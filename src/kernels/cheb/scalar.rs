@@ -3,7 +3,8 @@
 //! first, two accumulators by pair parity) in both modes.
 
 use super::{
-    round_bf16, ChebOperator, DenseArgs, DenseWeights, RecArgs, SerArgs, Subtract, UpArgs, MAX_CH,
+    round_bf16, ChebRows, DenseArgs, DenseWeights, RecArgs, SerArgs, Subtract, UpArgs, MAX_CH,
+    ROW_UNIT,
 };
 
 pub(super) fn scalar_dense_rows(args: DenseArgs<'_, '_>, ci: usize, co: usize) {
@@ -16,7 +17,7 @@ pub(super) fn scalar_dense_rows(args: DenseArgs<'_, '_>, ci: usize, co: usize) {
 
 /// Sparse row sum `sum_e val_e s[col_e]` of `ch` channels into `acc` (scalar reference).
 fn scalar_sparse(
-    op: &ChebOperator,
+    op: ChebRows<'_>,
     first: usize,
     deg: usize,
     s: &[f32],
@@ -25,7 +26,7 @@ fn scalar_sparse(
 ) {
     acc[..ch].fill(0.0);
     for e in first..first + deg {
-        let (u, val) = (op.cols[e] as usize, op.vals[e]);
+        let (u, val) = (op.offs[e] as usize / ROW_UNIT, op.vals[e]);
         for (o, si) in acc[..ch].iter_mut().zip(&s[u * ch..(u + 1) * ch]) {
             *o += val * si;
         }
@@ -67,7 +68,7 @@ fn scalar_dense(t: &[f32], w: DenseWeights<'_>, ci: usize, co: usize, acc: &mut 
 pub(super) fn scalar_recurrence(args: RecArgs<'_, '_>, ci: usize, co: usize) {
     let RecArgs { op, a, p1, p2, mut cur, w, y, relu } = args;
     let (mut t, mut acc) = ([0.0f32; MAX_CH], [0.0f32; MAX_CH]);
-    for g in &op.groups {
+    for g in op.groups {
         for (i, &r) in op.order[g.start..g.end].iter().enumerate() {
             let r = r as usize;
             scalar_sparse(op, g.first + i * g.degree, g.degree, p1, ci, &mut t);
@@ -93,7 +94,7 @@ pub(super) fn scalar_recurrence(args: RecArgs<'_, '_>, ci: usize, co: usize) {
 pub(super) fn scalar_series(args: SerArgs<'_, '_>, ci: usize, co: usize) {
     let SerArgs { op, a, n1, n2, bias, x, w, out, relu } = args;
     let mut acc = [0.0f32; MAX_CH];
-    for g in &op.groups {
+    for g in op.groups {
         for (i, &r) in op.order[g.start..g.end].iter().enumerate() {
             let r = r as usize;
             match n1 {
@@ -124,7 +125,7 @@ pub(super) fn scalar_series(args: SerArgs<'_, '_>, ci: usize, co: usize) {
 pub(super) fn scalar_upsampled_series(args: UpArgs<'_, '_>, co: usize) {
     let UpArgs { op, up, a, n1, n2, bias, z, z_stride, out, relu } = args;
     let (mut acc, mut lifted) = ([0.0f32; MAX_CH], [0.0f32; MAX_CH]);
-    for g in &op.groups {
+    for g in op.groups {
         for (i, &r) in op.order[g.start..g.end].iter().enumerate() {
             let (r, pos) = (r as usize, g.start + i);
             match n1 {
@@ -146,7 +147,7 @@ pub(super) fn scalar_upsampled_series(args: UpArgs<'_, '_>, co: usize) {
             }
             lifted[..co].fill(0.0);
             for e in pos * up.degree..(pos + 1) * up.degree {
-                let (u, val) = (up.cols[e] as usize, up.vals[e]);
+                let (u, val) = (up.offs[e] as usize / ROW_UNIT, up.vals[e]);
                 for (o, zi) in lifted[..co].iter_mut().zip(&z[u * z_stride..u * z_stride + co]) {
                     *o += val * zi;
                 }

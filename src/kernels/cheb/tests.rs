@@ -46,36 +46,32 @@ fn avx512_bf16_rounding_matches_round_bf16() {
     }
 }
 
+/// The kernels' borrowed layouts accept what the decoder builds and refuse every out-of-range
+/// piece the SIMD kernels would read through without bounds checks.
 #[test]
-fn layouts_refuse_malformed_structure() {
-    let good = Csr {
-        rows: 2,
-        cols: 2,
-        indptr: vec![0, 1, 2],
-        indices: vec![1, 0],
-        values: vec![0.5, 0.5],
-    };
-    let op = ChebOperator::from_csr(&good).unwrap();
-    assert!(UpsampleOperator::new(&op, &good).is_ok());
-    let broken = [
-        Csr { indptr: vec![0, 2, 1], ..good.clone() },
-        Csr { indptr: vec![1, 1, 2], ..good.clone() },
-        Csr { indptr: vec![0, 2], ..good.clone() },
-        Csr { indices: vec![1], ..good.clone() },
-    ];
-    for m in &broken {
-        let op_err = ChebOperator::from_csr(m).err().map(|e| e.to_string());
-        let up_err = UpsampleOperator::new(&op, m).err().map(|e| e.to_string());
-        for err in [op_err, up_err] {
-            assert!(err.unwrap_or_default().contains("malformed CSR structure"), "{m:?}");
-        }
+fn row_layouts_refuse_out_of_range_parts() {
+    let g = |degree, start, end, first| RowGroup { degree, start, end, first };
+    let (order, groups) = ([1u32, 0], [g(1, 0, 2, 0)]);
+    let (offs, vals) = ([0u32, 16], [0.5f32, 0.5]);
+    assert!(ChebRows::new(2, &order, &groups, &offs, &vals).is_ok());
+    assert!(ChebRows::new(0, &[], &[], &[], &[]).is_ok());
+    let bad_groups = [[g(1, 0, 1, 0)], [g(1, 1, 2, 0)], [g(1, 0, 2, 1)], [g(2, 0, 2, 0)]];
+    for groups in &bad_groups {
+        assert!(ChebRows::new(2, &order, groups, &offs, &vals).is_err(), "{groups:?}");
     }
-}
+    for order in [&[0u32, 0][..], &[0, 2], &[0], &[0, 1, 1]] {
+        assert!(ChebRows::new(2, order, &groups, &offs, &vals).is_err(), "{order:?}");
+    }
+    for offs in [[0u32, 32], [0, 8], [0, u32::MAX]] {
+        assert!(ChebRows::new(2, &order, &groups, &offs, &vals).is_err(), "{offs:?}");
+    }
+    assert!(ChebRows::new(2, &order, &groups, &offs, &vals[..1]).is_err());
 
-#[test]
-fn row_offsets_fit_u32_exactly() {
-    let last = u32::MAX as usize / ROW_UNIT;
-    assert!(row_offsets_fit(0) && row_offsets_fit(6890) && row_offsets_fit(last));
-    assert!(!row_offsets_fit(last + 1) && !row_offsets_fit(usize::MAX));
-    assert_eq!(row_offsets(&[0, 1, last as u32]), [0, 16, (last * ROW_UNIT) as u32]);
+    assert!(UpRows::new(2, 2, 1, &offs, &vals).is_ok());
+    assert!(UpRows::new(0, 0, 3, &[], &[]).is_ok());
+    assert!(UpRows::new(2, 1, 1, &offs, &vals).is_err());
+    assert!(UpRows::new(2, 2, 2, &offs, &vals).is_err());
+    assert!(UpRows::new(2, 2, 1, &[0, 17], &vals).is_err());
+    assert!(UpRows::new(2, 2, 1, &offs, &vals[..1]).is_err());
+    assert!(UpRows::new(usize::MAX, 2, 2, &offs, &vals).is_err());
 }
