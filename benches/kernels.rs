@@ -178,9 +178,71 @@ fn bench_cells(c: &mut Criterion) {
     g.finish();
 }
 
+/// The batch step's matrix products at their real shapes, our best level against
+/// `matrixmultiply::sgemm` (single thread): the network layers `X [n, in] W [in, out]` (batch
+/// `NetworkProducts::Gemm`: `matmul_acc` onto a zeroed `Y`) and the pose blend shapes
+/// `[n, 207] x [207, w]` (`blend_matmul`), one 512-column chunk and the whole 20670 columns;
+/// `n` = 8 and 64 characters. Ids `gemm/n{n}_{in}x{out}/{ours|matrixmultiply}`.
+fn bench_gemm(c: &mut Criterion) {
+    let mut g = c.benchmark_group("gemm");
+    let kernels = Kernels::detect();
+    for n in [8usize, 64] {
+        for (kk, m, blend) in [
+            (204usize, 64usize, false),
+            (16, 64, false),
+            (16, 8, false),
+            (207, 512, true),
+            (207, 20670, true),
+        ] {
+            let x = pseudo(8, n * kk, 1.0);
+            let w = pseudo(9, kk * m, 0.1);
+            let mut y = vec![0.0; n * m];
+            g.throughput(Throughput::Elements((n * kk * m) as u64));
+            let shape = format!("n{n}_{kk}x{m}");
+            let ours = format!("ours_{}", kernels.isa());
+            g.bench_function(BenchmarkId::new(&shape, ours), |b| {
+                b.iter(|| {
+                    if blend {
+                        kernels.blend_matmul(black_box(&x), n, kk, &w, m, &mut y);
+                    } else {
+                        y.fill(0.0);
+                        kernels.matmul_acc(black_box(&x), n, kk, &w, m, &mut y);
+                    }
+                })
+            });
+            g.bench_function(BenchmarkId::new(&shape, "matrixmultiply"), |b| {
+                b.iter(|| {
+                    let x = black_box(&x);
+                    // SAFETY: `x` is `[n, kk]`, `w` `[kk, m]`, `y` `[n, m]`, all row-major
+                    // (row stride = columns, column stride 1), as the lengths above give.
+                    unsafe {
+                        matrixmultiply::sgemm(
+                            n,
+                            kk,
+                            m,
+                            1.0,
+                            x.as_ptr(),
+                            kk as isize,
+                            1,
+                            w.as_ptr(),
+                            m as isize,
+                            1,
+                            0.0,
+                            y.as_mut_ptr(),
+                            m as isize,
+                            1,
+                        )
+                    }
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
 criterion_group! {
     name = kernels;
     config = config();
-    targets = bench_vecmat, bench_gemv, bench_csr, bench_matmul, bench_cells
+    targets = bench_vecmat, bench_gemv, bench_csr, bench_matmul, bench_cells, bench_gemm
 }
 criterion_main!(kernels);
