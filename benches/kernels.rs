@@ -178,11 +178,11 @@ fn bench_cells(c: &mut Criterion) {
     g.finish();
 }
 
-/// The batch step's matrix products at their real shapes, our best level against
-/// `matrixmultiply::sgemm` (single thread): the network layers `X [n, in] W [in, out]` (batch
-/// `NetworkProducts::Gemm`: `matmul_acc` onto a zeroed `Y`) and the pose blend shapes
-/// `[n, 207] x [207, w]` (`blend_matmul`), one 512-column chunk and the whole 20670 columns;
-/// `n` = 8 and 64 characters. Ids `gemm/n{n}_{in}x{out}/{ours|matrixmultiply}`.
+/// The batch step's matrix products at their real shapes, at the best level: the network
+/// layers `X [n, in] W [in, out]` (batch `NetworkProducts::Gemm`: `matmul_acc` onto a zeroed
+/// `Y`) and the pose blend shapes `[n, 207] x [207, w]` (`blend_matmul`), one 512-column chunk
+/// and the whole 20670 columns; `n` = 8 and 64 characters. Ids `gemm/n{n}_{in}x{out}/ours_{level}`
+/// (docs/KERNELS.md compares them with `matrixmultiply::sgemm`, measured at a4ab77c).
 fn bench_gemm(c: &mut Criterion) {
     let mut g = c.benchmark_group("gemm");
     let kernels = Kernels::detect();
@@ -207,31 +207,6 @@ fn bench_gemm(c: &mut Criterion) {
                     } else {
                         y.fill(0.0);
                         kernels.matmul_acc(black_box(&x), n, kk, &w, m, &mut y);
-                    }
-                })
-            });
-            g.bench_function(BenchmarkId::new(&shape, "matrixmultiply"), |b| {
-                b.iter(|| {
-                    let x = black_box(&x);
-                    // SAFETY: `x` is `[n, kk]`, `w` `[kk, m]`, `y` `[n, m]`, all row-major
-                    // (row stride = columns, column stride 1), as the lengths above give.
-                    unsafe {
-                        matrixmultiply::sgemm(
-                            n,
-                            kk,
-                            m,
-                            1.0,
-                            x.as_ptr(),
-                            kk as isize,
-                            1,
-                            w.as_ptr(),
-                            m as isize,
-                            1,
-                            0.0,
-                            y.as_mut_ptr(),
-                            m as isize,
-                            1,
-                        )
                     }
                 })
             });
