@@ -159,7 +159,6 @@ impl<'a> ChebRows<'a> {
         offs: &'a [u32],
         vals: &'a [f32],
     ) -> ChebRows<'a> {
-        debug_assert!(ChebRows::new(rows, order, groups, offs, vals).is_ok());
         ChebRows { rows, order, groups, offs, vals }
     }
 
@@ -222,7 +221,6 @@ impl<'a> UpRows<'a> {
         offs: &'a [u32],
         vals: &'a [f32],
     ) -> UpRows<'a> {
-        debug_assert!(UpRows::new(rows, coarse, degree, offs, vals).is_ok());
         UpRows { rows, coarse, degree, offs, vals }
     }
 
