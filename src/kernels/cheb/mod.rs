@@ -20,7 +20,8 @@
 //! [`ChebRows`]: rows grouped by their number of entries, so that the inner loop over a row's
 //! entries has the same trip count for a whole group (predictable branches) and rows are
 //! handled in any order (each output row is independent). The kernels take these borrowed
-//! layouts of plain slices ([`ChebRows`], [`UpRows`]); `kernels` never depends on `decoder`.
+//! layouts of plain slices ([`ChebRows`], [`UpRows`]; the entry points take anything that
+//! converts into them, such as `&decoder::ChebOperator`); `kernels` never depends on `decoder`.
 //! Channel counts are compile-time constants: 16 and 32 input and output channels (one AVX-512
 //! vector, two AVX2 vectors, four NEON vectors per 16); [`supports`] says which shapes have a
 //! kernel, the caller falls back to the generic kernels otherwise.
