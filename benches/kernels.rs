@@ -178,9 +178,46 @@ fn bench_cells(c: &mut Criterion) {
     g.finish();
 }
 
+/// The batch step's matrix products at their real shapes, at the best level: the network
+/// layers `X [n, in] W [in, out]` (batch `NetworkProducts::Gemm`: `matmul_acc` onto a zeroed
+/// `Y`) and the pose blend shapes `[n, 207] x [207, w]` (`blend_matmul`), one 512-column chunk
+/// and the whole 20670 columns; `n` = 8 and 64 characters. Ids `gemm/n{n}_{in}x{out}/ours_{level}`
+/// (docs/KERNELS.md compares them with `matrixmultiply::sgemm`, measured at a4ab77c).
+fn bench_gemm(c: &mut Criterion) {
+    let mut g = c.benchmark_group("gemm");
+    let kernels = Kernels::detect();
+    for n in [8usize, 64] {
+        for (kk, m, blend) in [
+            (204usize, 64usize, false),
+            (16, 64, false),
+            (16, 8, false),
+            (207, 512, true),
+            (207, 20670, true),
+        ] {
+            let x = pseudo(8, n * kk, 1.0);
+            let w = pseudo(9, kk * m, 0.1);
+            let mut y = vec![0.0; n * m];
+            g.throughput(Throughput::Elements((n * kk * m) as u64));
+            let shape = format!("n{n}_{kk}x{m}");
+            let ours = format!("ours_{}", kernels.isa());
+            g.bench_function(BenchmarkId::new(&shape, ours), |b| {
+                b.iter(|| {
+                    if blend {
+                        kernels.blend_matmul(black_box(&x), n, kk, &w, m, &mut y);
+                    } else {
+                        y.fill(0.0);
+                        kernels.matmul_acc(black_box(&x), n, kk, &w, m, &mut y);
+                    }
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
 criterion_group! {
     name = kernels;
     config = config();
-    targets = bench_vecmat, bench_gemv, bench_csr, bench_matmul, bench_cells
+    targets = bench_vecmat, bench_gemv, bench_csr, bench_matmul, bench_cells, bench_gemm
 }
 criterion_main!(kernels);

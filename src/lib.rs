@@ -32,6 +32,7 @@ pub mod format;
 pub mod kernels;
 pub mod model;
 pub mod network;
+mod pool;
 pub mod runner;
 #[cfg(feature = "ndarray")]
 pub mod views;
