@@ -889,7 +889,7 @@ def render_precision(add, crit, labels):
     add("changes (— elsewhere: those stages are the f32 ones); the ratio is f32 time / mode time. The")
     add("modes are chosen at load (`ModelParams::pose_blend_shapes`, `dense_weights`, `decoder_compute`;")
     add("the C params and Python keywords of the same names), and each bench checks at load that the")
-    add("mode was applied. Their vertex error against f32 is measured and bounded by `tests/precision.rs`;")
+    add("mode was applied. Their vertex error against f32 is measured and bounded by `tests/dynamics/precision.rs`;")
     add("the bounds are listed in docs/KERNELS.md, *Reduced precision*.")
     add("")
     add(f"| benchmark | f32 | " + " | ".join(PRECISION_NAMES.get(sfx, sfx) for _, sfx in modes) + " |")

@@ -60,7 +60,7 @@ pub enum NetworkProducts {
     /// One matrix-matrix product per layer for the whole batch, `X [B, in] W^T`, with the
     /// weights transposed and widened to f32 once when the batch is made. The summation order
     /// differs from a single step, so results agree to f32 rounding only; through the recurrent
-    /// state these differences persist from frame to frame (see tests/batch.rs).
+    /// state these differences persist from frame to frame (see tests/dynamics/batch.rs).
     Gemm,
 }
 

@@ -1,6 +1,6 @@
 //! The library's version at run time. The header's `DSNET_VERSION_*` macros give the version the
-//! caller was compiled against; both come from `Cargo.toml` (tests/header.rs and tests/capi_version.rs
-//! check it).
+//! caller was compiled against; both come from `Cargo.toml` (tests/capi/header.rs checks
+//! it).
 
 use std::ffi::c_char;
 

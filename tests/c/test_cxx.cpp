@@ -1,5 +1,5 @@
 // Proves include/dsnet.h compiles as C++ (extern "C" linkage, no C-only constructs) and links:
-// compiled with the system C++ compiler by tests/capi_c.rs, with -Wall -Wextra -Werror -pedantic.
+// compiled with the system C++ compiler by tests/capi/capi_c.rs, with -Wall -Wextra -Werror -pedantic.
 #include "dsnet.h"
 
 #include <cstdio>

@@ -1,11 +1,11 @@
 /*
  * C test of libdsnet's C API (include/dsnet.h), compiled with the system C compiler against the
- * built shared library and run by tests/capi_c.rs.
+ * built shared library and run by tests/capi/capi_c.rs.
  *
  * Usage: test_dsnet FIXTURES_DIR DATA_DIR
  *   FIXTURES_DIR  tests/fixtures: body_small.body.safetensors, research_small.body.safetensors,
  *                 research_small.dsnet.safetensors, keras_small.dsnet.safetensors
- *   DATA_DIR      the golden cases, flattened by tests/capi_c.rs to little-endian f32 (the
+ *   DATA_DIR      the golden cases, flattened by tests/capi/capi_c.rs to little-endian f32 (the
  *                 references are float64, rounded to f32; Keras float32):
  *     body_small.cases.bin  "DSNC" u32 n V J B, then per case betas[B] pose[3J] transl[3]
  *                           vertices[3V] joints[3J] (smplx)
@@ -257,7 +257,7 @@ static void test_demo_body(void) {
     CHECK_OK(dsnet_character_new(m, NULL, 0, &c));
     verts = (float *)malloc(3 * v * sizeof(float));
     normals = (float *)malloc(3 * v * sizeof(float));
-    for (i = 0; i < 72; i++) pose[i] = 0.05f * (float)((i % 7) - 3);
+    for (i = 0; i < 72; i++) pose[i] = 0.05f * (float)((int)(i % 7) - 3);
     CHECK_OK(dsnet_character_step(c, pose, 72, transl, verts, 3 * v));
     CHECK_OK(dsnet_character_get_normals(c, normals, 3 * v));
     {

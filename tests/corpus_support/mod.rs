@@ -4,22 +4,8 @@
 
 use dsnet::format::Json;
 
-/// splitmix64, for the seeded mutations and sampling.
-pub struct Rng(pub u64);
-impl Rng {
-    /// The next 64 random bits.
-    pub fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    /// A number in `0 .. n` (`n > 0`).
-    pub fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-}
+/// The seeded generator of the mutations and sampling.
+pub use crate::rng_support::SplitMix64 as Rng;
 
 /// Splits a file into its header JSON and data.
 pub fn split(bytes: &[u8]) -> (Json, Vec<u8>) {

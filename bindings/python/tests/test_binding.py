@@ -620,7 +620,7 @@ def test_dense_weight_storage_reaches_the_model(storage, bound_um):
 
 @needs_library
 def test_bf16_decoder_compute_reaches_the_model():
-    # Bound: tests/decoder_cheb.rs (demo offsets <= 200 um per coordinate), sqrt(3) x for a vertex.
+    # Bound: tests/kernels/decoder_cheb.rs (demo offsets <= 200 um per coordinate), sqrt(3) x for a vertex.
     d = np.linalg.norm(_demo_walk(decoder_compute="bf16") - _demo_walk(), axis=-1).max() * 1e6
     assert 0.0 < d <= 200.0 * 3**0.5, d
 

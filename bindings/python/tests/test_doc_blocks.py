@@ -83,7 +83,7 @@ def test_the_documents_have_runnable_blocks_in_c_and_python():
         by_file.setdefault(b.path, set()).add(b.language)
     assert {"c", "python"} <= by_file["README.md"]
     assert "c" in by_file["docs/C_API.md"]
-    # The complete example tests/capi_c.rs also extracts (between its markers) is one of them.
+    # The complete example tests/capi/capi_c.rs also extracts (between its markers) is one of them.
     doc = (REPO / "docs" / "C_API.md").read_text()
     example_line = doc[: doc.index("<!-- example:begin -->")].count("\n") + 3
     assert any(b.path == "docs/C_API.md" and b.line == example_line for b in blocks)
