@@ -12,8 +12,8 @@ use crate::body::BodyModel;
 use crate::decoder::{Decoder, DecoderScratch, Stage};
 use crate::error::{check_input, Error, Result};
 use crate::features::{FeatureSet, FrameHistory, Startup};
-use crate::kernels::{Kernels, WeightStorage, Weights};
-use crate::network::{Dense, Gru, Layer, LayerStack, Lstm, NetworkState};
+use crate::kernels::{Csr, Kernels, WeightStorage, Weights};
+use crate::network::{Activation, BatchNorm, Dense, Gru, Layer, LayerStack, Lstm, NetworkState};
 
 /// The body a dynamics model was trained for (the `body` metadata).
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -528,5 +528,197 @@ impl DynamicsState {
     /// The normalized network input of the last feature step (what the network reads).
     pub fn network_input(&self) -> &[f32] {
         &self.normalized
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Content hash (the identity of a model built in memory).
+
+/// Feeds a model's content to a hasher as bytes: sizes and names as little-endian numbers and
+/// UTF-8, every tensor as the bytes of its stored values (f32, f16 or bf16, little-endian), in
+/// the order of the file layout. Two models hash alike exactly when they compute alike.
+struct ContentHasher<'a> {
+    write: &'a mut dyn FnMut(&[u8]),
+}
+
+impl ContentHasher<'_> {
+    fn bytes(&mut self, b: &[u8]) {
+        (self.write)(&(b.len() as u64).to_le_bytes());
+        (self.write)(b);
+    }
+    fn tag(&mut self, s: &str) {
+        self.bytes(s.as_bytes());
+    }
+    fn size(&mut self, n: usize) {
+        (self.write)(&(n as u64).to_le_bytes());
+    }
+    fn number(&mut self, x: f64) {
+        (self.write)(&x.to_le_bytes());
+    }
+    fn f32s(&mut self, v: &[f32]) {
+        self.size(v.len());
+        for x in v {
+            (self.write)(&x.to_le_bytes());
+        }
+    }
+    fn optional(&mut self, v: Option<&[f32]>) {
+        match v {
+            Some(v) => self.f32s(v),
+            None => self.tag("none"),
+        }
+    }
+    fn weights(&mut self, w: &Weights) {
+        self.tag(w.dtype_name());
+        self.size(w.len());
+        match w {
+            Weights::F32(v) => v.iter().for_each(|x| (self.write)(&x.to_le_bytes())),
+            Weights::F16(v) => v.iter().for_each(|x| (self.write)(&x.to_le_bytes())),
+            Weights::Bf16(v) => v.iter().for_each(|x| (self.write)(&x.to_le_bytes())),
+        }
+    }
+    fn csr(&mut self, m: &Csr) {
+        self.size(m.rows);
+        self.size(m.cols);
+        self.size(m.indptr.len());
+        m.indptr.iter().for_each(|x| (self.write)(&x.to_le_bytes()));
+        self.size(m.indices.len());
+        m.indices.iter().for_each(|x| (self.write)(&x.to_le_bytes()));
+        self.f32s(&m.values);
+    }
+    fn activation(&mut self, a: Activation) {
+        self.tag(a.name());
+        match a {
+            Activation::LeakyRelu { alpha } | Activation::Elu { alpha } => {
+                self.number(alpha as f64)
+            }
+            _ => {}
+        }
+    }
+    fn dense(&mut self, d: &Dense) {
+        self.size(d.inputs());
+        self.size(d.outputs());
+        self.weights(d.weight());
+        self.optional(d.bias());
+        self.activation(d.activation());
+    }
+    fn batch_norm(&mut self, b: &BatchNorm) {
+        self.f32s(b.scale());
+        self.f32s(b.shift());
+    }
+    fn normalization(&mut self, n: Option<&Normalization>) {
+        match n {
+            Some(n) => {
+                self.f32s(&n.mean);
+                self.f32s(&n.std);
+            }
+            None => self.tag("none"),
+        }
+    }
+    fn layer(&mut self, layer: &Layer) {
+        self.tag(layer.type_name());
+        match layer {
+            Layer::Dense(d) => self.dense(d),
+            Layer::Lstm(l) => {
+                self.size(l.inputs());
+                self.size(l.hidden());
+                self.weights(l.weight_ih());
+                self.weights(l.weight_hh());
+                self.f32s(l.bias());
+            }
+            Layer::Gru(g) => {
+                self.size(g.inputs());
+                self.size(g.hidden());
+                self.weights(g.weight_ih());
+                self.weights(g.weight_hh());
+                self.f32s(g.bias_ih());
+                self.f32s(g.bias_hh());
+            }
+            Layer::BatchNorm(b) => self.batch_norm(b),
+            Layer::Activation(a) => self.activation(*a),
+        }
+    }
+    fn stage(&mut self, stage: &Stage) {
+        match stage {
+            Stage::Dense(d) => {
+                self.tag("dense");
+                self.dense(d);
+            }
+            Stage::Activation(a) => {
+                self.tag("activation");
+                self.activation(*a);
+            }
+            Stage::BatchNorm(b) => {
+                self.tag("batch_norm");
+                self.batch_norm(b);
+            }
+            Stage::Reshape { vertices, channels } => {
+                self.tag("reshape");
+                self.size(*vertices);
+                self.size(*channels);
+            }
+            Stage::Upsample(u) => {
+                self.tag("upsample");
+                self.csr(u.matrix());
+            }
+            Stage::ChebConv(c) => {
+                self.tag("cheb_conv");
+                for n in [c.vertices(), c.inputs(), c.outputs(), c.order()] {
+                    self.size(n);
+                }
+                self.f32s(c.weight());
+                self.optional(c.bias());
+                self.activation(c.activation());
+                self.csr(c.laplacian());
+            }
+        }
+    }
+}
+
+impl DynamicsModel {
+    /// Feeds this model's whole content to `write` as bytes: every size, name and parameter, and
+    /// every weight tensor as the little-endian bytes of its stored values (the dtype included),
+    /// in file order. What [`crate::model::Model`] hashes into the identity of a model built in
+    /// memory, before the load parameters convert anything (one loaded from a file hashes the
+    /// file's bytes instead).
+    pub fn write_content(&self, write: &mut dyn FnMut(&[u8])) {
+        let mut h = ContentHasher { write };
+        h.tag("libdsnet dynamics content 1");
+        h.number(self.frame_rate);
+        h.tag(self.startup.name());
+        match &self.body {
+            Some(b) => {
+                h.size(b.num_vertices);
+                h.size(b.num_joints);
+                h.tag(&b.topology);
+                h.tag(b.rest_shape.as_deref().unwrap_or("none"));
+            }
+            None => h.tag("no body"),
+        }
+        match &self.input {
+            InputSpec::Raw { width } => {
+                h.tag("raw");
+                h.size(*width);
+            }
+            InputSpec::Features(f) => {
+                h.tag("features");
+                h.size(f.num_joints());
+                for block in f.blocks() {
+                    // A block is a type and a few parameters (joint lists, dt, divisor): no
+                    // weights, and its Debug text lists them exactly.
+                    h.tag(&format!("{block:?}"));
+                }
+            }
+        }
+        h.normalization(self.input_norm.as_ref());
+        h.size(self.network.input_width());
+        self.network.layers().iter().for_each(|l| h.layer(l));
+        match &self.decoder {
+            Some(d) => {
+                h.size(d.input_width());
+                d.stages().iter().for_each(|s| h.stage(s));
+            }
+            None => h.tag("no decoder"),
+        }
+        h.normalization(self.output_norm.as_ref());
     }
 }

@@ -122,7 +122,7 @@ enum DynamicsOrigin<'a> {
     InMemory(&'a DynamicsModel),
 }
 
-/// A 64-bit FNV-1a hasher that can also hash formatted text (`write!`) without allocating it.
+/// A 64-bit FNV-1a hasher.
 struct Fnv(u64);
 
 impl Fnv {
@@ -133,13 +133,6 @@ impl Fnv {
     fn field(&mut self, b: &[u8]) {
         self.bytes(&(b.len() as u64).to_le_bytes());
         self.bytes(b);
-    }
-}
-
-impl std::fmt::Write for Fnv {
-    fn write_str(&mut self, s: &str) -> std::fmt::Result {
-        self.bytes(s.as_bytes());
-        Ok(())
     }
 }
 
@@ -159,9 +152,7 @@ fn model_identity(body: &BodyModel, dynamics: DynamicsOrigin<'_>) -> u64 {
         }
         DynamicsOrigin::InMemory(model) => {
             h.field(b"dynamics in memory");
-            use std::fmt::Write;
-            // Debug output of plain data (vectors, numbers, enums) is deterministic.
-            let _ = write!(h, "{model:?}");
+            model.write_content(&mut |b| h.bytes(b));
         }
     }
     h.0
@@ -202,17 +193,18 @@ impl Model {
             check_dynamics_for_body(d, &body)?;
         }
         let kernels = kernels_for(params)?;
-        let dynamics = dynamics.map(|d| d.with_dense_weights(params.dense_weights)).transpose()?;
-        let dynamics = dynamics.map(|d| d.with_decoder_compute(params.decoder_compute));
-        // (The identity below covers topology, template and shape count: the storage of the
-        // pose blend shapes does not change it, so state blobs move between precisions.)
-        let body = with_pose_blend_shape_storage(body, params.pose_blend_shapes)?;
+        // The identity covers topology, template and shape count and the dynamics as given
+        // (file bytes, or content before the load parameters convert it): the precisions and
+        // kernel level do not change it, so state blobs move between them.
         let origin = match (&dynamics, file) {
             (None, _) => DynamicsOrigin::None,
             (Some(_), Some(bytes)) => DynamicsOrigin::File(bytes),
             (Some(d), None) => DynamicsOrigin::InMemory(d),
         };
         let identity = model_identity(&body, origin);
+        let dynamics = dynamics.map(|d| d.with_dense_weights(params.dense_weights)).transpose()?;
+        let dynamics = dynamics.map(|d| d.with_decoder_compute(params.decoder_compute));
+        let body = with_pose_blend_shape_storage(body, params.pose_blend_shapes)?;
         let workers = crate::pool::Pool::new(params.threads).map_err(|e| {
             Error::Unsupported(format!(
                 "cannot start {} batch worker threads: {e}",
@@ -413,6 +405,52 @@ impl Model {
     /// Width of the dynamics model's latent (0 without dynamics).
     pub fn latent_width(&self) -> usize {
         self.dynamics().map_or(0, DynamicsModel::latent_width)
+    }
+}
+
+#[cfg(all(test, feature = "demo"))]
+mod identity_tests {
+    use super::*;
+    use crate::demo::dynamics::{demo_dynamics, DemoLatent};
+    use crate::kernels::WeightStorage;
+
+    /// A model built in memory is identified by its content's bytes: the same content gives the
+    /// same identity (also across load parameters), one changed weight another.
+    #[test]
+    fn in_memory_identity_follows_the_weights_bytes() {
+        let body = crate::demo::body::demo_body();
+        let dynamics = demo_dynamics(DemoLatent::Z8).unwrap();
+        let params = ModelParams::default();
+        let a = Model::from_parts(body.clone(), Some(dynamics.clone()), &params).unwrap();
+        let b = Model::from_parts(body.clone(), Some(dynamics.clone()), &params).unwrap();
+        assert_eq!(a.identity(), b.identity());
+        let f16 = ModelParams { dense_weights: WeightStorage::F16, ..ModelParams::default() };
+        let c = Model::from_parts(body.clone(), Some(dynamics.clone()), &f16).unwrap();
+        assert_eq!(a.identity(), c.identity(), "load parameters do not change the identity");
+        let mut changed = dynamics.clone();
+        let Some(crate::decoder::Stage::Dense(d)) =
+            changed.decoder.as_ref().and_then(|d| d.stages().first().cloned())
+        else {
+            panic!("the demo decoder starts with a dense stage")
+        };
+        let mut w = d.weight().to_f32_vec();
+        w[3] = f32::from_bits(w[3].to_bits() ^ 1);
+        let d2 = crate::network::Dense::new(
+            d.inputs(),
+            d.outputs(),
+            crate::kernels::Weights::F32(w),
+            d.bias().map(<[f32]>::to_vec),
+            d.activation(),
+        )
+        .unwrap();
+        let mut stages = changed.decoder.as_ref().unwrap().stages().to_vec();
+        stages[0] = crate::decoder::Stage::Dense(d2);
+        changed.decoder =
+            Some(crate::decoder::Decoder::new(changed.latent_width(), stages).unwrap());
+        let e = Model::from_parts(body.clone(), Some(changed), &params).unwrap();
+        assert_ne!(a.identity(), e.identity(), "one bit of one weight changes the identity");
+        let file = Model::demo_with_dynamics(DemoLatent::Z8, &params).unwrap();
+        assert_ne!(a.identity(), file.identity(), "in memory and file models are told apart");
     }
 }
 

@@ -217,6 +217,18 @@ impl ChebConv {
     pub fn order(&self) -> usize {
         self.order
     }
+    /// The filter weights `[K, in, out]` (f32).
+    pub fn weight(&self) -> &[f32] {
+        &self.weight
+    }
+    /// The bias `[out]`, if the layer has one.
+    pub fn bias(&self) -> Option<&[f32]> {
+        self.bias.as_deref()
+    }
+    /// The activation after the series.
+    pub fn activation(&self) -> Activation {
+        self.activation
+    }
     /// The operator `L~` `[V, V]`.
     pub fn laplacian(&self) -> &Csr {
         &self.laplacian
