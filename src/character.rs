@@ -9,10 +9,10 @@
 //! ([`crate::batch::Batch`]) alike; the batch only computes stages 2 and 3 for many characters
 //! at once (matrix-matrix instead of matrix-vector products):
 //!
-//! 1. [`Character::begin_frame`]: the frame history, the network input features, the pose;
+//! 1. `Character::begin_frame`: the frame history, the network input features, the pose;
 //! 2. the network ([`crate::dynamics::DynamicsModel::network_forward`]);
 //! 3. the pose blend shapes ([`crate::body::posing::PosedBody::pose_correctives`]);
-//! 4. [`Character::finish_frame`]: the decoder, the dynamic offsets, transform chain, skinning.
+//! 4. `Character::finish_frame`: the decoder, the dynamic offsets, transform chain, skinning.
 //!
 //! The whole streaming state can be saved as a versioned byte blob ([`Character::save_state`],
 //! layout in docs/FORMAT.md section 3, codec in [`crate::format::state_blob`]) and restored into

@@ -1,21 +1,23 @@
 #![warn(missing_docs)]
 //! libdsnet: a real-time CPU runtime for DSNet dynamic skin deformation.
 //!
-//! The module tree follows the pipeline of one frame:
+//! The module tree follows the pipeline of one frame; each module uses only the ones listed
+//! before it (tests/capi/layers.rs checks it):
 //!
-//! - [`mod@format`]: reading and writing the safetensors files (`*.body.safetensors`, `*.dsnet.safetensors`).
-//! - [`body`]: the SMPL-family body model: shape and pose blend shapes, the transform chain, skinning.
-//! - [`features`]: the per-frame input features of a dynamics model and the history they need.
+//! - [`error`]: the error type and the input checks.
+//! - [`kernels`]: the numeric kernels every stage calls (scalar references and SIMD levels).
+//! - [`body`]: the SMPL-family body model and its forward pass ([`body::posing`]).
 //! - [`network`]: the recurrent network's layers (dense, LSTM, GRU, batch norm).
+//! - [`features`]: the per-frame input features of a dynamics model and the history they need.
 //! - [`decoder`]: the CoMA mesh decoder (up-sampling, Chebyshev graph convolutions).
-//! - [`dynamics`]: a loaded dynamics model: features, network, decoder and (de)normalization.
-//! - [`model`]: a body plus optional dynamics, shared between characters.
-//! - [`character`]: the per-character streaming state.
-//! - [`batch`]: batch steps of many characters of one model (batched products, worker threads).
+//! - [`dynamics`]: a dynamics model: features, network, decoder and (de)normalization.
+//! - [`mod@format`]: every file format (body and dynamics files, state blobs).
 //! - `demo` (cargo feature `demo`, on by default): the embedded demo body and dynamics.
-//! - [`runner`]: a dynamics file run on given network inputs, without a body.
-//! - `views` (cargo feature `ndarray`): `ndarray` views of a character's outputs.
-//! - [`kernels`]: the numeric kernels every stage calls (scalar reference and SIMD levels).
+//! - [`model`]: a body plus optional dynamics, shared between characters.
+//! - [`character`]: the per-character streaming state; [`runner`]: a dynamics file run on
+//!   given network inputs.
+//! - [`batch`]: batch steps of many characters of one model; `views` (cargo feature
+//!   `ndarray`): `ndarray` views of a character's outputs.
 //! - [`capi`]: the C ABI (`include/dsnet.h`).
 
 pub mod batch;
