@@ -184,6 +184,108 @@ type Tensor = (&'static str, Vec<usize>, Vec<f32>);
 /// One decoder stage: its JSON, its dense tensors, its sparse tensors (name suffix, matrix).
 type StageParts = (String, Vec<Tensor>, Vec<(&'static str, Csr)>);
 
+/// The `body` metadata of the demo dynamics: the demo body's counts and fingerprints.
+fn body_json(body: &BodyModel) -> String {
+    let mut body_json = String::new();
+    body_json.push_str(&format!(
+        r#"{{"num_vertices":{},"num_joints":{},"topology":"#,
+        body.num_vertices(),
+        body.num_joints()
+    ));
+    write_string(&body.fingerprint_topology(), &mut body_json);
+    body_json.push_str(r#","rest_shape":"#);
+    write_string(&body.fingerprint_rest_shape(), &mut body_json);
+    body_json.push('}');
+    body_json
+}
+
+/// The demo network's layers (JSON and tensors), drawn from `rng`.
+fn network_parts(rng: &mut SplitMix64, z: usize) -> Vec<(String, Vec<Tensor>)> {
+    // Network: two LSTMs (1/fan-in variance, forget-gate bias 1) and the dense head.
+    let mut network = Vec::new();
+    let mut width = FEATURE_WIDTH;
+    for _ in 0..LSTM_LAYERS {
+        let g = 4 * HIDDEN;
+        let w_ih = rng.normals(g * width, (1.0 / width as f64).sqrt());
+        let w_hh = rng.normals(g * HIDDEN, 0.8 / (HIDDEN as f64).sqrt());
+        let mut bias = rng.normals(g, 0.1);
+        bias[HIDDEN..2 * HIDDEN].iter_mut().for_each(|b| *b += 1.0);
+        network.push((
+            format!(r#"{{"type":"lstm","in":{width},"hidden":{HIDDEN}}}"#),
+            vec![
+                ("weight_ih", vec![g, width], w_ih),
+                ("weight_hh", vec![g, HIDDEN], w_hh),
+                ("bias", vec![g], bias),
+            ],
+        ));
+        width = HIDDEN;
+    }
+    network.push((
+        dense_json(HIDDEN, z, "linear"),
+        vec![
+            ("weight", vec![z, HIDDEN], rng.normals(z * HIDDEN, 2.0 / (HIDDEN as f64).sqrt())),
+            ("bias", vec![z], rng.normals(z, 0.1)),
+        ],
+    ));
+    network
+}
+
+/// The demo decoder's stages (JSON, tensors, sparse tensors), drawn from `rng`.
+fn decoder_parts(rng: &mut SplitMix64, h: &MeshHierarchy, z: usize) -> Result<Vec<StageParts>> {
+    // Decoder: dense to the coarsest level, then up-sampling + ChebConv per level.
+    let coarsest = LEVEL_SIZES[LEVEL_SIZES.len() - 1];
+    let top = FILTERS[FILTERS.len() - 1];
+    let mut decoder: Vec<StageParts> = Vec::new();
+    decoder.push((
+        dense_json(z, coarsest * top, "relu"),
+        vec![
+            (
+                "weight",
+                vec![coarsest * top, z],
+                rng.normals(coarsest * top * z, (2.0 / z as f64).sqrt()),
+            ),
+            ("bias", vec![coarsest * top], rng.normals(coarsest * top, 0.1)),
+        ],
+        vec![],
+    ));
+    decoder.push((
+        format!(r#"{{"type":"reshape","vertices":{coarsest},"channels":{top}}}"#),
+        vec![],
+        vec![],
+    ));
+    let mut channels = top;
+    for level in (0..LEVEL_SIZES.len() - 1).rev() {
+        let u = h.upsample[level].clone();
+        decoder.push((
+            format!(r#"{{"type":"upsample","from":{},"to":{}}}"#, u.cols, u.rows),
+            vec![],
+            vec![("", u)],
+        ));
+        let out = FILTERS[level];
+        let v = LEVEL_SIZES[level];
+        let std = (2.0 / channels as f64).sqrt();
+        decoder.push((
+            cheb_json(v, channels, out, true, "relu"),
+            vec![
+                ("weight", vec![ORDER, channels, out], low_pass_cheb(rng, channels, out, std)),
+                ("bias", vec![out], rng.normals(out, 0.05)),
+            ],
+            vec![("laplacian", h.laplacian(level))],
+        ));
+        channels = out;
+    }
+    let full = LEVEL_SIZES[0];
+    let last = h.levels.len() - 1;
+    let embedded = scaled_laplacian(coarsest, full, &h.levels[last].edges)?;
+    let std = (1.0 / (ORDER * channels) as f64).sqrt();
+    decoder.push((
+        cheb_json(full, channels, 3, false, "linear"),
+        vec![("weight", vec![ORDER, channels, 3], rng.normals(ORDER * channels * 3, std))],
+        vec![("laplacian", embedded)],
+    ));
+    Ok(decoder)
+}
+
 /// Everything of the demo file but the output mean, so it can be written twice (calibration).
 struct DemoParts {
     latent: DemoLatent,
@@ -249,17 +351,7 @@ impl DemoParts {
         }
         let mut rng = SplitMix64::new(DEMO_DYNAMICS_SEED ^ latent.width() as u64);
         let z = latent.width();
-        let mut body_json = String::new();
-        body_json.push_str(&format!(
-            r#"{{"num_vertices":{},"num_joints":{},"topology":"#,
-            body.num_vertices(),
-            body.num_joints()
-        ));
-        write_string(&body.fingerprint_topology(), &mut body_json);
-        body_json.push_str(r#","rest_shape":"#);
-        write_string(&body.fingerprint_rest_shape(), &mut body_json);
-        body_json.push('}');
-
+        let body_json = body_json(body);
         let j3 = 3 * FEATURE_JOINTS;
         let input_std: Vec<f32> = std::iter::repeat_n(INPUT_SCALES[0], j3)
             .chain([INPUT_SCALES[1]; 3])
@@ -268,89 +360,8 @@ impl DemoParts {
             .chain(std::iter::repeat_n(INPUT_SCALES[4], j3))
             .collect();
 
-        // Network: two LSTMs (1/fan-in variance, forget-gate bias 1) and the dense head.
-        let mut network = Vec::new();
-        let mut width = FEATURE_WIDTH;
-        for _ in 0..LSTM_LAYERS {
-            let g = 4 * HIDDEN;
-            let w_ih = rng.normals(g * width, (1.0 / width as f64).sqrt());
-            let w_hh = rng.normals(g * HIDDEN, 0.8 / (HIDDEN as f64).sqrt());
-            let mut bias = rng.normals(g, 0.1);
-            bias[HIDDEN..2 * HIDDEN].iter_mut().for_each(|b| *b += 1.0);
-            network.push((
-                format!(r#"{{"type":"lstm","in":{width},"hidden":{HIDDEN}}}"#),
-                vec![
-                    ("weight_ih", vec![g, width], w_ih),
-                    ("weight_hh", vec![g, HIDDEN], w_hh),
-                    ("bias", vec![g], bias),
-                ],
-            ));
-            width = HIDDEN;
-        }
-        network.push((
-            dense_json(HIDDEN, z, "linear"),
-            vec![
-                ("weight", vec![z, HIDDEN], rng.normals(z * HIDDEN, 2.0 / (HIDDEN as f64).sqrt())),
-                ("bias", vec![z], rng.normals(z, 0.1)),
-            ],
-        ));
-
-        // Decoder: dense to the coarsest level, then up-sampling + ChebConv per level.
-        let coarsest = LEVEL_SIZES[LEVEL_SIZES.len() - 1];
-        let top = FILTERS[FILTERS.len() - 1];
-        let mut decoder: Vec<StageParts> = Vec::new();
-        decoder.push((
-            dense_json(z, coarsest * top, "relu"),
-            vec![
-                (
-                    "weight",
-                    vec![coarsest * top, z],
-                    rng.normals(coarsest * top * z, (2.0 / z as f64).sqrt()),
-                ),
-                ("bias", vec![coarsest * top], rng.normals(coarsest * top, 0.1)),
-            ],
-            vec![],
-        ));
-        decoder.push((
-            format!(r#"{{"type":"reshape","vertices":{coarsest},"channels":{top}}}"#),
-            vec![],
-            vec![],
-        ));
-        let mut channels = top;
-        for level in (0..LEVEL_SIZES.len() - 1).rev() {
-            let u = h.upsample[level].clone();
-            decoder.push((
-                format!(r#"{{"type":"upsample","from":{},"to":{}}}"#, u.cols, u.rows),
-                vec![],
-                vec![("", u)],
-            ));
-            let out = FILTERS[level];
-            let v = LEVEL_SIZES[level];
-            let std = (2.0 / channels as f64).sqrt();
-            decoder.push((
-                cheb_json(v, channels, out, true, "relu"),
-                vec![
-                    (
-                        "weight",
-                        vec![ORDER, channels, out],
-                        low_pass_cheb(&mut rng, channels, out, std),
-                    ),
-                    ("bias", vec![out], rng.normals(out, 0.05)),
-                ],
-                vec![("laplacian", h.laplacian(level))],
-            ));
-            channels = out;
-        }
-        let full = LEVEL_SIZES[0];
-        let last = h.levels.len() - 1;
-        let embedded = scaled_laplacian(coarsest, full, &h.levels[last].edges)?;
-        let std = (1.0 / (ORDER * channels) as f64).sqrt();
-        decoder.push((
-            cheb_json(full, channels, 3, false, "linear"),
-            vec![("weight", vec![ORDER, channels, 3], rng.normals(ORDER * channels * 3, std))],
-            vec![("laplacian", embedded)],
-        ));
-
+        let network = network_parts(&mut rng, z);
+        let decoder = decoder_parts(&mut rng, h, z)?;
         // Output denormalization: smooth fields over the mesh.
         let scale = smooth_field(h, 3, 3, &mut rng);
         let output_std: Vec<f32> =
