@@ -34,6 +34,8 @@ pub(crate) struct BatchState {
     errors: Vec<Option<Error>>,
     /// Per character of the last step: its message, for `dsnet_batch_error()`.
     messages: Vec<Option<CString>>,
+    /// The refusals of the last step, for its message (reused).
+    summary: String,
 }
 
 /// A character of a batch step: a live handle that `dsnet_batch_step()` has checked and marked
@@ -71,6 +73,7 @@ pub unsafe extern "C" fn dsnet_batch_new(
             slots: Vec::with_capacity(capacity),
             errors: Vec::with_capacity(capacity),
             messages: Vec::with_capacity(capacity),
+            summary: String::new(),
         };
         handle::store(out, batch);
         Ok(())
@@ -117,6 +120,58 @@ unsafe fn mark_busy(characters: &[*mut dsnet_character]) -> CResult<()> {
         handle.set_busy(true);
     }
     Ok(())
+}
+
+/// The outputs of a batch step: per character its status, its vertices when stepped (into
+/// `vertices`, when not empty) or its message when refused (kept for `dsnet_batch_error()`), and
+/// the summary of the refusals for the call's own message.
+///
+/// # Safety
+/// Every pointer of `chars` must be a live character handle that only this thread uses.
+unsafe fn write_outputs(
+    b: &mut BatchState,
+    chars: &[*mut dsnet_character],
+    statuses: &mut [dsnet_status],
+    vertices: &mut [f32],
+) {
+    let verts_len = 3 * b.batch.model().num_vertices();
+    b.messages.clear();
+    b.messages.resize_with(chars.len(), || None);
+    b.summary.clear();
+    for (i, error) in b.errors.iter().enumerate() {
+        match error {
+            None => {
+                statuses[i] = dsnet_status::Ok;
+                if !vertices.is_empty() {
+                    // SAFETY: live by the caller's contract, and stepped.
+                    let v = unsafe { (*chars[i]).handle().value().vertices() };
+                    vertices[i * verts_len..(i + 1) * verts_len].copy_from_slice(v);
+                }
+            }
+            Some(e) => {
+                statuses[i] = dsnet_status::from(e);
+                let message = e.to_string();
+                let _ = write!(b.summary, "; characters[{i}]: {message}");
+                b.messages[i] = CString::new(message.replace('\0', "\\0")).ok();
+            }
+        }
+    }
+}
+
+/// OK when every character stepped, else `DSNET_STATUS_BATCH_PARTIAL` naming the refusals.
+fn batch_result(count: usize, stepped: usize, summary: &str) -> CResult<()> {
+    if stepped == count {
+        Ok(())
+    } else {
+        Err(Failure::new(
+            dsnet_status::BatchPartial,
+            format!(
+                "batch step: {} of {count} characters refused (unchanged), the others \
+                 stepped{summary}",
+                count - stepped
+            ),
+        ))
+    }
 }
 
 /// Steps `count` characters of the batch's model by one frame each, like `dsnet_character_step()`
@@ -212,44 +267,13 @@ pub unsafe extern "C" fn dsnet_batch_step(
         }
         let stepped = result?;
 
-        // Outputs: statuses, vertices of the stepped characters, messages of the refused ones.
-        b.messages.clear();
-        b.messages.resize_with(count, || None);
-        let mut summary = String::new();
-        for (i, error) in b.errors.iter().enumerate() {
-            match error {
-                None => {
-                    statuses[i] = dsnet_status::Ok;
-                    if !vertices.is_empty() {
-                        // SAFETY: stepped, so live; no longer marked but still only ours.
-                        let v = unsafe { (*chars[i]).handle().value().vertices() };
-                        vertices[i * verts_len..(i + 1) * verts_len].copy_from_slice(v);
-                    }
-                }
-                Some(e) => {
-                    statuses[i] = dsnet_status::from(e);
-                    let message = e.to_string();
-                    let _ = write!(summary, "; characters[{i}]: {message}");
-                    b.messages[i] = CString::new(message.replace('\0', "\\0")).ok();
-                }
-            }
-        }
+        // SAFETY: the handles are live (checked by `mark_busy`) and only this thread uses them.
+        unsafe { write_outputs(b, chars, statuses, vertices) };
         if let Some(out) = stepped_out {
             // SAFETY: checked non-null and aligned; writable by the caller's contract.
             unsafe { out.as_ptr().write(stepped) };
         }
-        if stepped == count {
-            Ok(())
-        } else {
-            Err(Failure::new(
-                dsnet_status::BatchPartial,
-                format!(
-                    "batch step: {} of {count} characters refused (unchanged), the others \
-                     stepped{summary}",
-                    count - stepped
-                ),
-            ))
-        }
+        batch_result(count, stepped, &b.summary)
     };
     guard(|| {
         // SAFETY: the caller passes NULL or a live batch handle used by no other thread now.
