@@ -743,6 +743,62 @@ dsnet_status dsnet_character_reset(dsnet_character *character);
 uint64_t dsnet_character_frame_index(const dsnet_character *character);
 
 /**
+ * The largest number of skinning influences (stored non-zero weights) of any vertex of the
+ * model's body, the `influences` at which `dsnet_model_get_skinning_weights()` keeps every
+ * weight (at most 4 for the demo body); 0 if `model` is NULL.
+ */
+size_t dsnet_model_max_influences(const dsnet_model *model);
+
+/**
+ * Number of stored skinning weights of the model's body, over all vertices (the length of the
+ * joints and weights of `dsnet_model_get_skinning_weights_sparse()`); 0 if `model` is NULL.
+ */
+size_t dsnet_model_num_skinning_weights(const dsnet_model *model);
+
+/**
+ * Copies the skinning weights as `influences` (joint, weight) pairs per vertex, a GPU vertex
+ * attribute layout: `out_joints` and `out_weights` each get V `influences` values, vertex by
+ * vertex (vertex v's pairs at `v * influences ..`), and hold `joints_len` and `weights_len`
+ * values. Joints are `uint32_t` joint indices (less than J): the type of the faces and of the
+ * sparse form, with no limit on J; narrow them to 16 or 8 bits for a vertex format if J allows.
+ *
+ * A vertex with fewer than `influences` weights gets them as the body stores them, then
+ * padding pairs (joint 0, weight 0). With `influences` at least `dsnet_model_max_influences()`
+ * every weight is kept and the weights skin exactly as `dsnet_character_step()` does. With
+ * fewer, each vertex with more weights keeps its `influences` largest (ties: the lower joint
+ * index), in the stored order, renormalized to sum to 1: an approximation that drops the
+ * smallest influences, for a shader of fixed width (glTF's 4).
+ *
+ * Errors: `influences` 0 (`DSNET_STATUS_INVALID_ARGUMENT`), a NULL `model` or buffer, a buffer of
+ * fewer than V `influences` values (`DSNET_STATUS_BUFFER_TOO_SMALL`), overlapping buffers; on
+ * failure neither buffer is written.
+ */
+dsnet_status dsnet_model_get_skinning_weights(const dsnet_model *model,
+                                              size_t influences,
+                                              uint32_t *out_joints,
+                                              size_t joints_len,
+                                              float *out_weights,
+                                              size_t weights_len);
+
+/**
+ * Copies the skinning weights in the sparse (CSR) form the body stores and the step uses: the
+ * weights of vertex v are entries `out_indptr[v] .. out_indptr[v + 1]` of `out_joints` (joint
+ * indices, less than J) and `out_weights`, summing to 1. `out_indptr` gets V + 1 values, from 0
+ * to N = `dsnet_model_num_skinning_weights()`, and holds `indptr_len`; `out_joints` and
+ * `out_weights` get N values each and hold `joints_len` and `weights_len`.
+ *
+ * Errors: a NULL `model` or buffer, a buffer too small (`DSNET_STATUS_BUFFER_TOO_SMALL`, the
+ * message gives the values needed), overlapping buffers; on failure no buffer is written.
+ */
+dsnet_status dsnet_model_get_skinning_weights_sparse(const dsnet_model *model,
+                                                     uint32_t *out_indptr,
+                                                     size_t indptr_len,
+                                                     uint32_t *out_joints,
+                                                     size_t joints_len,
+                                                     float *out_weights,
+                                                     size_t weights_len);
+
+/**
  * Loads the dynamics file at `path` (`*.dsnet.safetensors`) as a network with a zero state.
  * `params` may be NULL for the defaults. On success stores a new handle in `*out_network`;
  * on failure it is not written. Errors: `DSNET_STATUS_IO`, `DSNET_STATUS_MALFORMED_FILE`

@@ -6,6 +6,7 @@
 //! per-character state that drives them is [`crate::character::Character`].
 
 pub mod fingerprint;
+pub mod influences;
 pub mod normals;
 pub mod posing;
 pub mod rotation;

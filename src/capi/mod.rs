@@ -19,7 +19,8 @@
 //! Layout: [`status`] (status codes, last error, the panic boundary), `args` (checked conversion of
 //! raw pointers), `handle` (the busy/poisoned wrapper of the per-stream handles), [`version`], and
 //! the handles: [`model`] (`dsnet_model`, shared, immutable) and
-//! [`character`] (`dsnet_character`, per-character streaming state), [`network`]
+//! [`character`] (`dsnet_character`, per-character streaming state), [`skinning`] (the model's
+//! skinning weights, for skinning on a GPU), [`network`]
 //! (`dsnet_network`, a dynamics file run on given inputs) and [`batch`] (`dsnet_batch`, many
 //! characters of one model stepped together).
 
@@ -38,6 +39,8 @@ pub mod version;
 pub mod model;
 
 pub mod character;
+
+pub mod skinning;
 
 pub mod network;
 
