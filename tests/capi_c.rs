@@ -1,6 +1,6 @@
-//! Builds the C test program (tests/c/test_dsnet.c) with the system C compiler and the C++ header
-//! check (tests/c/test_cxx.cpp) with the system C++ compiler, against include/dsnet.h and the
-//! built shared library, runs them and asserts they pass.
+//! Builds the C test programs (tests/c/test_dsnet.c, tests/c/test_skinning.c) with the system C
+//! compiler and the C++ header check (tests/c/test_cxx.cpp) with the system C++ compiler, against
+//! include/dsnet.h and the built shared library, runs them and asserts they pass.
 //!
 //! The shared library is the one cargo built for this test run (`target/<profile>/deps/libdsnet.so`,
 //! emitted together with the rlib the tests link), else `target/<profile>/libdsnet.so`; if neither
@@ -197,6 +197,31 @@ fn c_test_program_passes() {
         .and_then(|n| n.parse().ok())
         .expect("summary line");
     assert!(passed > 100, "only {passed} checks ran");
+}
+
+/// The GPU skinning recipe of docs/C_API.md ("GPU skinning"), in C: the demo character with
+/// the demo dynamics skinned again from the model's skinning weights (padded and sparse) and the
+/// character's rest shape and skinning transforms matches `dsnet_character_step()` to 1e-6 m;
+/// plus the weights' error paths (tests/c/test_skinning.c).
+#[test]
+fn c_skinning_recipe_matches_the_step() {
+    let exe = compile(
+        "CC",
+        "cc",
+        "tests/c/test_skinning.c",
+        &["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O1", "-g"],
+        "test_skinning",
+    );
+    let stdout = run(&exe, &[]);
+    assert!(stdout.contains(" 0 failed"), "unexpected summary:\n{stdout}");
+    assert!(stdout.contains("GPU skinning recipe vs dsnet_character_step"), "{stdout}");
+    let passed: usize = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("C skinning test: "))
+        .and_then(|l| l.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .expect("summary line");
+    assert!(passed > 40, "only {passed} checks ran");
 }
 
 #[test]
