@@ -13,6 +13,7 @@ the first model is made (from ``$DSNET_LIBRARY``, else the repository's ``target
     verts = ch.step(pose, transl)               # pose: num_joints * 3 axis-angle values -> (V, 3)
     ch.joints, ch.rest_offsets, ch.skinning_transforms, ch.normals   # of the last step
     ch.dynamic_offsets                          # the dynamic part of ch.rest_offsets
+    joints, weights = model.skinning_weights()  # (V, K) each, for GPU skinning; or _sparse()
     blob = ch.save_state(); ch.restore_state(blob)
     verts = model.step_batch([ch1, ch2], poses, transls)   # (B, V, 3); dsnet.BatchError if some fail
     net = dsnet.Network("raw.dsnet.safetensors"); ys = net.run(xs)   # raw-input files
@@ -305,6 +306,62 @@ class Model(_Closing):
         from . import _library
 
         return _name_of(_library.WEIGHT_STORAGE, self._lib.dsnet_model_pose_blend_shapes_storage(self._handle))
+
+    @property
+    def max_influences(self) -> int:
+        """The largest number of skinning influences (non-zero weights) of any vertex: the width
+        at which :meth:`skinning_weights` keeps every weight."""
+        return self._lib.dsnet_model_max_influences(self._handle)
+
+    def skinning_weights(self, influences: Optional[int] = None):
+        """The skinning weights as ``influences`` (joint, weight) pairs per vertex, for skinning
+        on a GPU (docs/C_API.md, "GPU skinning"): ``(joints, weights)``, ``(V, K)`` uint32 and
+        ``(V, K)`` float32 with ``K = influences`` (``None``: :attr:`max_influences`, every
+        weight). A vertex with fewer weights is padded with (joint 0, weight 0); with ``K`` below
+        :attr:`max_influences`, a vertex with more keeps its ``K`` largest weights (ties: the lower
+        joint), renormalized to sum to 1, which only approximates the library's skinning.
+
+        With every weight, ``sum_k weights[v, k] * (T[joints[v, k]] @ [rest[v], 1])[:3]``, where
+        ``T = ch.skinning_transforms`` and ``rest = ch.shaped_template + ch.rest_offsets``, is
+        ``ch.vertices[v]`` to f32 rounding."""
+        from . import _library
+
+        np = _np()
+        k = self.max_influences if influences is None else influences
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+            raise ValueError(f"influences must be None or an int >= 1, not {influences!r}")
+        k = int(k)
+        joints = np.empty((self.num_vertices, k), dtype=np.uint32)
+        weights = np.empty((self.num_vertices, k), dtype=np.float32)
+        status = self._lib.dsnet_model_get_skinning_weights(
+            self._handle, k, _ptr(joints, ctypes.c_uint32), joints.size, _ptr(weights), weights.size
+        )
+        _library.check(self._lib, status)
+        return joints, weights
+
+    def skinning_weights_sparse(self):
+        """The skinning weights in the sparse (CSR) form the library skins with: ``(indptr,
+        joints, weights)``, ``(V + 1,)`` uint32 row starts, and ``(N,)`` uint32 joint indices and
+        ``(N,)`` float32 weights; vertex ``v``'s weights are entries ``indptr[v]:indptr[v + 1]``
+        (as ``scipy.sparse.csr_matrix((weights, joints, indptr), shape=(V, J))`` reads them)."""
+        from . import _library
+
+        np = _np()
+        n = self._lib.dsnet_model_num_skinning_weights(self._handle)
+        indptr = np.empty(self.num_vertices + 1, dtype=np.uint32)
+        joints = np.empty(n, dtype=np.uint32)
+        weights = np.empty(n, dtype=np.float32)
+        status = self._lib.dsnet_model_get_skinning_weights_sparse(
+            self._handle,
+            _ptr(indptr, ctypes.c_uint32),
+            indptr.size,
+            _ptr(joints, ctypes.c_uint32),
+            joints.size,
+            _ptr(weights),
+            weights.size,
+        )
+        _library.check(self._lib, status)
+        return indptr, joints, weights
 
     def character(self, betas=None) -> "Character":
         """A new character of this model with shape coefficients ``betas`` (up to

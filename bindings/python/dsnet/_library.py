@@ -142,6 +142,16 @@ _SIGNATURES = {
     "dsnet_model_isa": (c_char_p, [_handle]),
     "dsnet_model_pose_blend_shapes_storage": (c_int, [_handle]),
     "dsnet_model_get_params": (_status, [_handle, POINTER(ModelParams)]),
+    "dsnet_model_max_influences": (c_size_t, [_handle]),
+    "dsnet_model_num_skinning_weights": (c_size_t, [_handle]),
+    "dsnet_model_get_skinning_weights": (
+        _status,
+        [_handle, c_size_t, POINTER(c_uint32), c_size_t, _f32p, c_size_t],
+    ),
+    "dsnet_model_get_skinning_weights_sparse": (
+        _status,
+        [_handle, POINTER(c_uint32), c_size_t, POINTER(c_uint32), c_size_t, _f32p, c_size_t],
+    ),
     "dsnet_character_new": (_status, [_handle, _f32p, c_size_t, POINTER(_handle)]),
     "dsnet_character_clone": (_status, [_handle, POINTER(_handle)]),
     "dsnet_character_free": (None, [_handle]),
