@@ -165,8 +165,13 @@ fn compile(compiler_var: &str, default: &str, source: &str, flags: &[&str], exe:
 }
 
 /// Runs a test program; returns its stdout after asserting it exited 0.
+///
+/// `LD_LIBRARY_PATH` is removed: cargo sets it to `target/<profile>` (and `deps/`), where
+/// build.rs's `libdsnet.so.0` link names whatever `cargo build --lib` last left there, and it
+/// outranks the programs' RUNPATH, so a program would load a stale library instead of the
+/// workdir's copy of the one under test.
 fn run(exe: &Path, args: &[&Path]) -> String {
-    let output = Command::new(exe).args(args).output().unwrap();
+    let output = Command::new(exe).args(args).env_remove("LD_LIBRARY_PATH").output().unwrap();
     let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
     let stderr = String::from_utf8_lossy(&output.stderr);
     println!("{stdout}{stderr}");

@@ -80,7 +80,9 @@ pub unsafe extern "C" fn dsnet_model_get_skinning_weights(
         })?;
         non_null("out_joints", out_joints)?;
         non_null("out_weights", out_weights)?;
-        args::check_disjoint("out_joints", out_joints, needed, "out_weights", out_weights, needed)?;
+        // Over the values that would be written (a buffer too small is reported just below).
+        let (nj, nw) = (joints_len.min(needed), weights_len.min(needed));
+        args::check_disjoint("out_joints", out_joints, nj, "out_weights", out_weights, nw)?;
         // SAFETY: the caller guarantees `joints_len` writable values at `out_joints`.
         let joints = unsafe { args::output("out_joints", out_joints, joints_len, needed) }?;
         // SAFETY: as above for `out_weights`; the two do not overlap (checked).
@@ -115,7 +117,9 @@ pub unsafe extern "C" fn dsnet_model_get_skinning_weights_sparse(
         non_null("out_indptr", out_indptr)?;
         non_null("out_joints", out_joints)?;
         non_null("out_weights", out_weights)?;
-        disjoint3(out_indptr, rows, out_joints, n, out_weights, n)?;
+        // Over the values that would be written (a buffer too small is reported just below).
+        let (ni, nj, nw) = (indptr_len.min(rows), joints_len.min(n), weights_len.min(n));
+        disjoint3(out_indptr, ni, out_joints, nj, out_weights, nw)?;
         // SAFETY: the caller guarantees `indptr_len` writable values at `out_indptr`.
         let indptr = unsafe { args::output("out_indptr", out_indptr, indptr_len, rows) }?;
         // SAFETY: the caller guarantees `joints_len` writable values at `out_joints`; the
@@ -142,13 +146,13 @@ fn non_null<T>(what: &str, ptr: *mut T) -> CResult<()> {
 /// Fails if any two of the sparse form's three output buffers overlap.
 fn disjoint3(
     indptr: *const u32,
-    rows: usize,
+    ni: usize,
     joints: *const u32,
-    n: usize,
+    nj: usize,
     weights: *const f32,
     nw: usize,
 ) -> CResult<()> {
-    args::check_disjoint("out_indptr", indptr, rows, "out_joints", joints, n)?;
-    args::check_disjoint("out_indptr", indptr, rows, "out_weights", weights, nw)?;
-    args::check_disjoint("out_joints", joints, n, "out_weights", weights, nw)
+    args::check_disjoint("out_indptr", indptr, ni, "out_joints", joints, nj)?;
+    args::check_disjoint("out_indptr", indptr, ni, "out_weights", weights, nw)?;
+    args::check_disjoint("out_joints", joints, nj, "out_weights", weights, nw)
 }
