@@ -91,11 +91,6 @@ fn transposed(w: &Weights, rows: usize, cols: usize) -> Vec<f32> {
     t
 }
 
-/// Bytes of a weight tensor as stored.
-fn weight_bytes(w: &Weights) -> usize {
-    w.len() * if matches!(w, Weights::F32(_)) { 4 } else { 2 }
-}
-
 fn plan_layer(layer: &Layer, products: NetworkProducts) -> LayerPlan {
     let gemm = |bytes: usize| match products {
         NetworkProducts::Auto => bytes > GEMM_MIN_LAYER_BYTES,
@@ -103,16 +98,16 @@ fn plan_layer(layer: &Layer, products: NetworkProducts) -> LayerPlan {
         NetworkProducts::Gemm => true,
     };
     match layer {
-        Layer::Dense(d) if gemm(weight_bytes(d.weight())) => {
+        Layer::Dense(d) if gemm(d.weight().size_bytes()) => {
             LayerPlan::Dense(transposed(d.weight(), d.outputs(), d.inputs()))
         }
-        Layer::Lstm(l) if gemm(weight_bytes(l.weight_ih()) + weight_bytes(l.weight_hh())) => {
+        Layer::Lstm(l) if gemm(l.weight_ih().size_bytes() + l.weight_hh().size_bytes()) => {
             LayerPlan::Recurrent(
                 transposed(l.weight_ih(), 4 * l.hidden(), l.inputs()),
                 transposed(l.weight_hh(), 4 * l.hidden(), l.hidden()),
             )
         }
-        Layer::Gru(g) if gemm(weight_bytes(g.weight_ih()) + weight_bytes(g.weight_hh())) => {
+        Layer::Gru(g) if gemm(g.weight_ih().size_bytes() + g.weight_hh().size_bytes()) => {
             LayerPlan::Recurrent(
                 transposed(g.weight_ih(), 3 * g.hidden(), g.inputs()),
                 transposed(g.weight_hh(), 3 * g.hidden(), g.hidden()),

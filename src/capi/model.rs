@@ -1,6 +1,6 @@
 //! The model handle: a loaded body (and later its dynamics), immutable and shared between threads.
 
-use std::ffi::{c_char, c_int, CStr, CString};
+use std::ffi::{c_char, c_int, CString};
 use std::sync::Arc;
 
 use super::args;
@@ -441,7 +441,7 @@ unsafe fn demo_latent(name: *const c_char) -> CResult<Option<DemoLatent>> {
         return Ok(None);
     }
     // SAFETY: a non-null `name` is NUL-terminated by the caller's contract.
-    let name = unsafe { CStr::from_ptr(name) };
+    let name = unsafe { std::ffi::CStr::from_ptr(name) };
     let latent = name.to_str().ok().and_then(DemoLatent::from_name).ok_or_else(|| {
         Failure::invalid(format!(
             "dynamics {:?} is not a demo dynamics model (expected \"demo\", \"demo-z8\" or \"demo-z100\")",
@@ -672,23 +672,13 @@ pub unsafe extern "C" fn dsnet_model_joint_name(
     }
 }
 
-/// The name of `isa`'s level, for messages.
-fn isa_name(isa: Isa) -> &'static CStr {
-    match isa {
-        Isa::Scalar => c"scalar",
-        Isa::Avx2 => c"avx2",
-        Isa::Avx512 => c"avx512",
-        Isa::Neon => c"neon",
-    }
-}
-
 /// The kernel level the model runs at, as a static NUL-terminated name: that of its `dsnet_isa`
 /// value (`DSNET_ISA_SCALAR`: `"scalar"`, `_AVX2`: `"avx2"`, `_AVX512`: `"avx512"`, `_NEON`:
 /// `"neon"`; `dsnet_model_get_params()` gives the value), or NULL if `model` is NULL.
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_model_isa(model: *const dsnet_model) -> *const c_char {
     // SAFETY: the caller passes NULL or a live model handle.
-    unsafe { query(model, std::ptr::null(), |m| isa_name(m.model.kernels().isa()).as_ptr()) }
+    unsafe { query(model, std::ptr::null(), |m| m.model.kernels().isa().c_name().as_ptr()) }
 }
 
 /// The `dsnet_weight_storage` value of weights held as `w` (never `AS_STORED`).

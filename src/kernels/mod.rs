@@ -185,11 +185,17 @@ impl Isa {
 
     /// The level's name as `DSNET_ISA` spells it: `scalar`, `avx2`, `avx512`, `neon`.
     pub fn name(self) -> &'static str {
+        self.c_name().to_str().expect("the names are ASCII")
+    }
+
+    /// The level's name as a NUL-terminated string (the one definition of the names; the C
+    /// API's `dsnet_model_isa()` returns it).
+    pub fn c_name(self) -> &'static std::ffi::CStr {
         match self {
-            Isa::Scalar => "scalar",
-            Isa::Avx2 => "avx2",
-            Isa::Avx512 => "avx512",
-            Isa::Neon => "neon",
+            Isa::Scalar => c"scalar",
+            Isa::Avx2 => c"avx2",
+            Isa::Avx512 => c"avx512",
+            Isa::Neon => c"neon",
         }
     }
 
