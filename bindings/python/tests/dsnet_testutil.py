@@ -19,6 +19,25 @@ sys.path.insert(0, str(PYTHON_DIR))
 
 from dsnet._format import SafetensorsFile  # noqa: E402
 
+
+def library_available() -> bool:
+    """True when the binding finds libdsnet (built, or named by DSNET_LIBRARY)."""
+    import dsnet
+    from dsnet import _library
+
+    try:
+        _library.library_path()
+        return True
+    except dsnet.Error:
+        return False
+
+
+def skip_without_library():
+    """A pytest mark that skips a test when libdsnet is not built and DSNET_LIBRARY is not set."""
+    import pytest
+
+    return pytest.mark.skipif(not library_available(), reason="libdsnet not built and DSNET_LIBRARY not set")
+
 _BLOCKER = '''raise ImportError("{name} must not be imported by dsnet's converters and exporters")\n'''
 
 

@@ -28,20 +28,13 @@ CASES = FIXTURES / "body_small.cases.safetensors"
 sys.path.insert(0, str(PYTHON_DIR))
 
 import dsnet  # noqa: E402
+from dsnet_testutil import skip_without_library  # noqa: E402
 from dsnet import _library  # noqa: E402
 
 TOLERANCE_M = 1e-5
 
 
-def _library_available() -> bool:
-    try:
-        _library.library_path()
-        return True
-    except dsnet.Error:
-        return False
-
-
-needs_library = pytest.mark.skipif(not _library_available(), reason="libdsnet not built and DSNET_LIBRARY not set")
+needs_library = skip_without_library()
 
 
 def run_python(code: str, env_update: dict) -> subprocess.CompletedProcess:

@@ -19,18 +19,11 @@ FIXTURES = PYTHON_DIR.parents[1] / "tests" / "fixtures"
 sys.path.insert(0, str(PYTHON_DIR))
 
 import dsnet  # noqa: E402
+from dsnet_testutil import skip_without_library  # noqa: E402
 from dsnet import _format, _library  # noqa: E402
 
 
-def _library_available() -> bool:
-    try:
-        _library.library_path()
-        return True
-    except dsnet.Error:
-        return False
-
-
-needs_library = pytest.mark.skipif(not _library_available(), reason="libdsnet not built and DSNET_LIBRARY not set")
+needs_library = skip_without_library()
 
 
 def non_real(n: int):

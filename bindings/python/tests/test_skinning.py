@@ -20,20 +20,13 @@ PYTHON_DIR = Path(__file__).resolve().parents[1]  # bindings/python
 sys.path.insert(0, str(PYTHON_DIR))
 
 import dsnet  # noqa: E402
+from dsnet_testutil import skip_without_library  # noqa: E402
 from dsnet import _library  # noqa: E402
 
 RECIPE_TOLERANCE_M = 1e-6
 
 
-def _library_available() -> bool:
-    try:
-        _library.library_path()
-        return True
-    except dsnet.Error:
-        return False
-
-
-pytestmark = pytest.mark.skipif(not _library_available(), reason="libdsnet not built and DSNET_LIBRARY not set")
+pytestmark = skip_without_library()
 
 
 @pytest.fixture(scope="module")
