@@ -8,7 +8,7 @@ use crate::alloc_support;
 use crate::capi_support;
 
 use alloc_support::on_every_thread as allocations;
-use capi_support::{last_error, BatchHandle, CharacterHandle, ModelHandle};
+use capi_support::{last_error, BatchCall, BatchHandle, CharacterHandle, ModelHandle};
 use std::ptr::null_mut;
 
 use dsnet::capi::batch::*;
@@ -58,23 +58,14 @@ pub fn c_steps_allocate_nothing_when_warm() {
                     statuses: &mut [dsnet_status],
                     vertices: &mut [f32],
                     stepped: &mut usize| {
+            let call = BatchCall {
+                vertices: vertices.as_mut_ptr(),
+                vertices_len: vertices.len(),
+                stepped,
+                ..BatchCall::new(batch.0, &handles, poses, transls, statuses)
+            };
             // SAFETY: live handles, each once; every buffer with its length, none overlapping.
-            unsafe {
-                dsnet_batch_step(
-                    batch.0,
-                    handles.as_ptr(),
-                    n,
-                    poses.as_ptr(),
-                    poses.len(),
-                    transls.as_ptr(),
-                    transls.len(),
-                    statuses.as_mut_ptr(),
-                    statuses.len(),
-                    vertices.as_mut_ptr(),
-                    vertices.len(),
-                    stepped,
-                )
-            }
+            unsafe { call.call() }
         };
         // Warm-up: the start-up frames and the first network frames.
         for frame in &frames[..3] {

@@ -3,6 +3,7 @@
 //! others stepped, the refused unchanged), and fail as a whole, changing nothing, on bad calls.
 
 use crate::capi_support;
+use capi_support::BatchCall;
 
 use capi_support::{
     assert_status, last_error, BatchHandle, CharacterHandle as Char, ModelHandle as Model,
@@ -67,76 +68,6 @@ fn motion(n: usize, f: usize) -> (Vec<f32>, Vec<f32>) {
 
 fn handles(chars: &[Char]) -> Vec<*mut dsnet_character> {
     chars.iter().map(|c| c.0).collect()
-}
-
-/// The twelve arguments of one `dsnet_batch_step` call, as C passes them, so that a call that
-/// differs from another in one argument says just that (`BatchCall { statuses_len: 2, ..call }`).
-#[derive(Clone, Copy)]
-struct BatchCall {
-    batch: *mut dsnet_batch,
-    characters: *const *mut dsnet_character,
-    count: usize,
-    poses: *const f32,
-    poses_len: usize,
-    transls: *const f32,
-    transls_len: usize,
-    statuses: *mut dsnet_status,
-    statuses_len: usize,
-    vertices: *mut f32,
-    vertices_len: usize,
-    stepped: *mut usize,
-}
-
-impl BatchCall {
-    /// A call on `b` with `chars`, `poses` and `transls` (their lengths given) writing `statuses`
-    /// (its length given) and neither vertices nor a stepped count (NULL, 0).
-    fn new(
-        b: *mut dsnet_batch,
-        chars: &[*mut dsnet_character],
-        poses: &[f32],
-        transls: &[f32],
-        statuses: &mut [dsnet_status],
-    ) -> BatchCall {
-        BatchCall {
-            batch: b,
-            characters: chars.as_ptr(),
-            count: chars.len(),
-            poses: poses.as_ptr(),
-            poses_len: poses.len(),
-            transls: transls.as_ptr(),
-            transls_len: transls.len(),
-            statuses: statuses.as_mut_ptr(),
-            statuses_len: statuses.len(),
-            vertices: null_mut(),
-            vertices_len: 0,
-            stepped: null_mut(),
-        }
-    }
-
-    /// Calls `dsnet_batch_step` with these arguments.
-    ///
-    /// # Safety
-    /// As `dsnet_batch_step`: each pointer is NULL or valid for its length (the buffers the call
-    /// was made from are still alive and not otherwise borrowed).
-    unsafe fn call(self) -> dsnet_status {
-        // SAFETY: the caller's promise.
-        unsafe {
-            dsnet_batch_step(
-                self.batch,
-                self.characters,
-                self.count,
-                self.poses,
-                self.poses_len,
-                self.transls,
-                self.transls_len,
-                self.statuses,
-                self.statuses_len,
-                self.vertices,
-                self.vertices_len,
-                self.stepped,
-            )
-        }
-    }
 }
 
 /// One batch step; returns (status, statuses, vertices, stepped).

@@ -9,7 +9,7 @@
 
 use crate::capi_support;
 
-use capi_support::{last_error, BatchHandle, CharacterHandle, ModelHandle};
+use capi_support::{last_error, BatchCall, BatchHandle, CharacterHandle, ModelHandle};
 use std::ffi::{c_int, CStr};
 use std::process::Command;
 use std::ptr::null_mut;
@@ -94,23 +94,13 @@ fn batch_hash(isa: dsnet_isa, threads: u32) -> u64 {
     for t in 0..12 {
         let poses: Vec<f32> = (0..n).flat_map(|i| pose(j, t + 7 * i)).collect();
         let transls: Vec<f32> = (0..n).flat_map(|i| [0.0, 0.01 * i as f32, 0.0]).collect();
-        // SAFETY: live handles, each once; every buffer with its length, none overlapping.
-        let s = unsafe {
-            dsnet_batch_step(
-                batch.0,
-                handles.as_ptr(),
-                n,
-                poses.as_ptr(),
-                poses.len(),
-                transls.as_ptr(),
-                transls.len(),
-                statuses.as_mut_ptr(),
-                n,
-                out.as_mut_ptr(),
-                out.len(),
-                null_mut(),
-            )
+        let call = BatchCall {
+            vertices: out.as_mut_ptr(),
+            vertices_len: out.len(),
+            ..BatchCall::new(batch.0, &handles, &poses, &transls, &mut statuses)
         };
+        // SAFETY: live handles, each once; every buffer with its length, none overlapping.
+        let s = unsafe { call.call() };
         assert_eq!(s, dsnet_status::Ok, "{}", last_error());
         h.floats(&out);
     }

@@ -2,12 +2,13 @@
 //! assertions naming it, and handles that free themselves.
 #![allow(dead_code)]
 
-use dsnet::capi::batch::{dsnet_batch, dsnet_batch_free};
+use dsnet::capi::batch::{dsnet_batch, dsnet_batch_free, dsnet_batch_step};
 use dsnet::capi::character::{dsnet_character, dsnet_character_free};
 use dsnet::capi::model::{dsnet_model, dsnet_model_free};
 use dsnet::capi::network::{dsnet_network, dsnet_network_free};
 use dsnet::capi::{dsnet_last_error, dsnet_status};
 use std::ffi::CStr;
+use std::ptr::null_mut;
 
 /// The calling thread's last error message.
 pub fn last_error() -> String {
@@ -61,3 +62,73 @@ self_freeing!(
     /// A batch handle that frees itself.
     BatchHandle(dsnet_batch), dsnet_batch_free, "dsnet_batch_new"
 );
+
+/// The twelve arguments of one `dsnet_batch_step` call, as C passes them, so that a call that
+/// differs from another in one argument says just that (`BatchCall { statuses_len: 2, ..call }`).
+#[derive(Clone, Copy)]
+pub struct BatchCall {
+    pub batch: *mut dsnet_batch,
+    pub characters: *const *mut dsnet_character,
+    pub count: usize,
+    pub poses: *const f32,
+    pub poses_len: usize,
+    pub transls: *const f32,
+    pub transls_len: usize,
+    pub statuses: *mut dsnet_status,
+    pub statuses_len: usize,
+    pub vertices: *mut f32,
+    pub vertices_len: usize,
+    pub stepped: *mut usize,
+}
+
+impl BatchCall {
+    /// A call on `b` with `chars`, `poses` and `transls` (their lengths given) writing `statuses`
+    /// (its length given) and neither vertices nor a stepped count (NULL, 0).
+    pub fn new(
+        b: *mut dsnet_batch,
+        chars: &[*mut dsnet_character],
+        poses: &[f32],
+        transls: &[f32],
+        statuses: &mut [dsnet_status],
+    ) -> BatchCall {
+        BatchCall {
+            batch: b,
+            characters: chars.as_ptr(),
+            count: chars.len(),
+            poses: poses.as_ptr(),
+            poses_len: poses.len(),
+            transls: transls.as_ptr(),
+            transls_len: transls.len(),
+            statuses: statuses.as_mut_ptr(),
+            statuses_len: statuses.len(),
+            vertices: null_mut(),
+            vertices_len: 0,
+            stepped: null_mut(),
+        }
+    }
+
+    /// Calls `dsnet_batch_step` with these arguments.
+    ///
+    /// # Safety
+    /// As `dsnet_batch_step`: each pointer is NULL or valid for its length (the buffers the call
+    /// was made from are still alive and not otherwise borrowed).
+    pub unsafe fn call(self) -> dsnet_status {
+        // SAFETY: the caller's promise.
+        unsafe {
+            dsnet_batch_step(
+                self.batch,
+                self.characters,
+                self.count,
+                self.poses,
+                self.poses_len,
+                self.transls,
+                self.transls_len,
+                self.statuses,
+                self.statuses_len,
+                self.vertices,
+                self.vertices_len,
+                self.stepped,
+            )
+        }
+    }
+}
