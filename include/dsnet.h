@@ -297,6 +297,40 @@ typedef struct {
      * load, before any thread starts. [struct v2]
      */
     uint32_t threads;
+    /**
+     * Most model frames one `dsnet_character_advance()` runs, 1..=1000 (4 by default); the
+     * engine time beyond them is dropped, the oldest first. [struct v3]
+     */
+    uint32_t max_steps_per_advance;
+    /**
+     * Seconds over which the dynamic offsets blend in from zero after a character's first
+     * dynamic frame, a reset or a teleport (0 by default: the exact model). [struct v3]
+     */
+    float startup_ramp_seconds;
+    /**
+     * Metres per model frame above which a root translation change is a teleport (the dynamics
+     * restart at the new pose); 0 turns detection off (0.5 by default). [struct v3]
+     */
+    float teleport_distance;
+    /**
+     * Seconds over which gain changes and switching dynamics off or on blend (0.1 by default).
+     * [struct v3]
+     */
+    float transition_seconds;
+    /**
+     * Ignored padding before `vertex_weights`. Set to 0. [struct v3]
+     */
+    uint32_t reserved1;
+    /**
+     * NULL (the default) or `vertex_weights_len` = V per-vertex weights in 0..=1 multiplying
+     * every character's dynamic offsets, copied at load (`dsnet_model_get_params()` reports
+     * NULL and 0: the model keeps its own copy). [struct v3]
+     */
+    const float *vertex_weights;
+    /**
+     * The number of values at `vertex_weights` (0 by default). [struct v3]
+     */
+    size_t vertex_weights_len;
 } dsnet_model_params;
 
 #ifdef __cplusplus
@@ -744,6 +778,116 @@ dsnet_status dsnet_character_reset(dsnet_character *character);
 uint64_t dsnet_character_frame_index(const dsnet_character *character);
 
 /**
+ * Advances `character` by `dt_seconds` of engine time to `pose` (`pose_len` = 3 J values) and
+ * `transl` (3 values), at any frame rate: the model runs at its own rate
+ * (`dsnet_model_frame_rate()`) as many times as the accumulated time allows, at most
+ * `dsnet_model_params.max_steps_per_advance` per call (older excess time is dropped), each
+ * model frame fed the pose of its instant (per joint, a shortest-arc slerp from the previous
+ * call's pose, `dsnet_pose_interpolate()`; the translation linearly). The output is the body
+ * at `pose` with the dynamic offsets interpolated between the last two model frames by the time
+ * left over, so it lags the input by less than one model frame (no extrapolation).
+ *
+ * The first call after `dsnet_character_new()`, `dsnet_character_reset()` or a teleport runs
+ * one model frame at `pose` and starts the clock (`dt_seconds` is checked, not used). A
+ * translation change of more than `dsnet_model_params.teleport_distance` per model frame is a
+ * teleport (`dsnet_character_teleport()`). With `dt_seconds == 1 / dsnet_model_frame_rate()`
+ * on every call, the results equal `dsnet_character_step()`'s bit for bit. Without dynamics it
+ * just poses the body. Outputs, buffers and errors as `dsnet_character_step()`; `dt_seconds`
+ * must be finite and > 0 (else `DSNET_STATUS_INVALID_ARGUMENT`). On failure nothing changes.
+ *
+ * Thread safety: as `dsnet_character_step()` (one thread at a time per character). Allocates
+ * nothing.
+ */
+dsnet_status dsnet_character_advance(dsnet_character *character,
+                                     const float *pose,
+                                     size_t pose_len,
+                                     const float *transl,
+                                     double dt_seconds,
+                                     float *out_vertices,
+                                     size_t out_len);
+
+/**
+ * Restarts the dynamics of `character` at `pose` (`pose_len` = 3 J values) and `transl`, as if
+ * it had just been made there (frame history, recurrent state, start-up ramp, clock; betas,
+ * gain, decode interval and vertex weights stay), and runs its first model frame: a respawn or
+ * a cut without a velocity spike. Read the outputs with the getters. On failure nothing
+ * changes. Thread safety and allocation: as `dsnet_character_step()`.
+ */
+dsnet_status dsnet_character_teleport(dsnet_character *character,
+                                      const float *pose,
+                                      size_t pose_len,
+                                      const float *transl);
+
+/**
+ * Sets the dynamics gain of `character`: 0 = plain SMPL, 1 = the model (the default), above 1
+ * exaggerates, at most 10. A change moves linearly over `dsnet_model_params.transition_seconds`
+ * of model frames (no pop); before the first dynamic frame it applies at once. A gain outside
+ * 0..=10 or NaN is `DSNET_STATUS_INVALID_ARGUMENT` and changes nothing. Allocates nothing.
+ */
+dsnet_status dsnet_character_set_gain(dsnet_character *character, float gain);
+
+/**
+ * The gain set on `character` (the target of a transition; 1 by default; 0 if `character` is
+ * NULL).
+ */
+float dsnet_character_gain(const dsnet_character *character);
+
+/**
+ * Sets per-vertex weights (`weights_len` = V values, each 0..=1) multiplying the dynamic
+ * offsets of `character` from its next model frame on (e.g. 0 on the face and hands to keep
+ * them still); `weights` NULL with `weights_len` 0 goes back to the model's
+ * (`dsnet_model_params.vertex_weights`, else none). The weights are copied (this call
+ * allocates; frames do not). On failure (a wrong length, a value outside 0..=1 naming its
+ * index) nothing changes.
+ */
+dsnet_status dsnet_character_set_vertex_weights(dsnet_character *character,
+                                                const float *weights,
+                                                size_t weights_len);
+
+/**
+ * Level of detail: the decoder of `character` runs every `interval`-th model frame (1..=64; 1,
+ * the default, every frame); the network still steps every frame (its state stays exact) and
+ * the frames between show the last two decodes interpolated (lagging up to `interval - 1`
+ * model frames). The next model frame decodes. No effect on a model without a decoder. Out of
+ * range: `DSNET_STATUS_INVALID_ARGUMENT`, nothing changes. Allocates nothing.
+ */
+dsnet_status dsnet_character_set_decode_interval(dsnet_character *character, uint32_t interval);
+
+/**
+ * The decode interval of `character` (1 by default; 0 if `character` is NULL).
+ */
+uint32_t dsnet_character_decode_interval(const dsnet_character *character);
+
+/**
+ * Switches the dynamic offsets of `character` off (`enabled` 0: they fade out over
+ * `dsnet_model_params.transition_seconds`, then the decoder is skipped: the cheapest level of
+ * detail, the network keeps stepping) or on again (non-zero: they fade back in, no restart).
+ * Allocates nothing.
+ */
+dsnet_status dsnet_character_set_dynamics_enabled(dsnet_character *character, int32_t enabled);
+
+/**
+ * Seconds of engine time `dsnet_character_advance()` has accumulated since the last model
+ * frame of `character` (less than one model frame; 0 if `character` is NULL).
+ */
+double dsnet_character_time_since_model_frame(const dsnet_character *character);
+
+/**
+ * Interpolates two poses `a` and `b` (`len` values each, J axis-angle triples) at `t` in 0..=1
+ * into `out` (`out_len` >= `len`): per joint, a quaternion slerp on the shortest arc in double
+ * precision (a normalized lerp within about 1.8 degrees), rounded to float; `t` 0 gives `a`
+ * and 1 gives `b` exactly. The resampling `dsnet_character_advance()` uses, for resampling
+ * motions the same way. `len` must be a multiple of 3 and the values finite; `out` must not
+ * overlap the inputs. Any thread; allocates nothing.
+ */
+dsnet_status dsnet_pose_interpolate(const float *a,
+                                    const float *b,
+                                    size_t len,
+                                    double t,
+                                    float *out,
+                                    size_t out_len);
+
+/**
  * The largest number of skinning influences (stored non-zero weights) of any vertex of the
  * model's body, the `influences` at which `dsnet_model_get_skinning_weights()` keeps every
  * weight (at most 4 for the demo body); 0 if `model` is NULL.
@@ -935,6 +1079,29 @@ dsnet_status dsnet_batch_step(dsnet_batch *batch,
                               float *out_vertices,
                               size_t out_len,
                               size_t *out_stepped);
+
+/**
+ * Advances `count` characters of the batch's model by `dt_seconds` of engine time each, like
+ * `dsnet_character_advance()` on each with the same time step (a crowd shares the frame
+ * clock; the characters' own clocks may differ). Arguments, outputs, statuses and results as
+ * `dsnet_batch_step()`; `dt_seconds` must be finite and > 0 (else
+ * `DSNET_STATUS_INVALID_ARGUMENT`, nothing stepped). Each round of model frames is one batched
+ * network step over the characters that have a frame in it. Allocates nothing after the first
+ * call at a batch size.
+ */
+dsnet_status dsnet_batch_advance(dsnet_batch *batch,
+                                 dsnet_character *const *characters,
+                                 size_t count,
+                                 const float *poses,
+                                 size_t poses_len,
+                                 const float *transls,
+                                 size_t transls_len,
+                                 double dt_seconds,
+                                 dsnet_status *out_statuses,
+                                 size_t statuses_len,
+                                 float *out_vertices,
+                                 size_t out_len,
+                                 size_t *out_stepped);
 
 /**
  * The message of character `index` of the batch's last `dsnet_batch_step()` (NUL-terminated,

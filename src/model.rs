@@ -24,7 +24,7 @@ type DemoLeaseSlot = std::convert::Infallible;
 
 /// Options for loading a model. `Default` gives the usual choice. New fields get defaults, so
 /// build it with `ModelParams { isa: .., ..Default::default() }`.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct ModelParams {
     /// The instruction-set level of the kernels; `None` picks the best one available.
     pub isa: Option<Isa>,
@@ -41,6 +41,96 @@ pub struct ModelParams {
     /// started once, at load (they end when the model drops). Results do not depend on it. At
     /// most [`MAX_THREADS`]; more is an [`Error::InvalidArgument`] before any thread starts.
     pub threads: usize,
+    /// How characters behave in an engine's game loop: [`crate::character::Character::advance`],
+    /// the start-up ramp, teleports, transitions and the vertex weight map.
+    pub playback: PlaybackParams,
+}
+
+/// The game-loop behaviour of a model's characters ([`ModelParams::playback`]). `Default` gives
+/// the exact model behaviour (no ramp, no weights) with a teleport threshold and a bound on the
+/// work of one [`crate::character::Character::advance`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlaybackParams {
+    /// Most model frames one [`crate::character::Character::advance`] runs (at least 1, at most
+    /// [`MAX_STEPS_PER_ADVANCE`]); time beyond them is dropped, the oldest first (default 4).
+    pub max_steps_per_advance: usize,
+    /// Seconds over which the dynamic offsets are blended in from zero (smoothstep) after the
+    /// first dynamic frame of a character, a reset or a teleport; 0 (the default) is the exact
+    /// model behaviour.
+    pub startup_ramp_seconds: f32,
+    /// A root translation change of more than this many metres per model frame is a teleport
+    /// (the dynamics restart at the new pose); 0 turns detection off. Default
+    /// [`DEFAULT_TELEPORT_DISTANCE`].
+    pub teleport_distance: f32,
+    /// Seconds over which a gain change or switching the dynamics off or on is blended (linear);
+    /// 0 applies them at the next model frame. Default [`DEFAULT_TRANSITION_SECONDS`].
+    pub transition_seconds: f32,
+    /// Per-vertex weights (`[V]`, each in 0..=1) multiplying the dynamic offsets of every
+    /// character of the model (a character may set its own); `None` (the default) weighs all 1.
+    pub vertex_weights: Option<Arc<[f32]>>,
+}
+
+/// The largest [`PlaybackParams::max_steps_per_advance`].
+pub const MAX_STEPS_PER_ADVANCE: usize = 1000;
+/// The default [`PlaybackParams::teleport_distance`], in metres per model frame: 0.5 m per frame
+/// is 30 m/s at 60 fps, 2.5 times a world-record sprint (about 12 m/s, 0.2 m per frame), 30
+/// times the demo walk (1 m/s).
+pub const DEFAULT_TELEPORT_DISTANCE: f32 = 0.5;
+/// The default [`PlaybackParams::transition_seconds`] (6 frames at 60 fps).
+pub const DEFAULT_TRANSITION_SECONDS: f32 = 0.1;
+/// The longest accepted [`PlaybackParams::startup_ramp_seconds`] and
+/// [`PlaybackParams::transition_seconds`].
+pub const MAX_BLEND_SECONDS: f32 = 3600.0;
+
+impl Default for PlaybackParams {
+    fn default() -> Self {
+        PlaybackParams {
+            max_steps_per_advance: 4,
+            startup_ramp_seconds: 0.0,
+            teleport_distance: DEFAULT_TELEPORT_DISTANCE,
+            transition_seconds: DEFAULT_TRANSITION_SECONDS,
+            vertex_weights: None,
+        }
+    }
+}
+
+impl PlaybackParams {
+    /// Checks every field (`num_vertices`: the body's, for the weight map's length).
+    pub(crate) fn check(&self, num_vertices: usize) -> Result<()> {
+        let n = self.max_steps_per_advance;
+        if !(1..=MAX_STEPS_PER_ADVANCE).contains(&n) {
+            return Err(Error::InvalidArgument(format!(
+                "params.max_steps_per_advance is {n}, expected 1..={MAX_STEPS_PER_ADVANCE}"
+            )));
+        }
+        let seconds = [
+            ("params.startup_ramp_seconds", self.startup_ramp_seconds, MAX_BLEND_SECONDS),
+            ("params.transition_seconds", self.transition_seconds, MAX_BLEND_SECONDS),
+            ("params.teleport_distance", self.teleport_distance, f32::MAX),
+        ];
+        for (what, v, max) in seconds {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(Error::InvalidArgument(format!(
+                    "{what} is {v}, expected a finite value in 0..={max:e}"
+                )));
+            }
+        }
+        if let Some(w) = &self.vertex_weights {
+            check_vertex_weights("params.vertex_weights", w, num_vertices)?;
+        }
+        Ok(())
+    }
+}
+
+/// Checks a per-vertex weight map: `num_vertices` values, each finite in 0..=1.
+pub(crate) fn check_vertex_weights(what: &str, w: &[f32], num_vertices: usize) -> Result<()> {
+    crate::error::check_input(what, w, num_vertices)?;
+    match w.iter().position(|v| !(0.0..=1.0).contains(v)) {
+        Some(i) => {
+            Err(Error::InvalidArgument(format!("{what}: value {i} is {}, outside 0..=1", w[i])))
+        }
+        None => Ok(()),
+    }
 }
 
 /// The largest [`ModelParams::threads`] (`DSNET_MAX_THREADS` in C): a fixed bound, the same on
@@ -69,6 +159,8 @@ pub struct Model {
     identity: u64,
     /// Worker threads of batch steps (none unless `ModelParams::threads > 1`).
     workers: crate::pool::Pool,
+    /// The game-loop behaviour of its characters.
+    playback: PlaybackParams,
     /// Keeps the embedded demo's cache alive while this model uses it.
     #[cfg(feature = "demo")]
     _demo: Option<DemoLease>,
@@ -189,6 +281,7 @@ impl Model {
     ) -> Result<Model> {
         check_threads(params)?;
         body.validate()?;
+        params.playback.check(body.num_vertices())?;
         if let Some(d) = &dynamics {
             check_dynamics_for_body(d, &body)?;
         }
@@ -217,6 +310,7 @@ impl Model {
             kernels,
             identity,
             workers,
+            playback: params.playback.clone(),
             #[cfg(feature = "demo")]
             _demo: None,
         })
@@ -251,7 +345,8 @@ impl Model {
         let identity = model_identity(&body, DynamicsOrigin::None);
         let kernels = Kernels::select(None).unwrap_or_else(|_| Kernels::detect());
         let workers = crate::pool::Pool::new(1).expect("a pool of one thread starts none");
-        Model { body, dynamics: None, kernels, identity, workers, _demo: Some(lease) }
+        let playback = PlaybackParams::default();
+        Model { body, dynamics: None, kernels, identity, workers, playback, _demo: Some(lease) }
     }
 
     /// The embedded demo body with the embedded demo dynamics
@@ -373,6 +468,10 @@ impl Model {
     /// workers; [`ModelParams::threads`], at least 1).
     pub fn threads(&self) -> usize {
         self.workers.threads()
+    }
+    /// The game-loop behaviour of this model's characters (its load parameters').
+    pub fn playback(&self) -> &PlaybackParams {
+        &self.playback
     }
     /// The batch workers (crate-internal).
     pub(crate) fn workers(&self) -> &crate::pool::Pool {

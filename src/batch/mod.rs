@@ -20,7 +20,7 @@
 //!
 //! After the first step at a batch size (warm-up), a step allocates nothing.
 
-use crate::character::Character;
+use crate::character::{check_dt, AdvancePlan, Character};
 use crate::decoder::DecoderScratch;
 use crate::error::{Error, Result};
 use crate::kernels::{Kernels, Weights};
@@ -169,6 +169,8 @@ pub struct Batch {
     valid: Vec<bool>,
     /// Per slot: the network runs this frame (not a start-up frame).
     active: Vec<bool>,
+    /// Per slot: the model frames of an advance.
+    plans: Vec<AdvancePlan>,
     /// Normalized network inputs `[B, in]`.
     x: Vec<f32>,
     ping: Vec<f32>,
@@ -239,6 +241,7 @@ impl Batch {
             max_hidden,
             valid: Vec::new(),
             active: Vec::new(),
+            plans: Vec::new(),
             x: Vec::new(),
             ping: Vec::new(),
             pong: Vec::new(),
@@ -275,6 +278,7 @@ impl Batch {
         let input = self.model.feature_width();
         self.valid = vec![false; b];
         self.active = vec![false; b];
+        self.plans = vec![AdvancePlan::default(); b];
         self.x = vec![0.0; b * input];
         self.ping = vec![0.0; b * self.max_width];
         self.pong = vec![0.0; b * self.max_width];
@@ -306,7 +310,78 @@ impl Batch {
         transls: &[f32],
         status: &mut [Option<Error>],
     ) -> Result<usize> {
+        self.check_lengths(chars.len(), poses, transls, status)?;
         let n = chars.len();
+        self.validate(chars, poses, transls, status);
+        self.begin_frames(chars, poses, transls, status, Stage::Step);
+        self.network(chars);
+        let batched_blend = n >= BLEND_MIN_BATCH;
+        if batched_blend {
+            self.pose_correctives(n);
+        }
+        self.finish_frames(chars, batched_blend, Stage::Step);
+        Ok(status.iter().filter(|s| s.is_none()).count())
+    }
+
+    /// Advances every character of `chars` by `dt` seconds of engine time, like
+    /// [`Character::advance`] on each with the same `dt` (a crowd shares the frame clock), with
+    /// the arguments and statuses of [`Batch::step`]. Each round of model frames runs as one
+    /// batched network step over the characters that have a frame in it (characters may have
+    /// different clocks: created or teleported at other times), then the outputs are posed
+    /// together. Results agree with [`Character::advance`] as [`Batch::step`]'s agree with
+    /// [`Character::step`]; zero allocation after warm-up.
+    ///
+    /// # Errors
+    /// As [`Batch::step`], and when `dt` is not finite and > 0 (then nothing is stepped).
+    pub fn advance<C: AsMut<Character> + Send>(
+        &mut self,
+        chars: &mut [C],
+        poses: &[f32],
+        transls: &[f32],
+        dt: f64,
+        status: &mut [Option<Error>],
+    ) -> Result<usize> {
+        self.check_lengths(chars.len(), poses, transls, status)?;
+        check_dt(dt)?;
+        let n = chars.len();
+        self.validate(chars, poses, transls, status);
+        let pose_len = 3 * self.model.num_joints();
+        for (i, c) in chars.iter_mut().enumerate() {
+            if self.valid[i] {
+                let (pose, transl) =
+                    (&poses[i * pose_len..(i + 1) * pose_len], &transls[3 * i..3 * i + 3]);
+                match c.as_mut().plan_advance(pose, transl, dt) {
+                    Ok(plan) => self.plans[i] = plan,
+                    Err(e) => {
+                        self.valid[i] = false;
+                        status[i] = Some(e);
+                    }
+                }
+            }
+        }
+        let rounds = (0..n).filter(|&i| self.valid[i]).map(|i| self.plans[i].frames()).max();
+        for round in 0..rounds.unwrap_or(0) {
+            self.begin_frames(chars, poses, transls, status, Stage::ModelFrame(round));
+            self.network(chars);
+            self.finish_model_frames(chars, round);
+        }
+        self.begin_frames(chars, poses, transls, status, Stage::Output);
+        let batched_blend = n >= BLEND_MIN_BATCH;
+        if batched_blend {
+            self.pose_correctives(n);
+        }
+        self.finish_frames(chars, batched_blend, Stage::Output);
+        Ok(status.iter().filter(|s| s.is_none()).count())
+    }
+
+    /// Checks the lengths of a step's arguments against `n` characters and makes room for them.
+    fn check_lengths(
+        &mut self,
+        n: usize,
+        poses: &[f32],
+        transls: &[f32],
+        status: &[Option<Error>],
+    ) -> Result<()> {
         let pose_len = 3 * self.model.num_joints();
         let check_len = |what: &str, expected: usize, got: usize| {
             if expected == got {
@@ -319,19 +394,36 @@ impl Batch {
         check_len("translations", n * 3, transls.len())?;
         check_len("statuses", n, status.len())?;
         self.reserve(n);
+        Ok(())
+    }
 
-        self.validate(chars, poses, transls, status);
-        self.begin_frames(chars, poses, transls, status);
+    /// Frame stage 2 for every active character (nothing when none is or without dynamics).
+    fn network<C: AsMut<Character>>(&mut self, chars: &mut [C]) {
+        let n = chars.len();
         if self.model.has_dynamics() && self.active[..n].iter().any(|&a| a) {
             let model = Arc::clone(&self.model);
             self.run_network(model.kernels(), chars, n);
         }
-        let batched_blend = n >= BLEND_MIN_BATCH;
-        if batched_blend {
-            self.pose_correctives(n);
-        }
-        self.finish_frames(chars, batched_blend);
-        Ok(status.iter().filter(|s| s.is_none()).count())
+    }
+
+    /// Frame stage 3 of round `round` of an advance: each character with a model frame in it
+    /// decodes ([`Character::finish_model_frame`]).
+    fn finish_model_frames<C: AsMut<Character> + Send>(&mut self, chars: &mut [C], round: u64) {
+        let n = chars.len();
+        let model = Arc::clone(&self.model);
+        let (active, valid, plans) = (&self.active[..n], &self.valid[..n], &self.plans[..n]);
+        let chars_p = Parts::new(chars, 1);
+        let scratch_p = Parts::new(&mut self.decoder_scratch, 1);
+        model.workers().run(n, &|participant, i| {
+            if !valid[i] || plans[i].frames() <= round {
+                return;
+            }
+            // SAFETY: the pool runs each index `i` exactly once, and a participant id belongs
+            // to one thread during a run (no scratch without a decoder: empty).
+            let (ch, scratch) =
+                unsafe { (&mut chars_p.get(i)[0], scratch_p.get(participant).first_mut()) };
+            ch.as_mut().finish_model_frame(active[i], scratch);
+        });
     }
 
     /// Validates every character before any changes (stage 0): its model, its pose and
@@ -358,14 +450,16 @@ impl Batch {
         }
     }
 
-    /// Frame stage 1, per character ([`Character::begin_frame`]): history and features, pose and
-    /// pose feature, gathered into the batch's network-input and pose-feature rows.
+    /// Frame stage 1, per character, of `stage`: history and features ([`Stage::Step`],
+    /// [`Stage::ModelFrame`]), pose and pose feature ([`Stage::Step`], [`Stage::Output`]),
+    /// gathered into the batch's network-input and pose-feature rows.
     fn begin_frames<C: AsMut<Character> + Send>(
         &mut self,
         chars: &mut [C],
         poses: &[f32],
         transls: &[f32],
         status: &mut [Option<Error>],
+        stage: Stage,
     ) {
         let n = chars.len();
         let pose_len = 3 * self.model.num_joints();
@@ -378,6 +472,7 @@ impl Batch {
             let active_p = Parts::new(&mut self.active[..n], 1);
             let x_p = Parts::new(&mut self.x[..n * input], input);
             let pf_p = Parts::new(&mut self.pose_feature[..n * pdim], pdim);
+            let plans = &self.plans[..n];
             pool.run(n, &|_, i| {
                 // SAFETY: the pool runs each index `i` exactly once, so these parts are
                 // borrowed by this call alone.
@@ -400,7 +495,22 @@ impl Batch {
                 let pose = &poses[i * pose_len..(i + 1) * pose_len];
                 let transl = &transls[3 * i..3 * i + 3];
                 let ch = ch.as_mut();
-                match ch.begin_frame(pose, transl) {
+                let begun = match stage {
+                    Stage::Step => ch.begin_frame(pose, transl),
+                    Stage::ModelFrame(round) => {
+                        let plan = &plans[i];
+                        if plan.frames() <= round {
+                            x.fill(0.0);
+                            return;
+                        }
+                        ch.begin_planned_frame(plan, plan.first + round, pose, transl)
+                    }
+                    Stage::Output => {
+                        ch.begin_output(pose, transl);
+                        Ok(false)
+                    }
+                };
+                match begun {
                     Ok(a) => {
                         *active = a;
                         if a {
@@ -448,7 +558,12 @@ impl Batch {
     /// Frame stage 4, per character ([`Character::finish_frame`]): the pose correctives into its
     /// rest offsets (from `blend`, or its own product for a small batch), then the decoder, the
     /// dynamic offsets and skinning.
-    fn finish_frames<C: AsMut<Character> + Send>(&mut self, chars: &mut [C], batched_blend: bool) {
+    fn finish_frames<C: AsMut<Character> + Send>(
+        &mut self,
+        chars: &mut [C],
+        batched_blend: bool,
+        stage: Stage,
+    ) {
         let n = chars.len();
         let model = Arc::clone(&self.model);
         let (kernels, pool, body) = (model.kernels(), model.workers(), model.body());
@@ -461,6 +576,7 @@ impl Batch {
             let pose_features = &self.pose_feature[..n * pdim];
             let active = &self.active[..n];
             let valid = &self.valid[..n];
+            let plans = &self.plans[..n];
             let chars_p = Parts::new(chars, 1);
             let scratch_p = Parts::new(&mut self.decoder_scratch, 1);
             pool.run(n, &|participant, i| {
@@ -485,7 +601,10 @@ impl Batch {
                     let pf = &pose_features[i * pdim..(i + 1) * pdim];
                     kernels.vecmat_acc(&body.pose_dirs, pdim, cols, pf, rest);
                 }
-                ch.finish_frame(active[i], scratch);
+                match stage {
+                    Stage::Output => ch.finish_output(&plans[i]),
+                    _ => ch.finish_frame(active[i], scratch),
+                }
             });
         }
     }
@@ -579,6 +698,17 @@ impl Batch {
             }
         }
     }
+}
+
+/// Which part of a frame a parallel per-character stage runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Stage {
+    /// A step: one model frame and its output.
+    Step,
+    /// Round `r` of an advance's model frames (for characters with more than `r` frames).
+    ModelFrame(u64),
+    /// The output of an advance.
+    Output,
 }
 
 /// The recurrent state of one layer (`range` of the flat state) of an active character.

@@ -62,6 +62,83 @@ pub fn pose_feature(rotations: &[Mat3], out: &mut [f32]) {
     }
 }
 
+/// Per-joint interpolation of two poses (`a`, `b`: J axis-angle triples) at `t` in `[0, 1]`, the
+/// pose resampling of [`crate::character::Character::advance`] and of motion files: each joint's
+/// rotation is a quaternion slerp on the shortest arc (a normalized lerp when the two rotations are
+/// within about 1.8 degrees), in f64, rounded to f32. `t == 0` gives `a` and `t == 1` gives `b`
+/// exactly. Lengths: `a`, `b` and `out` equal, a multiple of 3 (checked by the callers).
+pub fn interpolate_pose(a: &[f32], b: &[f32], t: f64, out: &mut [f32]) {
+    debug_assert!(a.len() == b.len() && a.len() == out.len() && a.len().is_multiple_of(3));
+    if t == 0.0 {
+        out.copy_from_slice(a);
+        return;
+    }
+    if t == 1.0 {
+        out.copy_from_slice(b);
+        return;
+    }
+    for ((ra, rb), o) in a.chunks_exact(3).zip(b.chunks_exact(3)).zip(out.chunks_exact_mut(3)) {
+        let qa = quaternion(ra);
+        let mut qb = quaternion(rb);
+        let mut d: f64 = (0..4).map(|i| qa[i] * qb[i]).sum();
+        if d < 0.0 {
+            qb = qb.map(|v| -v);
+            d = -d;
+        }
+        let d = d.min(1.0);
+        let mut q = [0.0f64; 4];
+        if d > 0.9995 {
+            for i in 0..4 {
+                q[i] = (1.0 - t) * qa[i] + t * qb[i];
+            }
+            let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+            q = q.map(|v| v / n);
+        } else {
+            let w0 = d.acos();
+            let (sa, sb, s) = (((1.0 - t) * w0).sin(), (t * w0).sin(), w0.sin());
+            for i in 0..4 {
+                q[i] = (sa * qa[i] + sb * qb[i]) / s;
+            }
+        }
+        if q[0] < 0.0 {
+            q = q.map(|v| -v);
+        }
+        let s = (q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+        let f = if s == 0.0 { 0.0 } else { 2.0 * s.atan2(q[0]) / s };
+        for i in 0..3 {
+            o[i] = (f * q[i + 1]) as f32;
+        }
+    }
+}
+
+/// Linear interpolation of two translations (or any values) at `t` in `[0, 1]`, in f64, rounded
+/// to f32; `t == 0` gives `a` and `t == 1` gives `b` exactly.
+pub fn interpolate_translation(a: &[f32], b: &[f32], t: f64, out: &mut [f32]) {
+    debug_assert!(a.len() == b.len() && a.len() == out.len());
+    if t == 0.0 {
+        out.copy_from_slice(a);
+    } else if t == 1.0 {
+        out.copy_from_slice(b);
+    } else {
+        for ((&x, &y), o) in a.iter().zip(b).zip(out.iter_mut()) {
+            let (x, y) = (f64::from(x), f64::from(y));
+            *o = (x + t * (y - x)) as f32;
+        }
+    }
+}
+
+/// The unit quaternion `(w, x, y, z)` of an axis-angle triple, in f64.
+fn quaternion(r: &[f32]) -> [f64; 4] {
+    let v = [f64::from(r[0]), f64::from(r[1]), f64::from(r[2])];
+    let theta = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    if theta == 0.0 {
+        return [1.0, 0.0, 0.0, 0.0];
+    }
+    let (s, c) = (0.5 * theta).sin_cos();
+    let k = s / theta;
+    [c, k * v[0], k * v[1], k * v[2]]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -208,6 +208,78 @@ pub unsafe extern "C" fn dsnet_batch_step(
     out_len: usize,
     out_stepped: *mut usize,
 ) -> dsnet_status {
+    // SAFETY: forwarded from the caller.
+    unsafe {
+        batch_call(
+            batch,
+            characters,
+            count,
+            (poses, poses_len),
+            (transls, transls_len),
+            (out_statuses, statuses_len),
+            (out_vertices, out_len),
+            out_stepped,
+            None,
+        )
+    }
+}
+
+/// Advances `count` characters of the batch's model by `dt_seconds` of engine time each, like
+/// `dsnet_character_advance()` on each with the same time step (a crowd shares the frame
+/// clock; the characters' own clocks may differ). Arguments, outputs, statuses and results as
+/// `dsnet_batch_step()`; `dt_seconds` must be finite and > 0 (else
+/// `DSNET_STATUS_INVALID_ARGUMENT`, nothing stepped). Each round of model frames is one batched
+/// network step over the characters that have a frame in it. Allocates nothing after the first
+/// call at a batch size.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn dsnet_batch_advance(
+    batch: *mut dsnet_batch,
+    characters: *const *mut dsnet_character,
+    count: usize,
+    poses: *const f32,
+    poses_len: usize,
+    transls: *const f32,
+    transls_len: usize,
+    dt_seconds: f64,
+    out_statuses: *mut dsnet_status,
+    statuses_len: usize,
+    out_vertices: *mut f32,
+    out_len: usize,
+    out_stepped: *mut usize,
+) -> dsnet_status {
+    // SAFETY: forwarded from the caller.
+    unsafe {
+        batch_call(
+            batch,
+            characters,
+            count,
+            (poses, poses_len),
+            (transls, transls_len),
+            (out_statuses, statuses_len),
+            (out_vertices, out_len),
+            out_stepped,
+            Some(dt_seconds),
+        )
+    }
+}
+
+/// The body of `dsnet_batch_step()` (`dt` None) and `dsnet_batch_advance()` (`dt` the time step).
+///
+/// # Safety
+/// The caller of the C function guarantees the pointers and lengths, as documented there.
+#[allow(clippy::too_many_arguments)]
+unsafe fn batch_call(
+    batch: *mut dsnet_batch,
+    characters: *const *mut dsnet_character,
+    count: usize,
+    (poses, poses_len): (*const f32, usize),
+    (transls, transls_len): (*const f32, usize),
+    (out_statuses, statuses_len): (*mut dsnet_status, usize),
+    (out_vertices, out_len): (*mut f32, usize),
+    out_stepped: *mut usize,
+    dt: Option<f64>,
+) -> dsnet_status {
     // The step on the batch's state, run by `with_mut` (which keeps the busy flag).
     let step = |b: &mut BatchState| {
         // SAFETY: the caller guarantees `count` readable pointers at `characters`.
@@ -260,7 +332,10 @@ pub unsafe extern "C" fn dsnet_batch_step(
         b.slots.extend(chars.iter().map(|&c| Slot(c)));
         b.errors.clear();
         b.errors.resize_with(count, || None);
-        let result = b.batch.step(&mut b.slots, poses, transls, &mut b.errors);
+        let result = match dt {
+            None => b.batch.step(&mut b.slots, poses, transls, &mut b.errors),
+            Some(dt) => b.batch.advance(&mut b.slots, poses, transls, dt, &mut b.errors),
+        };
         for &c in chars {
             // SAFETY: live and marked by `mark_busy`; only this thread uses it.
             unsafe { (*c).handle_mut().set_busy(false) };

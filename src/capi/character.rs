@@ -108,6 +108,30 @@ pub unsafe extern "C" fn dsnet_character_step(
     out_vertices: *mut f32,
     out_len: usize,
 ) -> dsnet_status {
+    // SAFETY: forwarded from the caller.
+    unsafe {
+        frame_call(character, pose, pose_len, transl, out_vertices, out_len, |c, pose, transl| {
+            c.step(pose, transl)
+        })
+    }
+}
+
+/// One frame call on a character (`dsnet_character_step()`, `_advance()`, `_teleport()`):
+/// checks `pose` (`pose_len` values), `transl` (3 values), the optional output buffer
+/// (`out_vertices` NULL with `out_len` 0 skips the copy) and their overlaps, runs `frame` and
+/// copies the vertices it returns.
+///
+/// # Safety
+/// The caller of the C function guarantees the pointers and lengths, as documented there.
+pub(super) unsafe fn frame_call(
+    character: *mut dsnet_character,
+    pose: *const f32,
+    pose_len: usize,
+    transl: *const f32,
+    out_vertices: *mut f32,
+    out_len: usize,
+    frame: impl for<'c> FnOnce(&'c mut Character, &[f32], &[f32]) -> crate::Result<&'c [f32]>,
+) -> dsnet_status {
     guard(|| {
         // SAFETY: the caller guarantees `pose_len` readable values at `pose`.
         let pose = unsafe { args::input("pose", pose, pose_len) }?;
@@ -140,7 +164,7 @@ pub unsafe extern "C" fn dsnet_character_step(
                 // SAFETY: the caller guarantees `out_len` writable values at `out_vertices`, and it
                 // overlaps no input (checked).
                 let out = args::output("out_vertices", out_vertices, out_len, needed)?;
-                let vertices = c.step(pose, transl)?;
+                let vertices = frame(c, pose, transl)?;
                 if needed > 0 {
                     out.copy_from_slice(vertices);
                 }

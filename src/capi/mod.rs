@@ -40,6 +40,8 @@ pub mod model;
 
 pub mod character;
 
+pub mod playback;
+
 pub mod skinning;
 
 pub mod network;

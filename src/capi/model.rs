@@ -100,7 +100,7 @@ pub enum dsnet_decoder_compute {
 /// caller left the newer fields at their defaults; otherwise the load fails with
 /// `DSNET_STATUS_INVALID_ARGUMENT` naming the size.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct dsnet_model_params {
     /// `sizeof(dsnet_model_params)` of the header the caller was compiled with, as set by
     /// `dsnet_model_default_params()`.
@@ -125,6 +125,26 @@ pub struct dsnet_model_params {
     /// default). At most `DSNET_MAX_THREADS` (256); more is `DSNET_STATUS_INVALID_ARGUMENT` at
     /// load, before any thread starts. [struct v2]
     pub threads: u32,
+    /// Most model frames one `dsnet_character_advance()` runs, 1..=1000 (4 by default); the
+    /// engine time beyond them is dropped, the oldest first. [struct v3]
+    pub max_steps_per_advance: u32,
+    /// Seconds over which the dynamic offsets blend in from zero after a character's first
+    /// dynamic frame, a reset or a teleport (0 by default: the exact model). [struct v3]
+    pub startup_ramp_seconds: f32,
+    /// Metres per model frame above which a root translation change is a teleport (the dynamics
+    /// restart at the new pose); 0 turns detection off (0.5 by default). [struct v3]
+    pub teleport_distance: f32,
+    /// Seconds over which gain changes and switching dynamics off or on blend (0.1 by default).
+    /// [struct v3]
+    pub transition_seconds: f32,
+    /// Ignored padding before `vertex_weights`. Set to 0. [struct v3]
+    pub reserved1: u32,
+    /// NULL (the default) or `vertex_weights_len` = V per-vertex weights in 0..=1 multiplying
+    /// every character's dynamic offsets, copied at load (`dsnet_model_get_params()` reports
+    /// NULL and 0: the model keeps its own copy). [struct v3]
+    pub vertex_weights: *const f32,
+    /// The number of values at `vertex_weights` (0 by default). [struct v3]
+    pub vertex_weights_len: usize,
 }
 
 /// The first published `dsnet_model_params` (`struct_size`, `isa`), whose size is the smallest
@@ -165,13 +185,20 @@ macro_rules! params_field {
 /// Every field of `dsnet_model_params` after `struct_size`, in order: the one table the params
 /// reader (which refuses a `struct_size` ending inside a field) and `dsnet_model_get_params()`
 /// (which writes whole fields only) use. A unit test checks it covers the struct.
-const PARAMS_FIELDS: [ParamsField; 6] = [
+const PARAMS_FIELDS: [ParamsField; 13] = [
     params_field!(isa),
     params_field!(reserved0),
     params_field!(pose_blend_shapes),
     params_field!(dense_weights),
     params_field!(decoder_compute),
     params_field!(threads),
+    params_field!(max_steps_per_advance),
+    params_field!(startup_ramp_seconds),
+    params_field!(teleport_distance),
+    params_field!(transition_seconds),
+    params_field!(reserved1),
+    params_field!(vertex_weights),
+    params_field!(vertex_weights_len),
 ];
 
 /// The largest `struct_size` considered at all (a larger one is surely not a size).
@@ -188,6 +215,13 @@ pub extern "C" fn dsnet_model_default_params() -> dsnet_model_params {
         dense_weights: dsnet_weight_storage::AsStored as c_int,
         decoder_compute: dsnet_decoder_compute::F32 as c_int,
         threads: 0,
+        max_steps_per_advance: 4,
+        startup_ramp_seconds: 0.0,
+        teleport_distance: crate::model::DEFAULT_TELEPORT_DISTANCE,
+        transition_seconds: crate::model::DEFAULT_TRANSITION_SECONDS,
+        reserved1: 0,
+        vertex_weights: std::ptr::null(),
+        vertex_weights_len: 0,
     };
     guard_value(defaults, || defaults)
 }
@@ -271,6 +305,11 @@ pub(crate) fn c_params(params: &ModelParams) -> dsnet_model_params {
         dense_weights: storage_code(params.dense_weights) as c_int,
         decoder_compute: compute_code(params.decoder_compute) as c_int,
         threads: u32::try_from(params.threads).unwrap_or(u32::MAX),
+        max_steps_per_advance: u32::try_from(params.playback.max_steps_per_advance)
+            .unwrap_or(u32::MAX),
+        startup_ramp_seconds: params.playback.startup_ramp_seconds,
+        teleport_distance: params.playback.teleport_distance,
+        transition_seconds: params.playback.transition_seconds,
         ..dsnet_model_default_params()
     }
 }
@@ -317,7 +356,8 @@ pub(crate) unsafe fn model_params(params: *const dsnet_model_params) -> CResult<
     let mut p = dsnet_model_default_params();
     let n = struct_size.min(ours);
     {
-        // SAFETY: `p` is a plain repr(C) struct of integers, every bit pattern of which is valid;
+        // SAFETY: `p` is a plain repr(C) struct of integers, floats and a raw pointer, every bit
+        // pattern of which is valid (the pointer is only read through `args::input` below);
         // the slice covers its `ours` bytes and is dropped before `p` is read.
         let dst =
             unsafe { std::slice::from_raw_parts_mut(std::ptr::addr_of_mut!(p).cast::<u8>(), ours) };
@@ -337,6 +377,20 @@ pub(crate) unsafe fn model_params(params: *const dsnet_model_params) -> CResult<
     let dense_weights = storage_from_code("dense_weights", p.dense_weights)?;
     let decoder_compute = compute_from_code(p.decoder_compute)?;
     let threads = p.threads as usize;
+    let vertex_weights = if p.vertex_weights.is_null() && p.vertex_weights_len == 0 {
+        None
+    } else {
+        // SAFETY: the caller guarantees `vertex_weights_len` readable values at `vertex_weights`.
+        let w = unsafe { args::input("params.vertex_weights", p.vertex_weights, p.vertex_weights_len) }?;
+        Some(Arc::from(w))
+    };
+    let playback = crate::model::PlaybackParams {
+        max_steps_per_advance: p.max_steps_per_advance as usize,
+        startup_ramp_seconds: p.startup_ramp_seconds,
+        teleport_distance: p.teleport_distance,
+        transition_seconds: p.transition_seconds,
+        vertex_weights,
+    };
     // `..Default::default()`: fields the C struct does not (yet) carry keep their defaults.
     #[allow(clippy::needless_update)]
     Ok(ModelParams {
@@ -345,6 +399,7 @@ pub(crate) unsafe fn model_params(params: *const dsnet_model_params) -> CResult<
         dense_weights,
         decoder_compute,
         threads,
+        playback,
         ..Default::default()
     })
 }

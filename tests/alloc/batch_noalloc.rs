@@ -63,6 +63,16 @@ pub fn batch_steps_allocate_nothing_after_warm_up() {
             }
         });
         assert_eq!(count, 0, "{name}: {count} allocations in 5 batch steps");
+        // Batch advances at engine rates (several model frames per call, or none) after a
+        // warm-up advance.
+        batch.advance(&mut chars, &frames[0].0, &frames[0].1, 1.0 / 60.0, &mut status).unwrap();
+        let count = allocations(|| {
+            for (k, (p, t)) in frames.iter().enumerate() {
+                let dt = [1.0 / 144.0, 1.0 / 30.0, 1.0 / 24.0, 1.0 / 60.0][k % 4];
+                assert_eq!(batch.advance(&mut chars, p, t, dt, &mut status).unwrap(), n);
+            }
+        });
+        assert_eq!(count, 0, "{name}: {count} allocations in 8 batch advances");
         // The counter sees a step that must allocate: a batch growing from capacity 0.
         let mut cold = Batch::with_network_products(Arc::clone(&model), 0, products);
         let (p, t) = &frames[3];

@@ -74,3 +74,38 @@ pub fn network_steps_allocate_nothing() {
     });
     assert_eq!(n, 0, "allocations during Network steps");
 }
+
+/// The game-loop calls allocate nothing: `advance` at several rates (with level of detail, gain
+/// transitions, dynamics off and on), `teleport`, and saving and restoring mid-accumulation.
+pub fn advance_and_controls_allocate_nothing() {
+    use dsnet::demo::dynamics::DemoLatent;
+    let playback = dsnet::model::PlaybackParams { startup_ramp_seconds: 0.2, ..Default::default() };
+    let params = ModelParams { playback, ..Default::default() };
+    let model = Arc::new(Model::demo_with_dynamics(DemoLatent::Z8, &params).unwrap());
+    let mut ch = Character::new(Arc::clone(&model), &[0.3]).unwrap();
+    let pose = |t: usize| -> Vec<f32> {
+        (0..72).map(|i| 0.3 * ((t * 72 + i) as f32 * 0.37).sin()).collect()
+    };
+    let poses: Vec<Vec<f32>> = (0..40).map(pose).collect();
+    let mut blob = vec![0u8; ch.state_size()];
+    ch.advance(&poses[0], &[0.0; 3], 1.0 / 60.0).unwrap();
+    let n = allocations(|| {
+        for (t, p) in poses.iter().enumerate().skip(1) {
+            let dt = [1.0 / 144.0, 1.0 / 30.0, 1.0 / 60.0, 0.5][t % 4];
+            match t {
+                10 => ch.set_gain(1.5).unwrap(),
+                15 => ch.set_decode_interval(3).unwrap(),
+                20 => ch.set_dynamics_enabled(false),
+                30 => ch.set_dynamics_enabled(true),
+                _ => {}
+            }
+            let v = ch.advance(p, &[0.0, 0.01 * t as f32, 0.0], dt).unwrap();
+            assert!(v[0].is_finite());
+        }
+        ch.teleport(&poses[2], &[50.0, 0.0, 0.0]).unwrap();
+        ch.advance(&poses[3], &[50.0, 0.0, 0.0], 1.0 / 90.0).unwrap();
+        assert_eq!(ch.save_state_into(&mut blob).unwrap(), blob.len());
+        ch.restore_state(&blob).unwrap();
+    });
+    assert_eq!(n, 0, "allocations during advance and the game-loop controls");
+}

@@ -41,6 +41,10 @@ const TESTS: &[(&str, fn())] = &[
         character_noalloc::dynamics_character_steps_allocate_nothing,
     ),
     (
+        "character_noalloc::advance_and_controls_allocate_nothing",
+        character_noalloc::advance_and_controls_allocate_nothing,
+    ),
+    (
         "character_noalloc::network_steps_allocate_nothing",
         character_noalloc::network_steps_allocate_nothing,
     ),

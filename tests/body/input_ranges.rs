@@ -9,12 +9,16 @@ use dsnet::character::{
     Character, MAX_BETA, MAX_POSE_ANGLE, MAX_TRANSLATION, STATE_CHECKSUM_LEN, STATE_HEADER_LEN,
 };
 use dsnet::demo::dynamics::DemoLatent;
-use dsnet::model::{Model, ModelParams};
+use dsnet::model::{Model, ModelParams, PlaybackParams};
 use dsnet::Error;
 use std::sync::Arc;
 
+/// The demo dynamics with teleport detection off: the frames below jump 2e6 m, which would
+/// otherwise restart the dynamics every frame instead of feeding the network those velocities.
 fn demo() -> Arc<Model> {
-    Arc::new(Model::demo_with_dynamics(DemoLatent::Z8, &ModelParams::default()).unwrap())
+    let playback = PlaybackParams { teleport_distance: 0.0, ..Default::default() };
+    let params = ModelParams { playback, ..Default::default() };
+    Arc::new(Model::demo_with_dynamics(DemoLatent::Z8, &params).unwrap())
 }
 
 /// Frame `t` at the limits: every pose component and translation at +-max, the sign

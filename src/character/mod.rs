@@ -14,17 +14,26 @@
 //! 3. the pose blend shapes ([`crate::body::posing::PosedBody::pose_correctives`]);
 //! 4. `Character::finish_frame`: the decoder, the dynamic offsets, transform chain, skinning.
 //!
+//! [`Character::advance`] (in `playback.rs`) runs these stages at the model's frame rate from any
+//! engine time step and applies the artist and level-of-detail controls.
+//!
 //! The whole streaming state can be saved as a versioned byte blob ([`Character::save_state`],
 //! layout in docs/FORMAT.md section 3, codec in [`crate::format::state_blob`]) and restored into
 //! any character of the same model ([`Character::restore_state`]), on any kernel level.
+
+mod playback;
+mod state;
 
 use crate::body::posing::{PosedBody, ShapedBody};
 use crate::decoder::DecoderScratch;
 use crate::dynamics::{DynamicsModel, DynamicsState};
 use crate::error::{check_finite, check_input, Error, Result};
-use crate::format::state_blob::{self, BlobLengths, Section, StateParts};
 use crate::model::Model;
+use playback::Playback;
 use std::sync::Arc;
+
+pub(crate) use playback::{check_dt, AdvancePlan};
+pub use playback::{MAX_DECODE_INTERVAL, MAX_GAIN};
 
 pub use crate::format::state_blob::{
     STATE_CHECKSUM_LEN, STATE_HEADER_LEN, STATE_MAGIC, STATE_VERSION,
@@ -51,15 +60,19 @@ pub struct Character {
     body: PosedBody,
     /// The dynamics model's per-character state (history, recurrent state, buffers).
     dynamics: Option<DynamicsState>,
-    /// Dynamic offsets of the last step, `[V, 3]` (zero without dynamics or in a start-up frame).
-    dynamic_offsets: Vec<f32>,
+    /// The clock, the last model frames' dynamic offsets and the controls.
+    playback: Playback,
     /// The latent of the last dynamics step (empty without dynamics).
     latent: Vec<f32>,
     /// Scratch for [`Character::restore_state`]: max(betas, pose, history, recurrent state)
     /// values.
     restore_scratch: Vec<f32>,
+    /// The pose of a model frame inside an [`Character::advance`] (interpolated), `[3J]`.
+    frame_pose: Vec<f32>,
+    /// The pose and translation of the last output.
     pose: Vec<f32>,
     transl: [f32; 3],
+    /// Model frames since creation or the last reset.
     frames: u64,
 }
 
@@ -71,14 +84,16 @@ impl Character {
         check_betas(b.num_shape_coeffs(), betas)?;
         let dynamics = model.dynamics().map(|d| d.new_state());
         let scratch =
-            restore_scratch_len(b.num_shape_coeffs(), 3 * b.num_joints(), dynamics.as_ref());
+            state::restore_scratch_len(b.num_shape_coeffs(), 3 * b.num_joints(), dynamics.as_ref());
+        let playback = Playback::new(3 * b.num_vertices(), model.playback());
         let mut c = Character {
             shape: ShapedBody::new(model.kernels(), b, betas),
             body: PosedBody::new(b),
             restore_scratch: vec![0.0; scratch],
             dynamics,
-            dynamic_offsets: vec![0.0; 3 * b.num_vertices()],
+            playback,
             latent: vec![0.0; model.latent_width()],
+            frame_pose: vec![0.0; 3 * b.num_joints()],
             pose: vec![0.0; 3 * b.num_joints()],
             transl: [0.0; 3],
             frames: 0,
@@ -107,21 +122,24 @@ impl Character {
         Ok(())
     }
 
-    /// Streams one frame: `pose` is J axis-angle triples (root first), `transl` the global
-    /// translation (3 values). With dynamics, the frame goes into the history and, once the
-    /// features are complete, the network (carrying its recurrent state) and the decoder give the
-    /// dynamic offsets, added with the pose correctives to the shaped template before skinning
-    /// (joints come from the shaped template alone). During a start-up frame that gives no
-    /// offsets, the dynamic offsets are zero and the result is the plain SMPL mesh. Returns the
-    /// posed vertices `[V, 3]`; the other outputs are available from the accessors. Validates
-    /// everything first: on error nothing changes.
+    /// Streams one model frame now: `pose` is J axis-angle triples (root first), `transl` the
+    /// global translation (3 values). With dynamics, the frame goes into the history and, once
+    /// the features are complete, the network (carrying its recurrent state) and the decoder give
+    /// the dynamic offsets, added with the pose correctives to the shaped template before
+    /// skinning (joints come from the shaped template alone). During a start-up frame that gives
+    /// no offsets, the dynamic offsets are zero and the result is the plain SMPL mesh. One call
+    /// is one model frame (at [`crate::dynamics::DynamicsModel::frame_rate`]); for engine time
+    /// steps use [`Character::advance`]. A translation jump of more than
+    /// [`crate::model::PlaybackParams::teleport_distance`] restarts the dynamics (a teleport).
+    /// Returns the posed vertices `[V, 3]`; the other outputs are available from the accessors.
+    /// Validates everything first: on error nothing changes.
     pub fn step(&mut self, pose: &[f32], transl: &[f32]) -> Result<&[f32]> {
         self.check_frame(pose, transl)?;
         let ran = self.begin_frame(pose, transl)?;
         let model = Arc::clone(&self.model);
         if ran {
             let (d, state) = dynamics_parts_mut(&model, &mut self.dynamics)?;
-            d.network_forward(model.kernels(), state, &mut self.dynamic_offsets);
+            d.network_forward(model.kernels(), state, &mut self.playback.frame);
         }
         self.body.pose_correctives(model.kernels(), model.body());
         self.finish_frame(ran, None);
@@ -137,21 +155,37 @@ impl Character {
         check_range("transl", transl, MAX_TRANSLATION, "metres")
     }
 
-    /// Frame stage 1 (inputs checked by [`Character::check_frame`]): with dynamics, pushes the
-    /// frame into the history and, when its features are complete, computes the normalized
-    /// network input ([`Character::network_input`]) and returns true; then stores the pose and
-    /// translation and the body's pose feature. On error nothing has changed.
+    /// Frame stage 1 of a step (inputs checked by [`Character::check_frame`]): a model frame at
+    /// `pose` ([`Character::begin_model_frame`], after a teleport's restart) and the output's
+    /// pose ([`Character::begin_output`]). Returns true when the network runs.
     pub(crate) fn begin_frame(&mut self, pose: &[f32], transl: &[f32]) -> Result<bool> {
+        if self.is_teleport(transl, 1.0) {
+            self.restart_dynamics();
+        }
+        let ran = self.begin_model_frame(pose, transl)?;
+        self.begin_output(pose, transl);
+        Ok(ran)
+    }
+
+    /// Stage 1 of a model frame: with dynamics, pushes the frame into the history and, when its
+    /// features are complete, computes the normalized network input
+    /// ([`Character::network_input`]) and returns true. On error nothing has changed.
+    pub(crate) fn begin_model_frame(&mut self, pose: &[f32], transl: &[f32]) -> Result<bool> {
         let mut ran = false;
         if let Some(state) = &mut self.dynamics {
             let d = self.model.dynamics().expect("a character with a dynamics state has dynamics");
             // Validates the state, the betas and (in the history) pose and transl before any change.
             ran = d.begin_frame(state, pose, transl, self.shape.betas())?;
+            self.playback.begin_model_frame();
         }
+        Ok(ran)
+    }
+
+    /// Stage 1 of the output: stores the pose and translation shown and the body's pose feature.
+    pub(crate) fn begin_output(&mut self, pose: &[f32], transl: &[f32]) {
         self.pose.copy_from_slice(pose);
         self.transl.copy_from_slice(transl);
         self.body.set_pose(pose);
-        Ok(ran)
     }
 
     /// The normalized network input of this frame (after [`Character::begin_frame`] returned
@@ -171,7 +205,7 @@ impl Character {
         let d = self.model.dynamics()?;
         let state = self.dynamics.as_mut()?;
         // Split borrows: the recurrent state and the latent are distinct fields of the state.
-        let (recurrent, output) = state.recurrent_and_output_mut(d, &mut self.dynamic_offsets);
+        let (recurrent, output) = state.recurrent_and_output_mut(d, &mut self.playback.frame);
         Some((recurrent, output))
     }
 
@@ -180,21 +214,31 @@ impl Character {
         self.body.rest_offsets_mut()
     }
 
-    /// Frame stage 4, once the network ran (`ran`, its output where stage 2 leaves it) and the
-    /// rest offsets hold the pose correctives: decodes the dynamic offsets (in a start-up frame
-    /// they are zero), then adds them and skins. Counts the frame. `decoder_scratch`: buffers
-    /// for the decoder (a batch's, per thread) instead of the character's own.
+    /// Frame stage 4 of a step, once the network ran (`ran`, its output where stage 2 leaves it)
+    /// and the rest offsets hold the pose correctives: the model frame's offsets, then skinning.
+    /// `decoder_scratch`: buffers for the decoder (a batch's, per thread) instead of the
+    /// character's own.
     pub(crate) fn finish_frame(&mut self, ran: bool, decoder_scratch: Option<&mut DecoderScratch>) {
+        self.finish_model_frame(ran, decoder_scratch);
+        let frame_rate = self.model.dynamics().map_or(1.0, DynamicsModel::frame_rate);
+        self.finish_output(&AdvancePlan { frame_rate, ..Default::default() });
+    }
+
+    /// Stage 3 of a model frame: decodes the dynamic offsets (zero in a start-up frame) with the
+    /// controls applied, and counts the frame.
+    pub(crate) fn finish_model_frame(
+        &mut self,
+        ran: bool,
+        decoder_scratch: Option<&mut DecoderScratch>,
+    ) {
         let model = Arc::clone(&self.model);
-        match (&mut self.dynamics, model.dynamics()) {
-            (Some(state), Some(d)) if ran => {
-                d.finish_frame(model.kernels(), state, decoder_scratch, &mut self.dynamic_offsets);
+        if let (Some(state), Some(d)) = (&mut self.dynamics, model.dynamics()) {
+            let (k, params) = (model.kernels(), model.playback());
+            self.playback.finish_model_frame(k, d, state, ran, decoder_scratch, params);
+            if ran {
                 self.latent.copy_from_slice(state.latent());
             }
-            (Some(_), _) => self.dynamic_offsets.fill(0.0),
-            _ => {}
         }
-        self.finish_body();
         self.frames = self.frames.saturating_add(1);
     }
 
@@ -235,10 +279,13 @@ impl Character {
         offsets: &[f32],
     ) -> Result<&[f32]> {
         self.check_frame(pose, transl)?;
-        check_input("dynamic offsets", offsets, self.dynamic_offsets.len())?;
+        check_input("dynamic offsets", offsets, self.playback.frame.len())?;
         self.pose.copy_from_slice(pose);
         self.transl.copy_from_slice(transl);
-        self.dynamic_offsets.copy_from_slice(offsets);
+        // Shown as a model frame's offsets at this instant.
+        self.playback.frame.copy_from_slice(offsets);
+        self.playback.record.accumulator = 0.0;
+        self.playback.interpolated = false;
         self.pose_body();
         Ok(self.body.vertices())
     }
@@ -254,14 +301,16 @@ impl Character {
     fn pose_body(&mut self) {
         let model = &self.model;
         let (k, b) = (model.kernels(), model.body());
-        self.body.pose(k, b, &self.shape, &self.pose, self.transl, Some(&self.dynamic_offsets));
+        let offsets = self.playback.shown_offsets();
+        self.body.pose(k, b, &self.shape, &self.pose, self.transl, Some(offsets));
     }
 
     /// The last part of the SMPL forward, once the rest offsets hold the pose correctives.
     fn finish_body(&mut self) {
         let model = &self.model;
         let (k, b) = (model.kernels(), model.body());
-        self.body.finish(k, b, &self.shape, Some(&self.dynamic_offsets), self.transl);
+        let offsets = self.playback.shown_offsets();
+        self.body.finish(k, b, &self.shape, Some(offsets), self.transl);
     }
 
     /// Posed vertices of the last step, `[V, 3]` (translation included).
@@ -277,10 +326,11 @@ impl Character {
     pub fn rest_offsets(&self) -> &[f32] {
         self.body.rest_offsets()
     }
-    /// The dynamic offsets of the last step alone, `[V, 3]` in the rest pose: zero without
+    /// The dynamic offsets of the last output alone, `[V, 3]` in the rest pose (after an
+    /// [`Character::advance`], interpolated between the last two model frames): zero without
     /// dynamics and during start-up frames.
     pub fn dynamic_offsets(&self) -> &[f32] {
-        &self.dynamic_offsets
+        self.playback.shown_offsets()
     }
     /// The latent of the last step that ran the network (zero before; empty without dynamics).
     pub fn latent(&self) -> &[f32] {
@@ -333,130 +383,19 @@ impl Character {
     pub fn transl(&self) -> [f32; 3] {
         self.transl
     }
-    /// Number of steps since creation or the last [`Character::reset`] (the index the next step
-    /// gets).
+    /// Number of model frames since creation or the last [`Character::reset`] (the index the
+    /// next one gets).
     pub fn frame_index(&self) -> u64 {
         self.frames
     }
     /// Forgets the streaming history: the frame counter, the dynamics' frame history, its
-    /// recurrent state and the latent; the next step is frame 0 again (start-up included). Betas
-    /// and the outputs of the last step (vertices, offsets, ...) are kept.
+    /// recurrent state, the latent, the clock of [`Character::advance`] and the start-up ramp;
+    /// the next step is frame 0 again (start-up included). Betas, controls and the outputs of
+    /// the last step (vertices, offsets, ...) are kept.
     pub fn reset(&mut self) {
         self.frames = 0;
-        if let Some(state) = &mut self.dynamics {
-            state.reset();
-        }
-        self.latent.fill(0.0);
+        self.restart_dynamics();
     }
-}
-
-impl Character {
-    /// The state blob's parts, borrowed from this character.
-    fn state_parts(&self) -> StateParts<'_> {
-        let (history_frames, history, recurrent): (u64, &[f32], &[f32]) = match &self.dynamics {
-            Some(s) => (
-                s.history().map_or(0, |h| h.frames_pushed()),
-                s.history().map_or(&[], |h| h.values()),
-                s.network().values(),
-            ),
-            None => (0, &[], &[]),
-        };
-        StateParts {
-            identity: self.model.identity(),
-            frames: self.frames,
-            history_frames,
-            betas: self.shape.betas(),
-            pose: &self.pose,
-            transl: &self.transl,
-            latent: &self.latent,
-            history,
-            recurrent,
-            offsets: &self.dynamic_offsets,
-        }
-    }
-
-    fn blob_lengths(&self) -> BlobLengths {
-        self.state_parts().lengths()
-    }
-
-    /// Size in bytes of this character's state blob ([`Character::save_state_into`]); the same
-    /// for every character of a model. Does not allocate.
-    pub fn state_size(&self) -> usize {
-        self.blob_lengths().blob_size().expect("buffers that exist have a size")
-    }
-
-    /// The whole streaming state as a versioned byte blob (FORMAT.md section 3): betas, frame
-    /// counter, frame history, recurrent state, latent, last pose and translation and the last
-    /// dynamic offsets, tagged with the model identity. [`Character::restore_state`] on any
-    /// character of the same model (any kernel level) makes it continue exactly as this one.
-    pub fn save_state(&self) -> Vec<u8> {
-        let mut blob = vec![0u8; self.state_size()];
-        self.save_state_into(&mut blob).expect("the blob is sized by state_size");
-        blob
-    }
-
-    /// Writes the state blob into `out` (at least [`Character::state_size`] bytes) without
-    /// allocating; returns the number of bytes written.
-    pub fn save_state_into(&self, out: &mut [u8]) -> Result<usize> {
-        state_blob::write(&self.state_parts(), out)
-    }
-
-    /// Restores a blob written by [`Character::save_state`] of a character of the same model.
-    /// Everything is checked before the character changes ([`state_blob::check`]): the magic,
-    /// the version (an unknown one is refused), the size (truncated or trailing bytes), the
-    /// checksum (a garbled blob), the model identity (a blob of another model is refused), every
-    /// length and the finiteness of every value. Afterwards the outputs equal the saved
-    /// character's and the next steps continue its stream bit for bit. Does not allocate.
-    pub fn restore_state(&mut self, blob: &[u8]) -> Result<()> {
-        let checked = state_blob::check(blob, self.model.identity(), self.blob_lengths())?;
-        let n = checked.lengths();
-        // The blob's inputs must lie in the ranges a step accepts (else its outputs could
-        // overflow), checked on the scratch buffer before anything changes.
-        let mut scratch = std::mem::take(&mut self.restore_scratch);
-        let in_range = [
-            (Section::Betas, n.betas, "state blob betas", MAX_BETA, "standard deviations"),
-            (Section::Pose, n.pose, "state blob pose", MAX_POSE_ANGLE, "radians"),
-            (Section::Transl, 3, "state blob transl", MAX_TRANSLATION, "metres"),
-        ]
-        .into_iter()
-        .try_for_each(|(section, len, what, max, unit)| {
-            checked.decode(section, &mut scratch[..len]);
-            check_range(what, &scratch[..len], max, unit)
-        });
-        self.restore_scratch = scratch;
-        in_range?;
-        // Everything is valid: now change the character (the scratch buffer was sized at
-        // construction for betas, history and recurrent state, so this does not allocate).
-        let mut scratch = std::mem::take(&mut self.restore_scratch);
-        if let Some(state) = &mut self.dynamics {
-            if let Some(h) = state.history_mut() {
-                checked.decode(Section::History, &mut scratch[..n.history]);
-                h.restore(checked.history_frames, &scratch[..n.history])?;
-            }
-            checked.decode(Section::Recurrent, &mut scratch[..n.recurrent]);
-            state.network_mut().restore(&scratch[..n.recurrent])?;
-        }
-        checked.decode(Section::Betas, &mut scratch[..n.betas]);
-        self.shape.set_betas(self.model.kernels(), self.model.body(), &scratch[..n.betas]);
-        self.restore_scratch = scratch;
-        checked.decode(Section::Pose, &mut self.pose);
-        checked.decode(Section::Transl, &mut self.transl);
-        checked.decode(Section::Latent, &mut self.latent);
-        checked.decode(Section::Offsets, &mut self.dynamic_offsets);
-        self.frames = checked.frames;
-        self.pose_body();
-        Ok(())
-    }
-}
-
-/// Values [`Character::restore_state`] decodes before handing them over: the largest of the
-/// betas, the pose (both range-checked first), the frame history and the recurrent state.
-fn restore_scratch_len(num_betas: usize, pose: usize, dynamics: Option<&DynamicsState>) -> usize {
-    let (history, recurrent) = match dynamics {
-        Some(s) => (s.history().map_or(0, |h| h.values().len()), s.network().values().len()),
-        None => (0, 0),
-    };
-    num_betas.max(pose).max(history).max(recurrent)
 }
 
 fn no_dynamics() -> Error {
