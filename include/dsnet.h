@@ -298,8 +298,8 @@ typedef struct {
      */
     uint32_t threads;
     /**
-     * Most model frames one `dsnet_character_advance()` runs, 1..=1000 (4 by default); the
-     * engine time beyond them is dropped, the oldest first. [struct v3]
+     * Most model frames one `dsnet_character_advance()` runs, 1..=1000, 0 selecting the default
+     * (4); the engine time beyond them is dropped, the oldest first. [struct v3]
      */
     uint32_t max_steps_per_advance;
     /**
@@ -317,10 +317,6 @@ typedef struct {
      * [struct v3]
      */
     float transition_seconds;
-    /**
-     * Ignored padding before `vertex_weights`. Set to 0. [struct v3]
-     */
-    uint32_t reserved1;
     /**
      * NULL (the default) or `vertex_weights_len` = V per-vertex weights in 0..=1 multiplying
      * every character's dynamic offsets, copied at load (`dsnet_model_get_params()` reports

@@ -125,8 +125,8 @@ pub struct dsnet_model_params {
     /// default). At most `DSNET_MAX_THREADS` (256); more is `DSNET_STATUS_INVALID_ARGUMENT` at
     /// load, before any thread starts. [struct v2]
     pub threads: u32,
-    /// Most model frames one `dsnet_character_advance()` runs, 1..=1000 (4 by default); the
-    /// engine time beyond them is dropped, the oldest first. [struct v3]
+    /// Most model frames one `dsnet_character_advance()` runs, 1..=1000, 0 selecting the default
+    /// (4); the engine time beyond them is dropped, the oldest first. [struct v3]
     pub max_steps_per_advance: u32,
     /// Seconds over which the dynamic offsets blend in from zero after a character's first
     /// dynamic frame, a reset or a teleport (0 by default: the exact model). [struct v3]
@@ -137,8 +137,6 @@ pub struct dsnet_model_params {
     /// Seconds over which gain changes and switching dynamics off or on blend (0.1 by default).
     /// [struct v3]
     pub transition_seconds: f32,
-    /// Ignored padding before `vertex_weights`. Set to 0. [struct v3]
-    pub reserved1: u32,
     /// NULL (the default) or `vertex_weights_len` = V per-vertex weights in 0..=1 multiplying
     /// every character's dynamic offsets, copied at load (`dsnet_model_get_params()` reports
     /// NULL and 0: the model keeps its own copy). [struct v3]
@@ -185,7 +183,7 @@ macro_rules! params_field {
 /// Every field of `dsnet_model_params` after `struct_size`, in order: the one table the params
 /// reader (which refuses a `struct_size` ending inside a field) and `dsnet_model_get_params()`
 /// (which writes whole fields only) use. A unit test checks it covers the struct.
-const PARAMS_FIELDS: [ParamsField; 13] = [
+const PARAMS_FIELDS: [ParamsField; 12] = [
     params_field!(isa),
     params_field!(reserved0),
     params_field!(pose_blend_shapes),
@@ -196,7 +194,6 @@ const PARAMS_FIELDS: [ParamsField; 13] = [
     params_field!(startup_ramp_seconds),
     params_field!(teleport_distance),
     params_field!(transition_seconds),
-    params_field!(reserved1),
     params_field!(vertex_weights),
     params_field!(vertex_weights_len),
 ];
@@ -219,7 +216,6 @@ pub extern "C" fn dsnet_model_default_params() -> dsnet_model_params {
         startup_ramp_seconds: 0.0,
         teleport_distance: crate::model::DEFAULT_TELEPORT_DISTANCE,
         transition_seconds: crate::model::DEFAULT_TRANSITION_SECONDS,
-        reserved1: 0,
         vertex_weights: std::ptr::null(),
         vertex_weights_len: 0,
     };
@@ -381,11 +377,16 @@ pub(crate) unsafe fn model_params(params: *const dsnet_model_params) -> CResult<
         None
     } else {
         // SAFETY: the caller guarantees `vertex_weights_len` readable values at `vertex_weights`.
-        let w = unsafe { args::input("params.vertex_weights", p.vertex_weights, p.vertex_weights_len) }?;
+        let w = unsafe {
+            args::input("params.vertex_weights", p.vertex_weights, p.vertex_weights_len)
+        }?;
         Some(Arc::from(w))
     };
     let playback = crate::model::PlaybackParams {
-        max_steps_per_advance: p.max_steps_per_advance as usize,
+        max_steps_per_advance: match p.max_steps_per_advance {
+            0 => crate::model::PlaybackParams::default().max_steps_per_advance,
+            n => n as usize,
+        },
         startup_ramp_seconds: p.startup_ramp_seconds,
         teleport_distance: p.teleport_distance,
         transition_seconds: p.transition_seconds,

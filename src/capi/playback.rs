@@ -3,7 +3,7 @@
 //! controls), and the pose interpolation they use.
 
 use super::args;
-use super::character::{frame_call, dsnet_character};
+use super::character::{dsnet_character, frame_call};
 use super::dsnet_status;
 use super::handle::{self, with_mut};
 use super::status::{guard, guard_value, Failure};
@@ -86,7 +86,7 @@ pub unsafe extern "C" fn dsnet_character_set_gain(
 pub unsafe extern "C" fn dsnet_character_gain(character: *const dsnet_character) -> f32 {
     guard_value(0.0, || {
         // SAFETY: the caller passes NULL or a live character handle used by no other thread now.
-        unsafe { handle::query(character, 0.0, |c| c.gain()) }
+        unsafe { handle::query(character, 0.0, |c| c.gain_target()) }
     })
 }
 
@@ -187,7 +187,7 @@ pub unsafe extern "C" fn dsnet_pose_interpolate(
     out_len: usize,
 ) -> dsnet_status {
     guard(|| {
-        if len % 3 != 0 {
+        if !len.is_multiple_of(3) {
             return Err(Failure::invalid(format!(
                 "dsnet_pose_interpolate(): len is {len}, not a multiple of 3 (axis-angle triples)"
             )));

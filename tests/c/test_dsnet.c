@@ -122,7 +122,7 @@ static void test_params(void) {
     CHECK(m == NULL);
     p = dsnet_model_default_params();
     p.struct_size = sizeof(dsnet_model_params) - 2; /* cuts the last field */
-    CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "ends inside field threads");
+    CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "ends inside field vertex_weights_len");
     p = dsnet_model_default_params();
     p.isa = 99;
     CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "isa");

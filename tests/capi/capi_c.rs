@@ -204,6 +204,29 @@ fn c_test_program_passes() {
     assert!(passed > 100, "only {passed} checks ran");
 }
 
+/// The game-loop calls of docs/C_API.md ("The game loop") through the C API
+/// (tests/c/test_playback.c): advance, teleport, gain, weights, level of detail, batch advance,
+/// pose interpolation, and their error paths.
+#[test]
+fn c_playback_calls_behave_as_documented() {
+    let exe = compile(
+        "CC",
+        "cc",
+        "tests/c/test_playback.c",
+        &["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O1", "-g"],
+        "test_playback",
+    );
+    let stdout = run(&exe, &[]);
+    assert!(stdout.contains(" 0 failed"), "unexpected summary:\n{stdout}");
+    let passed: usize = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("C playback test: "))
+        .and_then(|l| l.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .expect("summary line");
+    assert!(passed > 40, "only {passed} checks ran");
+}
+
 /// The GPU skinning recipe of docs/C_API.md ("GPU skinning"), in C: the demo character with
 /// the demo dynamics skinned again from the model's skinning weights (padded and sparse) and the
 /// character's rest shape and skinning transforms matches `dsnet_character_step()` to 1e-6 m;

@@ -101,6 +101,12 @@ fn params_layout_has_no_implicit_padding() {
         (offset_of!(dsnet_model_params, dense_weights), 4),
         (offset_of!(dsnet_model_params, decoder_compute), 4),
         (offset_of!(dsnet_model_params, threads), 4),
+        (offset_of!(dsnet_model_params, max_steps_per_advance), 4),
+        (offset_of!(dsnet_model_params, startup_ramp_seconds), 4),
+        (offset_of!(dsnet_model_params, teleport_distance), 4),
+        (offset_of!(dsnet_model_params, transition_seconds), 4),
+        (offset_of!(dsnet_model_params, vertex_weights), size_of::<*const f32>()),
+        (offset_of!(dsnet_model_params, vertex_weights_len), size_of::<usize>()),
     ];
     let mut end = 0;
     for (offset, size) in fields {
@@ -167,6 +173,12 @@ fn every_whole_field_prefix_is_accepted_and_cut_fields_are_refused() {
         offset_of!(dsnet_model_params, pose_blend_shapes) + 4,
         offset_of!(dsnet_model_params, dense_weights) + 4,
         offset_of!(dsnet_model_params, decoder_compute) + 4,
+        offset_of!(dsnet_model_params, threads) + 4,
+        offset_of!(dsnet_model_params, max_steps_per_advance) + 4,
+        offset_of!(dsnet_model_params, startup_ramp_seconds) + 4,
+        offset_of!(dsnet_model_params, teleport_distance) + 4,
+        offset_of!(dsnet_model_params, transition_seconds) + 4,
+        offset_of!(dsnet_model_params, vertex_weights) + size_of::<*const f32>(),
         ours,
     ];
     for size in PARAMS_MIN_SIZE..=ours {
