@@ -128,10 +128,25 @@ def _params(
     dense_weights: str = "as_stored",
     decoder_compute: str = "f32",
     threads: int = 0,
+    playback=None,
 ):
     from . import _library
 
     params = lib.dsnet_model_default_params()
+    for name, value in (playback or {}).items():
+        if value is None:
+            continue
+        if name == "max_steps_per_advance":
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2**32:
+                raise ValueError(f"max_steps_per_advance must be an int, not {value!r}")
+            params.max_steps_per_advance = value
+        elif name == "vertex_weights":
+            w = _f32(value, "vertex_weights")
+            params.vertex_weights = _ptr(w)
+            params.vertex_weights_len = w.size
+            params._keep = w  # alive until the load call copied it
+        else:
+            setattr(params, name, float(value))
     params.isa = _choice(_library.ISA, isa, "isa")
     params.pose_blend_shapes = _choice(_library.WEIGHT_STORAGE, pose_blend_shapes, "pose_blend_shapes")
     params.dense_weights = _choice(_library.WEIGHT_STORAGE, dense_weights, "dense_weights")
@@ -166,6 +181,19 @@ class _Closing:
         self.close()
 
 
+def interpolate_pose(a, b, t):
+    """Per-joint shortest-arc slerp of two poses (axis-angle, ``3 J`` values) at ``t`` in 0..1,
+    the resampling :meth:`Character.advance` uses (``dsnet_pose_interpolate``); float32."""
+    from . import _library
+
+    lib = _library.load()
+    pa = _f32(a, "a")
+    pb = _f32(b, "b")
+    out = _np().empty(pa.size, dtype=_np().float32)
+    _library.check(lib, lib.dsnet_pose_interpolate(_ptr(pa), _ptr(pb), pa.size, float(t), _ptr(out), out.size))
+    return out
+
+
 class Model(_Closing):
     """A loaded body model and optional dynamics (immutable, shareable between threads and
     characters).
@@ -185,6 +213,13 @@ class Model(_Closing):
         decoder_compute: arithmetic of the decoder's Chebyshev convolutions, ``"f32"`` (default)
             or ``"bf16"`` (bf16 activations and weights, f32 accumulation; faster, less precise).
         threads: worker threads for :meth:`step_batch` (0 or 1: the calling thread; default 0).
+        max_steps_per_advance: most model frames one :meth:`Character.advance` runs (default 4).
+        startup_ramp_seconds: blend the dynamic offsets in over this many seconds after a start,
+            reset or teleport (default 0: the exact model).
+        teleport_distance: metres per model frame above which a translation jump is a teleport
+            (default 0.5; 0 turns detection off).
+        transition_seconds: duration of gain changes and dynamics on/off fades (default 0.1).
+        vertex_weights: ``V`` weights in 0..1 multiplying every character's dynamic offsets.
 
     :attr:`params` reports the options the model was loaded with (``isa`` resolved to the level in
     use) and :attr:`pose_blend_shapes_storage` what the pose blend shapes are held as.
@@ -200,6 +235,11 @@ class Model(_Closing):
         dense_weights: str = "as_stored",
         decoder_compute: str = "f32",
         threads: int = 0,
+        max_steps_per_advance=None,
+        startup_ramp_seconds=None,
+        teleport_distance=None,
+        transition_seconds=None,
+        vertex_weights=None,
     ):
         from . import _library
 
@@ -208,7 +248,14 @@ class Model(_Closing):
         self._batch_lock = threading.Lock()
         lib = _library.load()
         self._lib = lib
-        params = _params(lib, isa, pose_blend_shapes, dense_weights, decoder_compute, threads)
+        playback = {
+            "max_steps_per_advance": max_steps_per_advance,
+            "startup_ramp_seconds": startup_ramp_seconds,
+            "teleport_distance": teleport_distance,
+            "transition_seconds": transition_seconds,
+            "vertex_weights": vertex_weights,
+        }
+        params = _params(lib, isa, pose_blend_shapes, dense_weights, decoder_compute, threads, playback)
         handle = ctypes.c_void_p()
         if isinstance(dynamics, str) and dynamics in DEMO_DYNAMICS:
             if body is not None:
@@ -373,6 +420,14 @@ class Model(_Closing):
         """Threads a :meth:`step_batch` runs on (the calling thread plus the workers, at least 1)."""
         return self._lib.dsnet_model_threads(self._handle)
 
+    def advance_batch(self, characters, poses, transls=None, dt=None):
+        """Advances many characters of this model by ``dt`` seconds of engine time each, like
+        ``ch.advance`` on each (one shared frame clock), in one batched call. Arguments, result
+        and errors as :meth:`step_batch`."""
+        if dt is None:
+            raise TypeError("advance_batch needs dt (seconds)")
+        return self._batch_call(characters, poses, transls, float(dt))
+
     def step_batch(self, characters, poses, transls=None):
         """Steps many characters of this model by one frame each, like ``ch.step`` on each, in
         one batched call (the weights are read once per batch, and the work is split over
@@ -393,6 +448,9 @@ class Model(_Closing):
             Error: the call itself is bad (wrong lengths, a closed or repeated character):
                 nothing was stepped.
         """
+        return self._batch_call(characters, poses, transls, None)
+
+    def _batch_call(self, characters, poses, transls, dt):
         from . import _library
 
         np = _np()
@@ -424,7 +482,7 @@ class Model(_Closing):
                     batch = ctypes.c_void_p()
                     _library.check(lib, lib.dsnet_batch_new(self._handle, n, ctypes.byref(batch)))
                     self._batch = batch
-                status = lib.dsnet_batch_step(
+                common = (
                     self._batch,
                     ctypes.cast(handles, ctypes.POINTER(ctypes.c_void_p)),
                     n,
@@ -432,6 +490,12 @@ class Model(_Closing):
                     p.size,
                     _ptr(t),
                     t.size,
+                )
+                call = lib.dsnet_batch_step if dt is None else lib.dsnet_batch_advance
+                timing = () if dt is None else (dt,)
+                status = call(
+                    *common,
+                    *timing,
                     statuses,
                     n,
                     _ptr(out),
@@ -560,6 +624,71 @@ class Character(_Handle):
         if t.size != 3:  # the C API reads exactly 3 values
             raise Error("WRONG_LENGTH", f"transl: expected 3 values, got {t.size}", 3)
         return self._get("dsnet_character_step", (self._v, 3), _ptr(p), p.size, _ptr(t))
+
+    def advance(self, pose, transl=(0.0, 0.0, 0.0), dt=None):
+        """Advances the character by ``dt`` seconds of engine time to ``pose`` and ``transl``
+        (any frame rate): the model runs at its own rate as often as the accumulated time allows,
+        fed interpolated poses; returns the body at ``pose`` with the dynamic offsets
+        interpolated between the last two model frames, ``(V, 3)`` float32. The first call after
+        creation, :meth:`reset` or a teleport starts the clock. ``dt`` must be finite and > 0."""
+        if dt is None:
+            raise TypeError("advance needs dt (seconds)")
+        p = _f32(pose, "pose")
+        t = _f32(transl, "transl")
+        if t.size != 3:
+            raise Error("WRONG_LENGTH", f"transl: expected 3 values, got {t.size}", 3)
+        return self._get("dsnet_character_advance", (self._v, 3), _ptr(p), p.size, _ptr(t), float(dt))
+
+    def teleport(self, pose, transl=(0.0, 0.0, 0.0)):
+        """Restarts the dynamics at ``pose``/``transl`` as a new character's (no velocity spike)
+        and runs its first model frame; returns the posed vertices ``(V, 3)``."""
+        p = _f32(pose, "pose")
+        t = _f32(transl, "transl")
+        if t.size != 3:
+            raise Error("WRONG_LENGTH", f"transl: expected 3 values, got {t.size}", 3)
+        self._call("dsnet_character_teleport", _ptr(p), p.size, _ptr(t))
+        return self.vertices
+
+    @property
+    def gain(self) -> float:
+        """The dynamics gain (0 = plain SMPL, 1 = the model, up to 10); setting it moves there
+        over the model's transition time."""
+        with self._lock:
+            return float(self._lib.dsnet_character_gain(self._handle))
+
+    @gain.setter
+    def gain(self, value) -> None:
+        self._call("dsnet_character_set_gain", float(value))
+
+    def set_vertex_weights(self, weights) -> None:
+        """Per-vertex weights ``(V,)`` in 0..1 for the dynamic offsets; ``None``: the model's."""
+        if weights is None:
+            self._call("dsnet_character_set_vertex_weights", None, 0)
+        else:
+            w = _f32(weights, "weights")
+            self._call("dsnet_character_set_vertex_weights", _ptr(w), w.size)
+
+    @property
+    def decode_interval(self) -> int:
+        """Level of detail: the decoder runs every ``decode_interval``-th model frame (1..64)."""
+        with self._lock:
+            return int(self._lib.dsnet_character_decode_interval(self._handle))
+
+    @decode_interval.setter
+    def decode_interval(self, value) -> None:
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2**32:
+            raise ValueError(f"decode_interval must be an int from 1 to 64, not {value!r}")
+        self._call("dsnet_character_set_decode_interval", value)
+
+    def set_dynamics_enabled(self, enabled: bool) -> None:
+        """Fades the dynamic offsets out (then skips the decoder) or back in."""
+        self._call("dsnet_character_set_dynamics_enabled", 1 if enabled else 0)
+
+    @property
+    def time_since_model_frame(self) -> float:
+        """Seconds accumulated by :meth:`advance` since the last model frame."""
+        with self._lock:
+            return float(self._lib.dsnet_character_time_since_model_frame(self._handle))
 
     @property
     def vertices(self):

@@ -94,6 +94,12 @@ class ModelParams(ctypes.Structure):
         ("dense_weights", c_int),
         ("decoder_compute", c_int),
         ("threads", c_uint32),
+        ("max_steps_per_advance", c_uint32),
+        ("startup_ramp_seconds", c_float),
+        ("teleport_distance", c_float),
+        ("transition_seconds", c_float),
+        ("vertex_weights", POINTER(c_float)),
+        ("vertex_weights_len", c_size_t),
     ]
 
 
@@ -177,6 +183,16 @@ _SIGNATURES = {
         [_handle, _f32p, c_size_t, _f32p, _f32p, c_size_t, _f32p, c_size_t],
     ),
     "dsnet_character_reset": (_status, [_handle]),
+    "dsnet_character_advance": (_status, [_handle, _f32p, c_size_t, _f32p, c_double, _f32p, c_size_t]),
+    "dsnet_character_teleport": (_status, [_handle, _f32p, c_size_t, _f32p]),
+    "dsnet_character_set_gain": (_status, [_handle, c_float]),
+    "dsnet_character_gain": (c_float, [_handle]),
+    "dsnet_character_set_vertex_weights": (_status, [_handle, _f32p, c_size_t]),
+    "dsnet_character_set_decode_interval": (_status, [_handle, c_uint32]),
+    "dsnet_character_decode_interval": (c_uint32, [_handle]),
+    "dsnet_character_set_dynamics_enabled": (_status, [_handle, c_int]),
+    "dsnet_character_time_since_model_frame": (c_double, [_handle]),
+    "dsnet_pose_interpolate": (_status, [_f32p, _f32p, c_size_t, c_double, _f32p, c_size_t]),
     "dsnet_character_frame_index": (c_uint64, [_handle]),
     "dsnet_model_threads": (c_size_t, [_handle]),
     "dsnet_batch_new": (_status, [_handle, c_size_t, POINTER(_handle)]),
@@ -184,6 +200,10 @@ _SIGNATURES = {
     "dsnet_batch_step": (
         _status,
         [_handle, POINTER(_handle), c_size_t, _f32p, c_size_t, _f32p, c_size_t, POINTER(c_int), c_size_t, _f32p, c_size_t, POINTER(c_size_t)],
+    ),
+    "dsnet_batch_advance": (
+        _status,
+        [_handle, POINTER(_handle), c_size_t, _f32p, c_size_t, _f32p, c_size_t, c_double, POINTER(c_int), c_size_t, _f32p, c_size_t, POINTER(c_size_t)],
     ),
     "dsnet_batch_error": (c_char_p, [_handle, c_size_t]),
     "dsnet_batch_capacity": (c_size_t, [_handle]),
