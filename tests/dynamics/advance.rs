@@ -568,3 +568,21 @@ fn batch_advance_agrees_with_single_advances() {
     );
     assert!(e.unwrap_err().to_string().contains("dt"));
 }
+
+#[test]
+fn without_dynamics_advance_just_poses_the_body() {
+    let params = ModelParams { isa: Some(Isa::Scalar), ..Default::default() };
+    let m = Arc::new(Model::load_body(None, &params).unwrap());
+    let j = m.num_joints();
+    let mut stepped = Character::new(Arc::clone(&m), &[0.2]).unwrap();
+    let mut advanced = Character::new(Arc::clone(&m), &[0.2]).unwrap();
+    advanced.set_gain(3.0).unwrap();
+    advanced.set_decode_interval(4).unwrap();
+    for (k, dt) in [1.0 / 144.0, 1.0 / 30.0, 0.7, 1.0 / 60.0].into_iter().enumerate() {
+        let (p, t) = walk(k, j);
+        stepped.step(&p, &t).unwrap();
+        advanced.advance(&p, &t, dt).unwrap();
+        assert_eq!(outputs(&stepped), outputs(&advanced));
+        assert!(advanced.dynamic_offsets().iter().all(|&o| o == 0.0));
+    }
+}
