@@ -17,7 +17,8 @@
 //! - [`character`]: the per-character streaming state; [`runner`]: a dynamics file run on
 //!   given network inputs.
 //! - [`batch`]: batch steps of many characters of one model; `views` (cargo feature
-//!   `ndarray`): `ndarray` views of a character's outputs.
+//!   `ndarray`): `ndarray` views of a character's outputs; [`engine_mesh`]: a character's
+//!   outputs in an engine's mesh layout and frame (vertex remap, vertex buffers, output frames).
 //! - [`capi`]: the C ABI (`include/dsnet.h`).
 
 pub mod batch;
@@ -28,6 +29,7 @@ pub mod decoder;
 #[cfg(feature = "demo")]
 pub mod demo;
 pub mod dynamics;
+pub mod engine_mesh;
 pub mod error;
 pub mod features;
 pub mod format;

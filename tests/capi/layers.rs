@@ -13,7 +13,8 @@
 //! 6. `demo` — the embedded demo builders (they write dynamics files);
 //! 7. `model` — a body plus optional dynamics, shared by characters;
 //! 8. `character`, `runner` — per-character streaming state; a network run on given inputs;
-//! 9. `batch`, `views` — batch steps over many characters; ndarray views of a character;
+//! 9. `batch`, `views`, `engine_mesh` — batch steps over many characters; ndarray views of a
+//!    character; a character's outputs in an engine's mesh layout and frame;
 //! 10. `capi` — the C ABI on top.
 //!
 //! Also: no source file is longer than [`MAX_FILE_LINES`] lines.
@@ -37,6 +38,7 @@ const LAYERS: &[(&str, usize)] = &[
     ("runner", 8),
     ("batch", 9),
     ("views", 9),
+    ("engine_mesh", 9),
     ("capi", 10),
 ];
 
