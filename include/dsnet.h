@@ -119,6 +119,26 @@ typedef enum {
 } dsnet_isa;
 
 /**
+ * The coordinate frame of an engine's vertex data, for `dsnet_vertex_layout.frame` and the
+ * `dsnet_output_frame_*` helpers. Each is a signed axis permutation P times a scale s (C = s P).
+ */
+typedef enum {
+    /**
+     * SMPL's own: y up, right-handed, metres (the body faces +z, its left side towards +x).
+     */
+    DSNET_OUTPUT_FRAME_SMPL = 0,
+    /**
+     * Unity: y up, left-handed, metres (forward +z, right +x): (x, y, z) -> (-x, y, z).
+     */
+    DSNET_OUTPUT_FRAME_UNITY = 1,
+    /**
+     * Unreal: z up, left-handed, centimetres (forward +X, right +Y): X = 100 z, Y = -100 x,
+     * Z = 100 y.
+     */
+    DSNET_OUTPUT_FRAME_UNREAL = 2,
+} dsnet_output_frame;
+
+/**
  * The result of a fallible call. Values are stable: they never change meaning between releases,
  * and new kinds get new values.
  *
@@ -180,6 +200,26 @@ typedef enum {
      */
     DSNET_STATUS_BATCH_PARTIAL = 11,
 } dsnet_status;
+
+/**
+ * The scalar type of a vertex attribute in an engine vertex buffer (3 of them per attribute),
+ * for `dsnet_vertex_layout.position_format` and `.normal_format`.
+ */
+typedef enum {
+    /**
+     * The attribute is not written.
+     */
+    DSNET_VERTEX_FORMAT_NONE = 0,
+    /**
+     * 32-bit floats (12 bytes per attribute).
+     */
+    DSNET_VERTEX_FORMAT_F32 = 1,
+    /**
+     * IEEE half floats, rounded to nearest even (6 bytes per attribute); values beyond +-65504
+     * are refused (`DSNET_STATUS_INVALID_ARGUMENT`), not written as infinity.
+     */
+    DSNET_VERTEX_FORMAT_F16 = 2,
+} dsnet_vertex_format;
 
 /**
  * How a large weight tensor is kept in memory after load, for `dsnet_model_params.pose_blend_shapes`
@@ -248,6 +288,15 @@ typedef struct dsnet_model dsnet_model;
 typedef struct dsnet_network dsnet_network;
 
 /**
+ * An engine mesh's vertices as copies of a model's: the map engine vertex -> model vertex.
+ * Immutable once made: share it between threads and characters (like a model). It holds no
+ * reference to the model; use it with characters of models of the same vertex count.
+ *
+ * Made by `dsnet_vertex_remap_new()`, released by `dsnet_vertex_remap_free()`.
+ */
+typedef struct dsnet_vertex_remap dsnet_vertex_remap;
+
+/**
  * Options for loading a model (and a network). Get the defaults from
  * `dsnet_model_default_params()`, then change fields.
  *
@@ -298,6 +347,56 @@ typedef struct {
      */
     uint32_t threads;
 } dsnet_model_params;
+
+/**
+ * The layout of an engine's interleaved vertex buffer: engine vertex e's position at byte
+ * `e * stride + position_offset`, its normal at `e * stride + normal_offset`, each 3 scalars of
+ * its format in the machine's byte order, in `frame`. Offsets need no alignment; bytes the
+ * layout does not name (uv, colours, ...) are left as they are. Get the defaults (stride 12,
+ * f32 positions at offset 0, no normals, SMPL frame) from `dsnet_vertex_layout_default()`,
+ * then change fields.
+ *
+ * Versioned like `dsnet_model_params`: `struct_size` first, new fields at the end. This is the
+ * first version, the smallest `struct_size` accepted; a larger one (a newer header) is accepted
+ * if every byte beyond this library's struct is zero.
+ */
+typedef struct {
+    /**
+     * `sizeof(dsnet_vertex_layout)` of the caller's header, as set by
+     * `dsnet_vertex_layout_default()`.
+     */
+    size_t struct_size;
+    /**
+     * Bytes from one vertex to the next (1 to 65536).
+     */
+    size_t stride;
+    /**
+     * Byte offset of the position inside a vertex.
+     */
+    size_t position_offset;
+    /**
+     * Byte offset of the normal inside a vertex.
+     */
+    size_t normal_offset;
+    /**
+     * The positions' scalars, a `dsnet_vertex_format` value (`DSNET_VERTEX_FORMAT_NONE`: no
+     * position is written).
+     */
+    int position_format;
+    /**
+     * The normals' scalars, a `dsnet_vertex_format` value (`DSNET_VERTEX_FORMAT_NONE`, the
+     * default: no normal is written).
+     */
+    int normal_format;
+    /**
+     * The frame of positions and normals, a `dsnet_output_frame` value.
+     */
+    int frame;
+    /**
+     * Set to 0.
+     */
+    int reserved0;
+} dsnet_vertex_layout;
 
 #ifdef __cplusplus
 extern "C" {
@@ -947,6 +1046,195 @@ const char *dsnet_batch_error(const dsnet_batch *batch, size_t index);
  * Number of characters a step of this batch takes without allocating (0 for NULL).
  */
 size_t dsnet_batch_capacity(const dsnet_batch *batch);
+
+/**
+ * The default vertex layout (tightly packed f32 positions, SMPL frame), with `struct_size` set.
+ */
+dsnet_vertex_layout dsnet_vertex_layout_default(void);
+
+/**
+ * Makes the remap of an engine mesh of `model` (engine meshes split vertices at UV seams and
+ * hard edges, so an engine vertex is a copy of one model vertex): `indices[e]` (`num_indices`
+ * values, at least 1) is the model vertex engine vertex e copies, each less than
+ * `dsnet_model_num_vertices()`. Allocates the map once (4 bytes per engine vertex).
+ *
+ * On success stores a new handle in `*out_remap`. Errors: `DSNET_STATUS_INVALID_ARGUMENT` (no
+ * indices, or an index out of range: the message names the engine vertex),
+ * `DSNET_STATUS_NULL_POINTER`.
+ */
+dsnet_status dsnet_vertex_remap_new(const dsnet_model *model,
+                                    const uint32_t *indices,
+                                    size_t num_indices,
+                                    dsnet_vertex_remap **out_remap);
+
+/**
+ * Releases a remap. NULL is accepted and ignored. The remap must not be in use by another call.
+ */
+void dsnet_vertex_remap_free(dsnet_vertex_remap *remap);
+
+/**
+ * Number of engine vertices E of the remap (0 if `remap` is NULL); remapped outputs are 3 E
+ * values.
+ */
+size_t dsnet_vertex_remap_num_vertices(const dsnet_vertex_remap *remap);
+
+/**
+ * Copies the posed vertices of the last step in the engine mesh's vertex order (3 E values,
+ * E = `dsnet_vertex_remap_num_vertices()`: engine vertex e gets model vertex `indices[e]`)
+ * into `out_vertices`, which holds `out_len` values. SMPL frame; for another frame or an
+ * interleaved buffer use `dsnet_character_write_vertex_buffer()`. The remap must be made for
+ * a model of the character's vertex count (else `DSNET_STATUS_MISMATCH`). Allocates nothing.
+ */
+dsnet_status dsnet_character_get_vertices_remapped(const dsnet_character *character,
+                                                   const dsnet_vertex_remap *remap,
+                                                   float *out_vertices,
+                                                   size_t out_len);
+
+/**
+ * Copies the dynamic offsets of the last step (rest pose) in the engine mesh's vertex order
+ * (3 E values) into `out_offsets`, which holds `out_len` values; as
+ * `dsnet_character_get_vertices_remapped()`.
+ */
+dsnet_status dsnet_character_get_dynamic_offsets_remapped(const dsnet_character *character,
+                                                          const dsnet_vertex_remap *remap,
+                                                          float *out_offsets,
+                                                          size_t out_len);
+
+/**
+ * Copies the normals of the last step in the engine mesh's vertex order (3 E values) into
+ * `out_normals`, which holds `out_len` values: the model mesh's area-weighted unit normals, so
+ * smooth across the engine's seams (the copies of a vertex get the same normal). Computed on
+ * the first request after a step and cached in the character (hence the non-const
+ * character, as `dsnet_character_get_normals()`); allocates nothing.
+ */
+dsnet_status dsnet_character_get_normals_remapped(dsnet_character *character,
+                                                  const dsnet_vertex_remap *remap,
+                                                  float *out_normals,
+                                                  size_t out_len);
+
+/**
+ * Writes the last step's posed vertices (and normals, if the layout has them) straight into an
+ * engine's interleaved vertex buffer `out_buffer` of `out_len` bytes, as `layout` says (stride,
+ * byte offsets, f32 or f16, output frame: positions scaled and mirrored, normals mirrored), one
+ * vertex per engine vertex of `remap` (NULL: the model's vertices in order). Needs
+ * `E * layout->stride` bytes (E: the remap's vertex count, else `dsnet_model_num_vertices()`);
+ * bytes of a vertex the layout does not name are left as they are. Normals are the model mesh's,
+ * computed on the first request after a step and cached in the character (hence non-const).
+ *
+ * Everything is checked first (the layout: `DSNET_STATUS_INVALID_ARGUMENT` naming the field;
+ * the buffer size: `DSNET_STATUS_BUFFER_TOO_SMALL` in bytes; f16 range; the remap's model:
+ * `DSNET_STATUS_MISMATCH`); on failure the buffer is unchanged. Allocates nothing.
+ */
+dsnet_status dsnet_character_write_vertex_buffer(dsnet_character *character,
+                                                 const dsnet_vertex_layout *layout,
+                                                 const dsnet_vertex_remap *remap,
+                                                 uint8_t *out_buffer,
+                                                 size_t out_len);
+
+/**
+ * Converts points (`len` values, 3 per point, SMPL frame, metres) into `frame` (engine axes and
+ * units) in `out`, which holds `out_len` values. Pure function: any thread, allocates nothing.
+ */
+dsnet_status dsnet_output_frame_convert_points(int frame,
+                                               const float *points,
+                                               size_t len,
+                                               float *out,
+                                               size_t out_len);
+
+/**
+ * Converts directions (normals, offsets' directions; `len` values, 3 each, SMPL frame) into
+ * `frame`'s axes, mirrored and permuted but not scaled, in `out` (`out_len` values). Pure
+ * function: any thread, allocates nothing.
+ */
+dsnet_status dsnet_output_frame_convert_directions(int frame,
+                                                   const float *directions,
+                                                   size_t len,
+                                                   float *out,
+                                                   size_t out_len);
+
+/**
+ * Converts row-major 4x4 transforms (`len` values, 16 each: skinning transforms, SMPL frame)
+ * into `frame`: T' = C T C^-1 (rotation block P R P^T, translation s P t), so T' maps rest
+ * points converted by `dsnet_output_frame_convert_points()` to posed points converted the same
+ * way. Pure function: any thread, allocates nothing.
+ */
+dsnet_status dsnet_output_frame_convert_transforms(int frame,
+                                                   const float *transforms,
+                                                   size_t len,
+                                                   float *out,
+                                                   size_t out_len);
+
+/**
+ * 1 if `frame` has the other handedness than SMPL (Unity, Unreal: the mesh is mirrored, so a
+ * triangle's winding must be reversed), 0 if not, -1 for a value that is no `dsnet_output_frame`.
+ */
+int dsnet_output_frame_flips_winding(int frame);
+
+/**
+ * Puts triangles (`len` indices, 3 per triangle, counter-clockwise seen from outside in SMPL's
+ * frame, e.g. an engine mesh's index buffer built on the model) into `frame`'s winding, in
+ * place: (a, b, c) becomes (a, c, b) when the frame flips handedness, so that with positions
+ * converted to `frame`, (v1 - v0) x (v2 - v0) points out of the body again (a left-handed
+ * engine's front faces: clockwise seen from the camera). Pure function, allocates nothing.
+ */
+dsnet_status dsnet_output_frame_fix_winding(int frame, uint32_t *faces, size_t len);
+
+/**
+ * Copies the model's faces (3 F values) in `frame`'s winding (see
+ * `dsnet_output_frame_fix_winding()`) into `out_faces`, which holds `out_len` values.
+ */
+dsnet_status dsnet_model_faces_in_frame(const dsnet_model *model,
+                                        int frame,
+                                        uint32_t *out_faces,
+                                        size_t out_len);
+
+/**
+ * Converts an engine root transform into SMPL's root pose and translation, so that the model
+ * sees the root motion in its own frame (its dynamics depend on the body's world velocity: pass
+ * the world motion in through the pose, do not move a standing body afterwards).
+ *
+ * `rotation` (9 floats, row-major 3x3 acting on column vectors, v' = R v; Unreal's FMatrix is
+ * the transpose) is the pelvis's world orientation relative to the rest pose, in `frame`'s axes;
+ * `position` (3 floats, `frame`'s units) the pelvis's world position; `rest_root` (3 floats,
+ * metres) the character's rest root joint (the first 3 values of
+ * `dsnet_character_get_rest_joints()`). Writes the root's axis-angle triple (`pose[0..3]`) to
+ * `out_root_pose` and the translation to `out_transl` (3 floats each). Stepping with them puts the
+ * pelvis at `position` turned by `rotation` (in `frame`); `dsnet_root_to_engine()` is the inverse.
+ * Errors: a rotation that is not orthonormal with determinant +1 (within 1e-3) or non-finite
+ * input: `DSNET_STATUS_INVALID_ARGUMENT` / `DSNET_STATUS_NON_FINITE`. Pure function.
+ */
+dsnet_status dsnet_root_from_engine(int frame,
+                                    const float *rotation,
+                                    const float *position,
+                                    const float *rest_root,
+                                    float *out_root_pose,
+                                    float *out_transl);
+
+/**
+ * As `dsnet_root_from_engine()` with the rotation as a quaternion `(x, y, z, w)` (4 floats) in
+ * `frame`'s axes, rotating v to q v q^-1 (Unity's `Quaternion * Vector3`, Unreal's
+ * `FQuat::RotateVector`); normalized first, it must not be zero.
+ */
+dsnet_status dsnet_root_from_engine_quaternion(int frame,
+                                               const float *quaternion,
+                                               const float *position,
+                                               const float *rest_root,
+                                               float *out_root_pose,
+                                               float *out_transl);
+
+/**
+ * The inverse of `dsnet_root_from_engine()`: the engine root transform of SMPL's root pose
+ * triple `root_pose` (3 floats, axis-angle) and translation `transl` (3 floats, metres) for a
+ * character whose rest root joint is `rest_root`: the pelvis's world rotation (9 floats,
+ * row-major, `frame`'s axes) into `out_rotation` and its position (3 floats, `frame`'s units)
+ * into `out_position`. Pure function.
+ */
+dsnet_status dsnet_root_to_engine(int frame,
+                                  const float *root_pose,
+                                  const float *transl,
+                                  const float *rest_root,
+                                  float *out_rotation,
+                                  float *out_position);
 
 #ifdef __cplusplus
 }  // extern "C"

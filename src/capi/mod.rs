@@ -21,8 +21,9 @@
 //! the handles: [`model`] (`dsnet_model`, shared, immutable) and
 //! [`character`] (`dsnet_character`, per-character streaming state), [`skinning`] (the model's
 //! skinning weights, for skinning on a GPU), [`network`]
-//! (`dsnet_network`, a dynamics file run on given inputs) and [`batch`] (`dsnet_batch`, many
-//! characters of one model stepped together).
+//! (`dsnet_network`, a dynamics file run on given inputs), [`batch`] (`dsnet_batch`, many
+//! characters of one model stepped together) and [`engine_mesh`] (`dsnet_vertex_remap`, engine
+//! vertex buffers, output frames).
 
 // The C names (`dsnet_status`, `dsnet_model`, ...) are the ABI; keep them verbatim in Rust too, so that
 // the Rust source, the header and C code all read the same.
@@ -45,6 +46,8 @@ pub mod skinning;
 pub mod network;
 
 pub mod batch;
+
+pub mod engine_mesh;
 
 pub(crate) mod args;
 

@@ -143,22 +143,7 @@ pub fn write_vertex_buffer(
     normals: Option<&[f32]>,
     out: &mut [u8],
 ) -> Result<()> {
-    layout.validate()?;
-    let v = positions.len() / 3;
-    if let Some(r) = remap {
-        r.check_model(v)?;
-    }
-    let e = remap.map_or(v, VertexRemap::len);
-    let needed = layout.buffer_size(e).ok_or_else(|| {
-        Error::InvalidArgument(format!("layout.stride {} is too large", layout.stride))
-    })?;
-    if out.len() < needed {
-        return Err(Error::InvalidArgument(format!(
-            "vertex buffer: holds {} bytes, {needed} needed ({e} vertices of layout.stride {})",
-            out.len(),
-            layout.stride
-        )));
-    }
+    check_vertex_buffer(layout, remap, positions, out.len())?;
     let normals = match (layout.normal, normals) {
         (Some(_), None) => {
             return Err(Error::InvalidArgument(
@@ -172,9 +157,39 @@ pub fn write_vertex_buffer(
                 got: n.len(),
             })
         }
-        (Some(_), Some(n)) => Some(n),
-        (None, _) => None,
+        (_, n) => n,
     };
+    write_attribute(layout, layout.position, true, remap, positions, out);
+    if let Some(n) = normals {
+        write_attribute(layout, layout.normal, false, remap, n, out);
+    }
+    Ok(())
+}
+
+/// The checks of [`write_vertex_buffer`] but the normals': the layout, the remap's model, a
+/// buffer of `out_len` bytes large enough, positions in f16's range if written as f16. Returns
+/// the bytes the buffer needs.
+pub(crate) fn check_vertex_buffer(
+    layout: &VertexLayout,
+    remap: Option<&VertexRemap>,
+    positions: &[f32],
+    out_len: usize,
+) -> Result<usize> {
+    layout.validate()?;
+    let v = positions.len() / 3;
+    if let Some(r) = remap {
+        r.check_model(v)?;
+    }
+    let e = remap.map_or(v, VertexRemap::len);
+    let needed = layout.buffer_size(e).ok_or_else(|| {
+        Error::InvalidArgument(format!("layout.stride {} is too large", layout.stride))
+    })?;
+    if out_len < needed {
+        return Err(Error::InvalidArgument(format!(
+            "vertex buffer: holds {out_len} bytes, {needed} needed ({e} vertices of layout.stride {})",
+            layout.stride
+        )));
+    }
     if let Some(p) = layout.position.filter(|p| p.format == ScalarFormat::F16) {
         let s = layout.frame.scale();
         if let Some(i) = positions.iter().position(|x| (x * s).abs() > F16_MAX) {
@@ -187,19 +202,36 @@ pub fn write_vertex_buffer(
             )));
         }
     }
-    let stride = layout.stride;
-    let pf = layout.frame.factors(true);
-    let nf = layout.frame.factors(false);
-    for (k, vertex) in out[..needed].chunks_exact_mut(stride).enumerate() {
-        let m = 3 * remap.map_or(k, |r| r.indices()[k] as usize);
-        if let Some(a) = layout.position {
-            put(vertex, a, pf.map(|(axis, f)| f * positions[m + axis]));
+    Ok(needed)
+}
+
+/// Writes attribute `attr` (if any) of every engine vertex from `values` (`[V, 3]`), as a point
+/// (`point`: scaled) or a direction, after [`check_vertex_buffer`] passed.
+pub(crate) fn write_attribute(
+    layout: &VertexLayout,
+    attr: Option<Attribute>,
+    point: bool,
+    remap: Option<&VertexRemap>,
+    values: &[f32],
+    out: &mut [u8],
+) {
+    let Some(a) = attr else { return };
+    let f = layout.frame.factors(point);
+    let e = remap.map_or(values.len() / 3, VertexRemap::len);
+    let bytes = &mut out[..e * layout.stride];
+    match remap {
+        Some(r) => {
+            for (vertex, &m) in bytes.chunks_exact_mut(layout.stride).zip(r.indices()) {
+                let m = 3 * m as usize;
+                put(vertex, a, f.map(|(axis, k)| k * values[m + axis]));
+            }
         }
-        if let (Some(a), Some(n)) = (layout.normal, normals) {
-            put(vertex, a, nf.map(|(axis, f)| f * n[m + axis]));
+        None => {
+            for (vertex, v) in bytes.chunks_exact_mut(layout.stride).zip(values.chunks_exact(3)) {
+                put(vertex, a, f.map(|(axis, k)| k * v[axis]));
+            }
         }
     }
-    Ok(())
 }
 
 /// Writes `value` as attribute `a` of one vertex's bytes (in bounds: checked by the layout).

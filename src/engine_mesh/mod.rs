@@ -13,7 +13,7 @@
 //! Everything here reads a [`crate::character::Character`]'s public outputs; nothing changes a
 //! character.
 
-mod buffer;
+pub(crate) mod buffer;
 mod frame;
 mod remap;
 #[cfg(all(test, feature = "demo"))]

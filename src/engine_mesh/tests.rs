@@ -436,7 +436,8 @@ fn root_transforms_round_trip_and_place_the_pelvis() {
         root_from_engine(OutputFrame::Unity, &up_m, [f32::NAN, 0.0, 0.0], rest_root).unwrap_err();
     assert!(e.to_string().contains("position"));
     // Angles near pi come back as the same rotation.
-    for aa in [[3.14159f32, 0.0, 0.0], [0.0, 0.0, -3.1415], [1.8, 1.8, 1.8]] {
+    let pi = std::f32::consts::PI;
+    for aa in [[pi - 1e-5, 0.0, 0.0], [0.0, 0.0, 1e-4 - pi], [1.8, 1.8, 1.8]] {
         let m = mat_from_aa(aa);
         let back = super::frame::axis_angle_of(&m);
         let m2 = mat_from_aa(back);

@@ -1,4 +1,5 @@
-//! Builds the C test programs (tests/c/test_dsnet.c, tests/c/test_skinning.c) with the system C
+//! Builds the C test programs (tests/c/test_dsnet.c, tests/c/test_skinning.c,
+//! tests/c/test_engine_mesh.c) with the system C
 //! compiler and the C++ header check (tests/c/test_cxx.cpp) with the system C++ compiler, against
 //! include/dsnet.h and the built shared library, runs them and asserts they pass.
 //!
@@ -227,6 +228,29 @@ fn c_skinning_recipe_matches_the_step() {
         .and_then(|n| n.parse().ok())
         .expect("summary line");
     assert!(passed > 40, "only {passed} checks ran");
+}
+
+/// The engine-mesh calls in C (tests/c/test_engine_mesh.c): a vertex remap and the remapped
+/// getters, an interleaved Unreal vertex buffer against the converted plain outputs, the frame
+/// helpers, the root helpers and the error paths.
+#[test]
+fn c_engine_mesh_calls_match_the_plain_outputs() {
+    let exe = compile(
+        "CC",
+        "cc",
+        "tests/c/test_engine_mesh.c",
+        &["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O1", "-g"],
+        "test_engine_mesh",
+    );
+    let stdout = run(&exe, &[]);
+    assert!(stdout.contains(" 0 failed"), "unexpected summary:\n{stdout}");
+    let passed: usize = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("C engine mesh test: "))
+        .and_then(|l| l.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .expect("summary line");
+    assert!(passed > 50, "only {passed} checks ran");
 }
 
 #[test]
