@@ -17,6 +17,7 @@ the first model is made (from ``$DSNET_LIBRARY``, else the repository's ``target
     blob = ch.save_state(); ch.restore_state(blob)
     verts = model.step_batch([ch1, ch2], poses, transls)   # (B, V, 3); dsnet.BatchError if some fail
     net = dsnet.Network("raw.dsnet.safetensors"); ys = net.run(xs)   # raw-input files
+    remap = dsnet.VertexRemap(model, engine_to_model); ch.vertices_remapped(remap)   # dsnet.engine
 
 Every failure the library reports raises :class:`dsnet.Error`, whose ``status`` is the status name
 (e.g. ``"WRONG_LENGTH"``) and whose ``message`` is the library's. Arrays in are any real (float or
@@ -35,10 +36,13 @@ import threading
 from typing import List, Optional, Union
 
 from ._library import Error
+from . import engine
+from .engine import CharacterEngineMixin as _CharacterEngineMixin, VertexRemap
 
 __version__ = "0.1.0"
 
 __all__ = ["Error", "BatchError", "Model", "Character", "Network", "library_version", "DEMO_DYNAMICS", "__version__"]
+__all__ += ["VertexRemap", "engine"]  # engine meshes and output frames (dsnet.engine)
 
 #: Names of the embedded demo dynamics models (``Model(dynamics=...)`` with ``body=None``).
 DEMO_DYNAMICS = ("demo", "demo-z8", "demo-z100")
@@ -515,7 +519,7 @@ class _Handle(_Closing):
             getattr(self._lib, self._free)(handle)
 
 
-class Character(_Handle):
+class Character(_Handle, _CharacterEngineMixin):
     """One character's streaming state: its shape and the outputs of its last step.
 
     Made by :meth:`Model.character`. Every call validates its inputs before changing anything: a
