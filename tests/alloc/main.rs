@@ -17,6 +17,7 @@ mod capi_noalloc;
 mod character_noalloc;
 mod demo_release;
 mod dynamics_noalloc;
+mod engine_mesh_noalloc;
 
 /// Every test of this binary, by harness name.
 const TESTS: &[(&str, fn())] = &[
@@ -49,6 +50,10 @@ const TESTS: &[(&str, fn())] = &[
         demo_release::freeing_the_last_demo_model_releases_the_demo_cache,
     ),
     ("dynamics_noalloc::steps_do_not_allocate", dynamics_noalloc::steps_do_not_allocate),
+    (
+        "engine_mesh_noalloc::engine_mesh_writes_allocate_nothing",
+        engine_mesh_noalloc::engine_mesh_writes_allocate_nothing,
+    ),
 ];
 
 fn main() {
