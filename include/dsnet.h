@@ -12,7 +12,8 @@
  *   is immutable once loaded: share it freely between threads and characters. dsnet_character,
  *   dsnet_batch and dsnet_network are per-stream state: use each from one thread at a time (it
  *   may move between threads); different ones may run concurrently. A character or batch holds
- *   its own reference to its model, so the model may be freed first.
+ *   its own reference to its model, so the model may be freed first. A dsnet_vertex_remap is
+ *   immutable like a model (share it), and nothing holds a reference to it.
  * - Every fallible function returns a dsnet_status; DSNET_STATUS_OK is 0. On failure
  *   dsnet_last_error() gives this thread's message naming the problem, and nothing is written:
  *   out-pointers and output buffers are written only on success, and a handle's state is
@@ -1068,13 +1069,14 @@ dsnet_status dsnet_vertex_remap_new(const dsnet_model *model,
                                     dsnet_vertex_remap **out_remap);
 
 /**
- * Releases a remap. NULL is accepted and ignored. The remap must not be in use by another call.
+ * Releases a remap. NULL is accepted and ignored. No other thread may be using the remap, and it
+ * must not be used afterwards (characters hold no reference to it).
  */
 void dsnet_vertex_remap_free(dsnet_vertex_remap *remap);
 
 /**
  * Number of engine vertices E of the remap (0 if `remap` is NULL); remapped outputs are 3 E
- * values.
+ * values. Any thread (the remap is immutable).
  */
 size_t dsnet_vertex_remap_num_vertices(const dsnet_vertex_remap *remap);
 
@@ -1167,6 +1169,7 @@ dsnet_status dsnet_output_frame_convert_transforms(int frame,
 /**
  * 1 if `frame` has the other handedness than SMPL (Unity, Unreal: the mesh is mirrored, so a
  * triangle's winding must be reversed), 0 if not, -1 for a value that is no `dsnet_output_frame`.
+ * Pure function: any thread, allocates nothing.
  */
 int dsnet_output_frame_flips_winding(int frame);
 
@@ -1181,7 +1184,8 @@ dsnet_status dsnet_output_frame_fix_winding(int frame, uint32_t *faces, size_t l
 
 /**
  * Copies the model's faces (3 F values) in `frame`'s winding (see
- * `dsnet_output_frame_fix_winding()`) into `out_faces`, which holds `out_len` values.
+ * `dsnet_output_frame_fix_winding()`) into `out_faces`, which holds `out_len` values. Any
+ * thread (the model is shared), allocates nothing.
  */
 dsnet_status dsnet_model_faces_in_frame(const dsnet_model *model,
                                         int frame,
@@ -1201,7 +1205,8 @@ dsnet_status dsnet_model_faces_in_frame(const dsnet_model *model,
  * `out_root_pose` and the translation to `out_transl` (3 floats each). Stepping with them puts the
  * pelvis at `position` turned by `rotation` (in `frame`); `dsnet_root_to_engine()` is the inverse.
  * Errors: a rotation that is not orthonormal with determinant +1 (within 1e-3) or non-finite
- * input: `DSNET_STATUS_INVALID_ARGUMENT` / `DSNET_STATUS_NON_FINITE`. Pure function.
+ * input: `DSNET_STATUS_INVALID_ARGUMENT` / `DSNET_STATUS_NON_FINITE`. Pure function: any thread,
+ * allocates nothing.
  */
 dsnet_status dsnet_root_from_engine(int frame,
                                     const float *rotation,
@@ -1227,7 +1232,7 @@ dsnet_status dsnet_root_from_engine_quaternion(int frame,
  * triple `root_pose` (3 floats, axis-angle) and translation `transl` (3 floats, metres) for a
  * character whose rest root joint is `rest_root`: the pelvis's world rotation (9 floats,
  * row-major, `frame`'s axes) into `out_rotation` and its position (3 floats, `frame`'s units)
- * into `out_position`. Pure function.
+ * into `out_position`. Pure function: any thread, allocates nothing.
  */
 dsnet_status dsnet_root_to_engine(int frame,
                                   const float *root_pose,

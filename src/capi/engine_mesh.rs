@@ -209,7 +209,8 @@ pub unsafe extern "C" fn dsnet_vertex_remap_new(
     })
 }
 
-/// Releases a remap. NULL is accepted and ignored. The remap must not be in use by another call.
+/// Releases a remap. NULL is accepted and ignored. No other thread may be using the remap, and it
+/// must not be used afterwards (characters hold no reference to it).
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_vertex_remap_free(remap: *mut dsnet_vertex_remap) {
     guard_value((), || {
@@ -221,7 +222,7 @@ pub unsafe extern "C" fn dsnet_vertex_remap_free(remap: *mut dsnet_vertex_remap)
 }
 
 /// Number of engine vertices E of the remap (0 if `remap` is NULL); remapped outputs are 3 E
-/// values.
+/// values. Any thread (the remap is immutable).
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_vertex_remap_num_vertices(
     remap: *const dsnet_vertex_remap,
@@ -463,6 +464,7 @@ pub unsafe extern "C" fn dsnet_output_frame_convert_transforms(
 
 /// 1 if `frame` has the other handedness than SMPL (Unity, Unreal: the mesh is mirrored, so a
 /// triangle's winding must be reversed), 0 if not, -1 for a value that is no `dsnet_output_frame`.
+/// Pure function: any thread, allocates nothing.
 #[no_mangle]
 pub extern "C" fn dsnet_output_frame_flips_winding(frame: c_int) -> c_int {
     guard_value(-1, || match frame_from_code("frame", frame) {
@@ -500,7 +502,8 @@ pub unsafe extern "C" fn dsnet_output_frame_fix_winding(
 }
 
 /// Copies the model's faces (3 F values) in `frame`'s winding (see
-/// `dsnet_output_frame_fix_winding()`) into `out_faces`, which holds `out_len` values.
+/// `dsnet_output_frame_fix_winding()`) into `out_faces`, which holds `out_len` values. Any
+/// thread (the model is shared), allocates nothing.
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_model_faces_in_frame(
     model: *const dsnet_model,
@@ -580,7 +583,8 @@ unsafe fn store_root(
 /// `out_root_pose` and the translation to `out_transl` (3 floats each). Stepping with them puts the
 /// pelvis at `position` turned by `rotation` (in `frame`); `dsnet_root_to_engine()` is the inverse.
 /// Errors: a rotation that is not orthonormal with determinant +1 (within 1e-3) or non-finite
-/// input: `DSNET_STATUS_INVALID_ARGUMENT` / `DSNET_STATUS_NON_FINITE`. Pure function.
+/// input: `DSNET_STATUS_INVALID_ARGUMENT` / `DSNET_STATUS_NON_FINITE`. Pure function: any thread,
+/// allocates nothing.
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_root_from_engine(
     frame: c_int,
@@ -639,7 +643,7 @@ pub unsafe extern "C" fn dsnet_root_from_engine_quaternion(
 /// triple `root_pose` (3 floats, axis-angle) and translation `transl` (3 floats, metres) for a
 /// character whose rest root joint is `rest_root`: the pelvis's world rotation (9 floats,
 /// row-major, `frame`'s axes) into `out_rotation` and its position (3 floats, `frame`'s units)
-/// into `out_position`. Pure function.
+/// into `out_position`. Pure function: any thread, allocates nothing.
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_root_to_engine(
     frame: c_int,
