@@ -217,36 +217,43 @@ pub(crate) fn write_attribute(
 ) {
     let Some(a) = attr else { return };
     let f = layout.frame.factors(point);
-    let e = remap.map_or(values.len() / 3, VertexRemap::len);
-    let bytes = &mut out[..e * layout.stride];
-    match remap {
-        Some(r) => {
-            for (vertex, &m) in bytes.chunks_exact_mut(layout.stride).zip(r.indices()) {
-                let m = 3 * m as usize;
-                put(vertex, a, f.map(|(axis, k)| k * values[m + axis]));
-            }
-        }
-        None => {
-            for (vertex, v) in bytes.chunks_exact_mut(layout.stride).zip(values.chunks_exact(3)) {
-                put(vertex, a, f.map(|(axis, k)| k * v[axis]));
-            }
-        }
+    let convert = |v: &[f32]| f.map(|(axis, k)| k * v[axis]);
+    let (stride, offset) = (layout.stride, a.offset);
+    match a.format {
+        ScalarFormat::F32 => scatter(stride, offset, remap, values, out, |v| {
+            let [x, y, z] = convert(v).map(f32::to_ne_bytes);
+            [x[0], x[1], x[2], x[3], y[0], y[1], y[2], y[3], z[0], z[1], z[2], z[3]]
+        }),
+        ScalarFormat::F16 => scatter(stride, offset, remap, values, out, |v| {
+            let [x, y, z] = convert(v).map(|c| f16::from_f32(c).to_ne_bytes());
+            [x[0], x[1], y[0], y[1], z[0], z[1]]
+        }),
     }
 }
 
-/// Writes `value` as attribute `a` of one vertex's bytes (in bounds: checked by the layout).
-#[inline]
-fn put(vertex: &mut [u8], a: Attribute, value: [f32; 3]) {
-    match a.format {
-        ScalarFormat::F32 => {
-            for (k, x) in value.into_iter().enumerate() {
-                vertex[a.offset + 4 * k..a.offset + 4 * k + 4].copy_from_slice(&x.to_ne_bytes());
+/// Writes `encode(values[m])` (`N` bytes) at byte `offset` of every engine vertex, `m` the model
+/// vertex of the engine vertex (the remap's, else the same index). One copy per vertex.
+#[inline(always)]
+fn scatter<const N: usize>(
+    stride: usize,
+    offset: usize,
+    remap: Option<&VertexRemap>,
+    values: &[f32],
+    out: &mut [u8],
+    encode: impl Fn(&[f32]) -> [u8; N],
+) {
+    let e = remap.map_or(values.len() / 3, VertexRemap::len);
+    let vertices = out[..e * stride].chunks_exact_mut(stride);
+    match remap {
+        Some(r) => {
+            for (vertex, &m) in vertices.zip(r.indices()) {
+                let m = 3 * m as usize;
+                vertex[offset..offset + N].copy_from_slice(&encode(&values[m..m + 3]));
             }
         }
-        ScalarFormat::F16 => {
-            for (k, x) in value.into_iter().enumerate() {
-                let h = f16::from_f32(x).to_ne_bytes();
-                vertex[a.offset + 2 * k..a.offset + 2 * k + 2].copy_from_slice(&h);
+        None => {
+            for (vertex, v) in vertices.zip(values.chunks_exact(3)) {
+                vertex[offset..offset + N].copy_from_slice(&encode(v));
             }
         }
     }
