@@ -17,9 +17,11 @@
 //! - [`character`]: the per-character streaming state; [`runner`]: a dynamics file run on
 //!   given network inputs.
 //! - [`batch`]: batch steps of many characters of one model; `views` (cargo feature
-//!   `ndarray`): `ndarray` views of a character's outputs.
+//!   `ndarray`): `ndarray` views of a character's outputs; [`bake`]: a whole motion through one
+//!   character, decoding and posing frames in parallel.
 //! - [`capi`]: the C ABI (`include/dsnet.h`).
 
+pub mod bake;
 pub mod batch;
 pub mod body;
 pub mod capi;

@@ -13,7 +13,8 @@
 //! 6. `demo` — the embedded demo builders (they write dynamics files);
 //! 7. `model` — a body plus optional dynamics, shared by characters;
 //! 8. `character`, `runner` — per-character streaming state; a network run on given inputs;
-//! 9. `batch`, `views` — batch steps over many characters; ndarray views of a character;
+//! 9. `batch`, `bake`, `views` — batch steps over many characters; a motion baked through one
+//!    character (frames decoded and posed in parallel); ndarray views of a character;
 //! 10. `capi` — the C ABI on top.
 //!
 //! Also: no source file is longer than [`MAX_FILE_LINES`] lines.
@@ -36,6 +37,7 @@ const LAYERS: &[(&str, usize)] = &[
     ("character", 8),
     ("runner", 8),
     ("batch", 9),
+    ("bake", 9),
     ("views", 9),
     ("capi", 10),
 ];

@@ -6,6 +6,7 @@
 #[path = "../dyn_support/mod.rs"]
 mod dyn_support;
 
+mod bake;
 mod batch;
 mod character_demo;
 mod character_dynamics;

@@ -1,0 +1,331 @@
+//! Offline baking of a whole motion through one character, both cores busy.
+//!
+//! A [`Bake`] steps one character through chunks of frames. Only two of a frame's stages depend
+//! on the frames before it: the features (the frame history) and the recurrent network. Given a
+//! frame's network output, decoding the dynamic offsets and posing the body depend on nothing
+//! else. So [`Bake::run`] goes through a chunk twice:
+//!
+//! 1. in order, on the calling thread: frame stage 1 ([`Character::begin_frame`]: history,
+//!    features) and the network ([`Character::network_step`] on the frame's features), keeping
+//!    every frame's network output;
+//! 2. in parallel over frames, on the model's workers ([`crate::model::ModelParams::threads`]):
+//!    the decoder (on a per-thread `DecoderScratch`), the output denormalization, the gain, and
+//!    the SMPL forward pass (on a per-thread [`PosedBody`]) into the caller's buffers.
+//!
+//! Every frame computes exactly what [`Character::step`] computes, with the same kernels and the
+//! same summation order, so a bake is bit-identical to stepping the character frame by frame, on
+//! any thread count (tests/dynamics/bake.rs). After a chunk the character is left as if it had
+//! stepped those frames (frame counter, history, recurrent state, latent, last pose, dynamic
+//! offsets and outputs): its state is rebuilt from the chunk's last frame through a state blob
+//! ([`Character::restore_state`]), which also re-poses its body once.
+//!
+//! The gain multiplies every dynamic offset in f32 (`offset * gain`) before it is added to the
+//! body, from the first frame: what stepping a character with that gain gives.
+//!
+//! Nothing is allocated by [`Bake::run`]: every buffer is made by [`Bake::new`].
+
+use crate::body::posing::{PosedBody, ShapedBody};
+use crate::character::Character;
+use crate::decoder::DecoderScratch;
+use crate::error::{Error, Result};
+use crate::format::state_blob::{self, StateParts};
+use crate::model::Model;
+use std::marker::PhantomData;
+use std::sync::Arc;
+
+/// A slice handed out in disjoint fixed-size parts to the participants of a pool run (the same
+/// contract as the batch's).
+struct Parts<'a, T> {
+    ptr: *mut T,
+    len: usize,
+    part: usize,
+    _borrow: PhantomData<&'a mut [T]>,
+}
+
+// SAFETY: `Parts` gives threads `&mut` access to disjoint parts of a slice it borrows mutably
+// (see `Parts::get`), which is what sending `&mut [T]` to other threads requires: `T: Send`.
+unsafe impl<T: Send> Sync for Parts<'_, T> {}
+
+impl<'a, T> Parts<'a, T> {
+    fn new(slice: &'a mut [T], part: usize) -> Self {
+        Parts { ptr: slice.as_mut_ptr(), len: slice.len(), part, _borrow: PhantomData }
+    }
+
+    /// Part `i`: `part` elements from `i * part` (fewer at the end, none past it).
+    ///
+    /// # Safety
+    /// While the result lives, no other call may obtain part `i`. A pool run gives each chunk
+    /// index to exactly one call and each participant id to one thread.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn get(&self, i: usize) -> &mut [T] {
+        let a = i.saturating_mul(self.part).min(self.len);
+        let b = a.saturating_add(self.part).min(self.len);
+        // SAFETY: `a..b` lies inside the mutably borrowed slice; exclusive access to the part
+        // is the caller's contract.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(a), b - a) }
+    }
+}
+
+/// One thread's buffers for stage 2 of a chunk.
+#[derive(Debug)]
+struct Workspace {
+    body: PosedBody,
+    decoder: Option<DecoderScratch>,
+}
+
+/// Bakes a motion through one character in chunks of up to [`Bake::capacity`] frames.
+#[derive(Debug)]
+pub struct Bake {
+    character: Character,
+    /// The character's shaped body (the same betas), shared read-only by the workers.
+    shape: ShapedBody,
+    gain: f32,
+    capacity: usize,
+    /// Per chunk frame: the network ran (not a start-up frame).
+    ran: Vec<bool>,
+    /// Per chunk frame: the network output `[capacity, latent width]`.
+    latents: Vec<f32>,
+    /// The features of the frame being stepped.
+    features: Vec<f32>,
+    /// One per pool participant.
+    workspaces: Vec<Workspace>,
+    /// The character's state blob, rebuilt after every chunk.
+    blob: Vec<u8>,
+}
+
+impl Bake {
+    /// A bake of a new character of `model` with shape coefficients `betas` (as
+    /// [`Character::new`]), dynamic offsets multiplied by `gain`, for chunks of up to `capacity`
+    /// frames (at least 1).
+    pub fn new(model: Arc<Model>, betas: &[f32], gain: f32, capacity: usize) -> Result<Bake> {
+        if !gain.is_finite() {
+            return Err(Error::InvalidArgument(format!("gain {gain} is not finite")));
+        }
+        if capacity == 0 {
+            return Err(Error::InvalidArgument("a bake chunk holds at least 1 frame".into()));
+        }
+        let character = Character::new(Arc::clone(&model), betas)?;
+        let shape = ShapedBody::new(model.kernels(), model.body(), character.betas());
+        let decoder = model.dynamics().and_then(|d| d.decoder());
+        let workspaces = (0..model.threads())
+            .map(|_| Workspace {
+                body: PosedBody::new(model.body()),
+                decoder: decoder.map(|d| d.new_scratch()),
+            })
+            .collect();
+        let blob = vec![0u8; character.state_size()];
+        Ok(Bake {
+            shape,
+            gain,
+            capacity,
+            ran: vec![false; capacity],
+            latents: vec![0.0; capacity * model.latent_width()],
+            features: vec![0.0; model.feature_width()],
+            workspaces,
+            blob,
+            character,
+        })
+    }
+
+    /// The character being baked: its state is that of having stepped every frame baked so far.
+    pub fn character(&self) -> &Character {
+        &self.character
+    }
+
+    /// Frames one [`Bake::run`] takes at most.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// The gain on the dynamic offsets.
+    pub fn gain(&self) -> f32 {
+        self.gain
+    }
+
+    /// Steps `frames` frames: frame `f` has pose `poses[f * 3J..]` (3 J values) and translation
+    /// `transls[3f..3f + 3]`. Writes the posed vertices `[frames, V, 3]` to `vertices`, the dynamic
+    /// offsets (times the gain) `[frames, V, 3]` to `offsets` and, when given, the posed joints
+    /// `[frames, J, 3]` to `joints`; each frame bit-identical to [`Character::step`]. Every
+    /// length and every frame's input is checked first: on error nothing has changed.
+    pub fn run(
+        &mut self,
+        poses: &[f32],
+        transls: &[f32],
+        frames: usize,
+        vertices: &mut [f32],
+        offsets: &mut [f32],
+        joints: Option<&mut [f32]>,
+    ) -> Result<()> {
+        let model = Arc::clone(self.character.model());
+        let (pose_len, vlen, jlen) =
+            (3 * model.num_joints(), 3 * model.num_vertices(), 3 * model.num_joints());
+        if frames > self.capacity {
+            return Err(Error::InvalidArgument(format!(
+                "{frames} frames in one bake chunk; this bake takes at most {}",
+                self.capacity
+            )));
+        }
+        let check = |what: &str, expected: usize, got: usize| {
+            if expected == got {
+                Ok(())
+            } else {
+                Err(Error::Length { what: format!("bake {what} ({frames} frames)"), expected, got })
+            }
+        };
+        check("poses", frames * pose_len, poses.len())?;
+        check("translations", frames * 3, transls.len())?;
+        check("vertices", frames * vlen, vertices.len())?;
+        check("offsets", frames * vlen, offsets.len())?;
+        if let Some(j) = &joints {
+            check("joints", frames * jlen, j.len())?;
+        }
+        for f in 0..frames {
+            self.character
+                .check_frame(&poses[f * pose_len..(f + 1) * pose_len], &transls[3 * f..3 * f + 3])
+                .map_err(|e| frame_error(f, e))?;
+        }
+        if frames == 0 {
+            return Ok(());
+        }
+        self.sequential(&model, poses, transls, frames)?;
+        self.parallel(&model, poses, transls, frames, vertices, offsets, joints);
+        self.settle(&model, frames, &offsets[(frames - 1) * vlen..])
+    }
+
+    /// Stage 1 in frame order: history, features and the network of every frame.
+    fn sequential(
+        &mut self,
+        model: &Model,
+        poses: &[f32],
+        transls: &[f32],
+        frames: usize,
+    ) -> Result<()> {
+        let pose_len = 3 * model.num_joints();
+        let lw = model.latent_width();
+        for f in 0..frames {
+            let pose = &poses[f * pose_len..(f + 1) * pose_len];
+            let ran = self.character.begin_frame(pose, &transls[3 * f..3 * f + 3])?;
+            self.ran[f] = ran;
+            if ran {
+                let state = self.character.dynamics_state().expect("a frame that ran has dynamics");
+                self.features.copy_from_slice(state.last_input());
+                self.character
+                    .network_step(&self.features, &mut self.latents[f * lw..(f + 1) * lw])?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Stage 2 in parallel over frames: decoder, denormalization, gain, SMPL forward.
+    #[allow(clippy::too_many_arguments)]
+    fn parallel(
+        &mut self,
+        model: &Model,
+        poses: &[f32],
+        transls: &[f32],
+        frames: usize,
+        vertices: &mut [f32],
+        offsets: &mut [f32],
+        joints: Option<&mut [f32]>,
+    ) {
+        let (pose_len, vlen, jlen) =
+            (3 * model.num_joints(), 3 * model.num_vertices(), 3 * model.num_joints());
+        let lw = model.latent_width();
+        let (kernels, body) = (model.kernels(), model.body());
+        let dynamics = model.dynamics();
+        let norm = dynamics.and_then(|d| d.output_normalization());
+        let decoder = dynamics.and_then(|d| d.decoder());
+        let (shape, gain, ran, latents) = (&self.shape, self.gain, &self.ran, &self.latents);
+        let has_joints = joints.is_some();
+        let mut no_joints: [f32; 0] = [];
+        let joints = joints.unwrap_or(&mut no_joints);
+        let ws = Parts::new(&mut self.workspaces, 1);
+        let verts_p = Parts::new(&mut vertices[..frames * vlen], vlen);
+        let offs_p = Parts::new(&mut offsets[..frames * vlen], vlen);
+        let joints_p = Parts::new(joints, jlen);
+        model.workers().run(frames, &|participant, f| {
+            // SAFETY: the pool runs each frame index once and each participant id on one thread,
+            // so these parts are borrowed by this call alone.
+            let (w, v, o, j) = unsafe {
+                (&mut ws.get(participant)[0], verts_p.get(f), offs_p.get(f), joints_p.get(f))
+            };
+            if ran[f] {
+                let latent = &latents[f * lw..(f + 1) * lw];
+                match (decoder, w.decoder.as_mut()) {
+                    (Some(d), Some(scratch)) => {
+                        d.forward(kernels, scratch, latent, o).expect("lengths checked at load")
+                    }
+                    _ => o.copy_from_slice(latent),
+                }
+                if let Some(n) = norm {
+                    for ((yi, m), s) in o.iter_mut().zip(&n.mean).zip(&n.std) {
+                        *yi = *yi * s + m;
+                    }
+                }
+                for yi in o.iter_mut() {
+                    *yi *= gain;
+                }
+            } else {
+                o.fill(0.0);
+            }
+            let pose = &poses[f * pose_len..(f + 1) * pose_len];
+            let t = [transls[3 * f], transls[3 * f + 1], transls[3 * f + 2]];
+            v.copy_from_slice(w.body.pose(kernels, body, shape, pose, t, Some(o)));
+            if has_joints {
+                j.copy_from_slice(w.body.joints());
+            }
+        });
+    }
+
+    /// Leaves the character as if it had stepped the chunk: its state blob with the chunk's
+    /// frame count, the last network output and the last frame's offsets, restored.
+    fn settle(&mut self, model: &Model, frames: usize, last_offsets: &[f32]) -> Result<()> {
+        let lw = model.latent_width();
+        let c = &self.character;
+        let has_decoder = model.dynamics().and_then(|d| d.decoder()).is_some();
+        let last_ran = (0..frames).rev().find(|&f| self.ran[f]);
+        let latent: &[f32] = match (last_ran, c.dynamics_state()) {
+            // With a decoder the character's latent is the network output of its last frame
+            // that ran; without one it copies the state's latent, which the network leaves.
+            (Some(f), Some(_)) if has_decoder => &self.latents[f * lw..(f + 1) * lw],
+            (Some(_), Some(s)) => s.latent(),
+            _ => c.latent(),
+        };
+        let (history_frames, history, recurrent): (u64, &[f32], &[f32]) = match c.dynamics_state() {
+            Some(s) => (
+                s.history().map_or(0, |h| h.frames_pushed()),
+                s.history().map_or(&[], |h| h.values()),
+                s.network().values(),
+            ),
+            None => (0, &[], &[]),
+        };
+        let transl = c.transl();
+        let parts = StateParts {
+            identity: model.identity(),
+            frames: c.frame_index().saturating_add(frames as u64),
+            history_frames,
+            betas: c.betas(),
+            pose: c.pose(),
+            transl: &transl,
+            latent,
+            history,
+            recurrent,
+            offsets: last_offsets,
+        };
+        state_blob::write(&parts, &mut self.blob)?;
+        self.character.restore_state(&self.blob)
+    }
+}
+
+fn frame_error(frame: usize, e: Error) -> Error {
+    match e {
+        Error::InvalidArgument(m) => Error::InvalidArgument(format!("bake frame {frame}: {m}")),
+        Error::NonFinite { what, index, value } => {
+            Error::NonFinite { what: format!("bake frame {frame} {what}"), index, value }
+        }
+        Error::Length { what, expected, got } => {
+            Error::Length { what: format!("bake frame {frame} {what}"), expected, got }
+        }
+        other => other,
+    }
+}
