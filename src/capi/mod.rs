@@ -22,7 +22,8 @@
 //! [`character`] (`dsnet_character`, per-character streaming state), [`skinning`] (the model's
 //! skinning weights, for skinning on a GPU), [`network`]
 //! (`dsnet_network`, a dynamics file run on given inputs) and [`batch`] (`dsnet_batch`, many
-//! characters of one model stepped together).
+//! characters of one model stepped together) and [`bake`] (`dsnet_bake`, a motion baked through
+//! one character, frames decoded and posed in parallel).
 
 // The C names (`dsnet_status`, `dsnet_model`, ...) are the ABI; keep them verbatim in Rust too, so that
 // the Rust source, the header and C code all read the same.
@@ -46,10 +47,13 @@ pub mod network;
 
 pub mod batch;
 
+pub mod bake;
+
 pub(crate) mod args;
 
 pub(crate) mod handle;
 
+pub use bake::dsnet_bake;
 pub use batch::dsnet_batch;
 pub use character::dsnet_character;
 pub use model::{

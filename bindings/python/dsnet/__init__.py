@@ -373,6 +373,15 @@ class Model(_Closing):
         """Threads a :meth:`step_batch` runs on (the calling thread plus the workers, at least 1)."""
         return self._lib.dsnet_model_threads(self._handle)
 
+    def baker(self, betas=None, gain: float = 1.0, chunk: int = 256):
+        """A :class:`dsnet.bake.Baker`: a new character of these betas stepped through chunks of up
+        to ``chunk`` frames by the library's bake (decoding and posing in parallel on
+        :attr:`threads`; each frame bit-identical to :meth:`Character.step`), dynamic offsets
+        times ``gain``. ``python -m dsnet bake`` uses it."""
+        from .bake import Baker
+
+        return Baker(self, [] if betas is None else betas, gain, chunk)
+
     def step_batch(self, characters, poses, transls=None):
         """Steps many characters of this model by one frame each, like ``ch.step`` on each, in
         one batched call (the weights are read once per batch, and the work is split over

@@ -1,0 +1,287 @@
+"""dsnet.motion (readers, writers, joint mapping, betas, axes, interpolation, resampling),
+dsnet.procedural, and the broken-file corpus (motion_corpus.py)."""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import math
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+from dsnet_testutil import PYTHON_DIR, skip_without_library
+
+import dsnet.motion as M
+from dsnet import procedural
+
+RNG = np.random.default_rng(7)
+
+
+def _ref_interp_joint(a, b, t):
+    """INTERPOLATION.md transcribed with Python floats and the math module (independent of numpy)."""
+    if t == 0.0:
+        return list(a)
+    if t == 1.0:
+        return list(b)
+
+    def quat(r):
+        th = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+        if th == 0:
+            return [1.0, 0.0, 0.0, 0.0]
+        s = math.sin(th / 2)
+        return [math.cos(th / 2)] + [s * x / th for x in r]
+
+    qa, qb = quat([float(x) for x in a]), quat([float(x) for x in b])
+    dot = sum(x * y for x, y in zip(qa, qb))
+    if dot < 0:
+        qb = [-x for x in qb]
+    d = min(sum(x * y for x, y in zip(qa, qb)), 1.0)
+    if d > 0.9995:
+        q = [(1 - t) * x + t * y for x, y in zip(qa, qb)]
+        n = math.sqrt(sum(x * x for x in q))
+        q = [x / n for x in q]
+    else:
+        w0 = math.acos(d)
+        q = [(math.sin((1 - t) * w0) * x + math.sin(t * w0) * y) / math.sin(w0) for x, y in zip(qa, qb)]
+    if q[0] < 0:
+        q = [-x for x in q]
+    s = math.sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if s == 0:
+        return [0.0, 0.0, 0.0]
+    f = 2 * math.atan2(s, q[0]) / s
+    return [f * x for x in q[1:]]
+
+
+def _poses(n_joints=24, frames=2, scale=1.5):
+    p = (RNG.standard_normal((frames, n_joints, 3)) * scale).astype(np.float32)
+    p[:, 0] = 0.0  # zero rotations
+    p[:, 1] = p[0, 1] if frames else 0  # identical joints
+    return p
+
+
+def test_interpolation_matches_an_independent_transcription():
+    a, b = _poses(frames=2)
+    b[2] = -a[2]  # opposite rotation (shortest arc)
+    b[3] = a[3] * 1.0001  # nearly identical: the nlerp branch
+    b[4] = a[4] / np.linalg.norm(a[4]) * (2 * np.pi - np.linalg.norm(a[4]))  # the same rotation the long way
+    for t in (0.0, 0.25, 0.5, 0.9, 1.0):
+        got = M.interpolate_pose(a.reshape(-1), b.reshape(-1), t).reshape(24, 3)
+        ref = np.array([_ref_interp_joint(a[j], b[j], t) for j in range(24)], np.float64).astype(np.float32)
+        ulps = np.abs(got.view(np.int32).astype(np.int64) - ref.view(np.int32).astype(np.int64))
+        assert ulps.max() <= 1, (t, ulps.max())  # numpy's and libm's f64 sin/acos may differ by an f64 ulp
+        if t == 0.0:
+            assert got.tobytes() == a.tobytes()
+        if t == 1.0:
+            assert got.tobytes() == b.tobytes()
+
+
+def test_interpolation_about_one_axis_is_angle_lerp():
+    axis = np.array([0.3, -0.5, 0.81])
+    axis /= np.linalg.norm(axis)
+    a, b = (axis * 0.4).astype(np.float32), (axis * 2.2).astype(np.float32)
+    for t in np.linspace(0.05, 0.95, 7):
+        got = M.interpolate_pose(a, b, t).astype(np.float64)
+        np.testing.assert_allclose(got, axis * (0.4 + t * (2.2 - 0.4)), atol=2e-6)
+    with pytest.raises(M.MotionError, match=r"\[0, 1\]"):
+        M.interpolate_pose(a, b, 1.5)
+
+
+def _c_interpolate():
+    from dsnet import _library
+
+    lib = _library.load()
+    if not hasattr(lib, "dsnet_pose_interpolate"):
+        return None
+    f = lib.dsnet_pose_interpolate
+    fp = ctypes.POINTER(ctypes.c_float)
+    f.restype = ctypes.c_int
+    f.argtypes = [fp, fp, ctypes.c_size_t, ctypes.c_double, fp, ctypes.c_size_t]
+
+    def run(a, b, t):
+        a = np.ascontiguousarray(a, np.float32)
+        b = np.ascontiguousarray(b, np.float32)
+        out = np.zeros_like(a)
+        _library.check(lib, f(a.ctypes.data_as(fp), b.ctypes.data_as(fp), a.size, t, out.ctypes.data_as(fp), out.size))
+        return out
+
+    return run
+
+
+@skip_without_library()
+def test_interpolation_bit_identical_to_the_library():
+    run = _c_interpolate()
+    if run is None:
+        pytest.skip("this libdsnet does not export dsnet_pose_interpolate yet (the lead adds it at merge)")
+    for _ in range(20):
+        a, b = _poses(frames=2, scale=RNG.uniform(0.01, 3))
+        b[5] = -a[5]
+        b[6] = a[6] * 1.00001
+        for t in (0.0, 1e-7, 1 / 3, 0.5, 0.75, 1.0):
+            ours = M.interpolate_pose(a.reshape(-1), b.reshape(-1), t)
+            assert ours.tobytes() == run(a.reshape(-1), b.reshape(-1), t).tobytes(), t
+
+
+def _motion(frames=25, fps=120.0, layout="smplh"):
+    return M.Motion(poses=_poses(M.LAYOUTS[layout], frames, 0.6), trans=RNG.standard_normal((frames, 3)),
+                    fps=fps, betas=RNG.standard_normal(16), layout=layout, up="z")
+
+
+def test_resampling_120_to_60_is_exact_decimation_and_others_interpolate():
+    m = _motion(frames=241)
+    r = M.resample(m, 60)
+    assert r.num_frames == 121 and r.fps == 60
+    assert r.poses.tobytes() == m.poses[::2].tobytes() and r.trans.tobytes() == m.trans[::2].tobytes()
+    r = M.resample(m, 100)  # frame k at k/100 s: source position 1.2 k
+    assert r.num_frames == 201
+    k = 7
+    i, t = 8, 0.4  # 1.2 * 7 = 8.4
+    np.testing.assert_array_equal(r.poses[k], M.interpolate_pose(m.poses[i], m.poses[i + 1], t))
+    np.testing.assert_array_equal(r.trans[k], M.interpolate_translation(m.trans[i], m.trans[i + 1], t))
+    assert M.resample(m, 120) is m
+    assert M.resample(_motion(frames=100, fps=100.0), 60).num_frames == 60  # 0.99 s: frames at 0 .. 59/60 s
+
+
+def test_amass_smplh_and_smplx_files(tmp_path):
+    n = 12
+    poses = RNG.standard_normal((n, 156)) * 0.3
+    trans = RNG.standard_normal((n, 3))
+    np.savez(tmp_path / "h.npz", poses=poses, trans=trans, betas=np.arange(16) / 10, mocap_framerate=120.0,
+             gender=np.array("male"), dmpls=np.zeros((n, 8)))
+    m = M.load(tmp_path / "h.npz")
+    assert (m.layout, m.up, m.fps, m.gender, m.num_frames) == ("smplh", "z", 120.0, "male", n)
+    np.testing.assert_array_equal(m.poses, poses.astype(np.float32).reshape(n, 52, 3))
+    np.testing.assert_array_equal(m.betas, (np.arange(16) / 10).astype(np.float32))
+    px = RNG.standard_normal((n, 165)) * 0.3
+    np.savez(tmp_path / "x.npz", poses=px, trans=trans, betas=np.zeros(300), num_betas=np.array(10),
+             mocap_frame_rate=60.0, gender=np.array(b"female"))
+    x = M.load(tmp_path / "x.npz")
+    assert (x.layout, x.fps, x.gender, x.betas.size) == ("smplx", 60.0, "female", 10)
+    # the split form of the SMPL-X release: root_orient, pose_body, pose_jaw, pose_eye, pose_hand
+    np.savez(tmp_path / "xs.npz", root_orient=px[:, :3], pose_body=px[:, 3:66], pose_jaw=px[:, 66:69],
+             pose_eye=px[:, 69:75], pose_hand=px[:, 75:], trans=trans, mocap_frame_rate=60.0)
+    np.testing.assert_array_equal(M.load(tmp_path / "xs.npz").poses, x.poses)
+
+
+def test_smpl_codec_read_write_round_trip(tmp_path):
+    n = 9
+    body = (RNG.standard_normal((n, 22, 3)) * 0.3).astype(np.float32)
+    lh, rh = (RNG.standard_normal((2, n, 15, 3)) * 0.2).astype(np.float32)
+    with open(tmp_path / "a.smpl", "wb") as f:  # written by hand to the format description
+        np.savez(f, codecVersion=np.array(1), smplVersion=np.array(1), gender=np.array(2),
+                 shapeParameters=np.ones(10, np.float32), frameCount=np.array(n), frameRate=np.array(30.0),
+                 bodyTranslation=np.ones((n, 3), np.float32), bodyPose=body, leftHandPose=lh, rightHandPose=rh)
+    m = M.load(tmp_path / "a.smpl")
+    assert (m.layout, m.up, m.gender, m.fps) == ("smplh", "y", "female", 30.0)
+    np.testing.assert_array_equal(m.poses, np.concatenate([body, lh, rh], 1))
+    M.save_smpl(tmp_path / "b.smpl", m)
+    m2 = M.load_smpl(tmp_path / "b.smpl")
+    for k in ("poses", "trans", "betas"):
+        np.testing.assert_array_equal(getattr(m2, k), getattr(m, k))
+    assert (m2.layout, m2.gender, m2.fps, m2.num_frames) == (m.layout, m.gender, m.fps, n)
+    with np.load(tmp_path / "b.smpl", allow_pickle=False) as z:
+        assert z["bodyPose"].shape == (n, 22, 3) and int(z["smplVersion"]) == 1 and int(z["frameCount"]) == n
+    # AMASS-style writer: z-up, read back as z-up, converted back equals the original
+    M.save_amass(tmp_path / "c.npz", m)
+    back = M.to_up(M.load(tmp_path / "c.npz"), "y")
+    np.testing.assert_allclose(back.poses, m.poses, atol=2e-6)
+    np.testing.assert_allclose(back.trans, m.trans, atol=1e-6)
+
+
+def test_joint_mapping():
+    h = _motion(frames=4, layout="smplh")
+    s = M.to_joints(h, 24, hands="index")
+    assert s.layout == "smpl" and s.poses.shape == (4, 24, 3)
+    np.testing.assert_array_equal(s.poses[:, :22], h.poses[:, :22])
+    np.testing.assert_array_equal(s.poses[:, 22], h.poses[:, 22])  # left index-finger base
+    np.testing.assert_array_equal(s.poses[:, 23], h.poses[:, 37])  # right index-finger base
+    assert not M.to_joints(h, 24, hands="zero").poses[:, 22:].any()
+    x = _motion(frames=4, layout="smplx")
+    s = M.to_joints(x, 24)
+    np.testing.assert_array_equal(s.poses[:, 22], x.poses[:, 25])
+    np.testing.assert_array_equal(s.poses[:, 23], x.poses[:, 40])
+    hx = M.to_joints(x, 52)
+    np.testing.assert_array_equal(hx.poses[:, 22:], x.poses[:, 25:])
+    up = M.to_joints(s, 55)
+    np.testing.assert_array_equal(up.poses[:, :22], s.poses[:, :22])
+    assert not up.poses[:, 22:].any()
+    with pytest.raises(M.MotionError, match="joints"):
+        M.to_joints(h, 30)
+    with pytest.raises(M.MotionError, match="hands"):
+        M.to_joints(h, 24, hands="thumb")
+
+
+def test_betas_are_truncated_with_a_warning_or_padded():
+    with pytest.warns(UserWarning, match="16 values, the body takes 10"):
+        b = M.fit_betas(np.arange(16), 10)
+    np.testing.assert_array_equal(b, np.arange(10, dtype=np.float32))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        np.testing.assert_array_equal(M.fit_betas([1, 2], 4), np.array([1, 2, 0, 0], np.float32))
+
+
+@skip_without_library()
+def test_up_axis_conversion_rotates_the_posed_mesh():
+    import dsnet
+
+    model = dsnet.Model()
+    m = procedural.generate("walk", seconds=0.1, fps=60)
+    ch = model.character([0.5])
+    ch.step(np.zeros(72), [0, 0, 0])
+    pelvis = ch.rest_joints[0]
+    z = M.to_up(m, "z", pelvis=pelvis)
+    assert z.up == "z"
+    R = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # y-up -> z-up: +y becomes +z
+    for f in (0, 5):
+        vy = ch.step(m.poses[f].reshape(-1), m.trans[f]).astype(np.float64)
+        vz = ch.step(z.poses[f].reshape(-1), z.trans[f]).astype(np.float64)
+        np.testing.assert_allclose(vz, vy @ R.T, atol=2e-5)
+    back = M.to_up(z, "y", pelvis=pelvis)
+    np.testing.assert_allclose(back.poses, m.poses, atol=2e-6)
+    np.testing.assert_allclose(back.trans, m.trans, atol=2e-6)
+
+
+def test_broken_file_corpus_gives_errors_naming_the_problem(tmp_path):
+    """Every broken file gives a MotionError naming the key or shape; run in a child process with
+    a timeout, so a hang fails the test instead of stalling the suite."""
+    code = f"""
+import json, sys
+sys.path[:0] = [{str(PYTHON_DIR)!r}, {str(PYTHON_DIR / 'tests')!r}]
+import motion_corpus, dsnet.motion as M
+out = []
+for path, expected in motion_corpus.write_corpus({str(tmp_path)!r}):
+    try:
+        M.load(path)
+        out.append([path.name, expected, "no error"])
+    except M.MotionError as e:
+        out.append([path.name, expected, "MotionError: " + str(e)])
+    except BaseException as e:
+        out.append([path.name, expected, "CRASH " + type(e).__name__ + ": " + str(e)])
+print(json.dumps(out))
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    results = json.loads(r.stdout)
+    assert len(results) >= 20
+    for name, expected, got in results:
+        assert got.startswith("MotionError: ") and expected in got, (name, expected, got)
+
+
+def test_procedural_motions():
+    for kind in procedural.KINDS:
+        m = procedural.generate(kind, seconds=3.0, fps=60, seed=1)
+        assert m.num_frames == 180 and m.layout == "smpl" and m.up == "y"
+        assert np.isfinite(m.poses).all() and np.abs(m.poses).max() < 3
+        again = procedural.generate(kind, seconds=3.0, fps=60, seed=1)
+        assert again.poses.tobytes() == m.poses.tobytes()
+        assert procedural.generate(kind, seconds=3.0, fps=60, seed=2).poses.tobytes() != m.poses.tobytes()
+    walk = procedural.generate("walk", seconds=2.0, fps=60, speed=1.5)
+    assert abs((walk.trans[-1, 2] - walk.trans[0, 2]) / (119 / 60) - 1.8) < 1e-3
+    jump = procedural.generate("jump", seconds=2.0, fps=60)
+    assert jump.trans[:, 1].max() > 0.2 and jump.trans[:, 1].min() < -0.1  # flight and crouch
+    assert procedural.generate("walk", 1.0, 30, layout="smplx").poses.shape == (30, 55, 3)
+    with pytest.raises(M.MotionError, match="kind"):
+        procedural.generate("dance")
