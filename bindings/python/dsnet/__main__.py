@@ -126,9 +126,13 @@ def main(argv=None) -> int:
     from .cache import CacheError
     import dsnet
 
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"dsnet {args.command}: warning: {message}", file=sys.stderr)
+
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("always")
+            warnings.showwarning = show
             return args.func(args)
     except (MotionError, CacheError, dsnet.Error, OSError) as e:
         print(f"dsnet {args.command}: {e}", file=sys.stderr)
