@@ -39,7 +39,8 @@ fn bake_all(
     bufs: &mut (Vec<f32>, Vec<f32>, Vec<u8>),
     out: Option<&mut std::fs::File>,
 ) {
-    let (j, v) = (3 * bake.character().model().num_joints(), 3 * bake.character().model().num_vertices());
+    let (j, v) =
+        (3 * bake.character().model().num_joints(), 3 * bake.character().model().num_vertices());
     let (verts, offs, bytes) = bufs;
     let mut out = out;
     if let Some(f) = out.as_deref_mut() {
@@ -92,8 +93,11 @@ fn bench(c: &mut Criterion) {
     let path = std::env::temp_dir().join(format!("dsnet_bench_bake_{}.pc2", std::process::id()));
     for threads in [1, 2] {
         let model = Arc::new(
-            Model::demo_with_dynamics(DemoLatent::Z8, &ModelParams { threads, ..Default::default() })
-                .unwrap(),
+            Model::demo_with_dynamics(
+                DemoLatent::Z8,
+                &ModelParams { threads, ..Default::default() },
+            )
+            .unwrap(),
         );
         let (j, v) = (model.num_joints(), 3 * model.num_vertices());
         let (poses, transls) = motion(j);
@@ -116,7 +120,10 @@ fn bench(c: &mut Criterion) {
                 b.iter(|| {
                     let mut ch = Character::new(Arc::clone(&model), &[0.8, -0.4]).unwrap();
                     for t in 0..FRAMES {
-                        black_box(ch.step(&poses[t * 3 * j..(t + 1) * 3 * j], &transls[3 * t..3 * t + 3]).unwrap());
+                        black_box(
+                            ch.step(&poses[t * 3 * j..(t + 1) * 3 * j], &transls[3 * t..3 * t + 3])
+                                .unwrap(),
+                        );
                     }
                 })
             });

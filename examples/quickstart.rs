@@ -8,7 +8,10 @@
 //! - `--body PATH`: a `*.body.safetensors` file (default: the embedded demo body);
 //! - `--dynamics PATH|demo|demo-z100|none`: a `*.dsnet.safetensors` file made for the body, an
 //!   embedded demo dynamics model (with the demo body), or none (plain SMPL); default `demo`;
-//! - `--frames N`: frames to run (default 240, 4 s at 60 fps).
+//! - `--frames N`: frames to run (default 240, 4 s at 60 fps);
+//! - `--out DIR`: where the walk's caches go (default `target/quickstart`): `walk.pc2` (the posed
+//!   vertices, for Blender's Mesh Cache modifier) and `walk.npz` (vertices, dynamic offsets,
+//!   faces, fps: `python -m dsnet preview target/quickstart/walk.npz` draws it); `none` skips them.
 //!
 //! The kernel level is the best the CPU has unless `DSNET_ISA` (scalar, avx2, avx512, neon) says
 //! otherwise.
@@ -35,14 +38,21 @@ struct Options {
     body: Option<PathBuf>,
     dynamics: Option<String>,
     frames: usize,
+    out: Option<PathBuf>,
 }
 
 fn usage() -> String {
-    "usage: quickstart [--body PATH] [--dynamics PATH|demo|demo-z100|none] [--frames N]".into()
+    "usage: quickstart [--body PATH] [--dynamics PATH|demo|demo-z100|none] [--frames N] [--out DIR|none]"
+        .into()
 }
 
 fn parse_args() -> Result<Options, String> {
-    let mut options = Options { body: None, dynamics: Some("demo".into()), frames: 240 };
+    let mut options = Options {
+        body: None,
+        dynamics: Some("demo".into()),
+        frames: 240,
+        out: Some(PathBuf::from("target/quickstart")),
+    };
     let mut args = std::env::args().skip(1);
     while let Some(arg) = args.next() {
         let mut value = || args.next().ok_or_else(|| format!("{arg} needs a value\n{}", usage()));
@@ -59,6 +69,10 @@ fn parse_args() -> Result<Options, String> {
                     .ok()
                     .filter(|&n| n > 0)
                     .ok_or_else(|| format!("--frames {v}: expected a positive count"))?;
+            }
+            "--out" => {
+                let v = value()?;
+                options.out = if v == "none" { None } else { Some(PathBuf::from(v)) };
             }
             "-h" | "--help" => return Err(usage()),
             other => return Err(format!("unknown argument {other}\n{}", usage())),
@@ -150,6 +164,165 @@ fn quantile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
 }
 
+mod caches {
+    //! The walk's caches: a PC2 of the posed vertices and an uncompressed NumPy `.npz` (a zip of
+    //! `.npy` files, stored, with CRC-32s) of vertices, dynamic offsets, faces and the frame rate,
+    //! streamed frame by frame into temporary files and assembled at the end.
+
+    use dsnet::model::Model;
+    use std::fs::File;
+    use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
+    use std::path::{Path, PathBuf};
+
+    pub struct Caches {
+        dir: PathBuf,
+        pc2: BufWriter<File>,
+        vertices: BufWriter<File>,
+        offsets: BufWriter<File>,
+        frames: usize,
+        fps: f32,
+    }
+
+    fn le(values: &[f32], out: &mut impl Write) -> std::io::Result<()> {
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        out.write_all(&bytes)
+    }
+
+    impl Caches {
+        pub fn create(dir: &Path, fps: f32) -> std::io::Result<Caches> {
+            std::fs::create_dir_all(dir)?;
+            let mut pc2 = BufWriter::new(File::create(dir.join("walk.pc2"))?);
+            pc2.write_all(&[0u8; 32])?; // the header, once the frame count is known
+            Ok(Caches {
+                dir: dir.to_path_buf(),
+                pc2,
+                vertices: BufWriter::new(File::create(dir.join(".walk.vertices.part"))?),
+                offsets: BufWriter::new(File::create(dir.join(".walk.offsets.part"))?),
+                frames: 0,
+                fps,
+            })
+        }
+
+        pub fn write(&mut self, vertices: &[f32], offsets: &[f32]) -> std::io::Result<()> {
+            le(vertices, &mut self.pc2)?;
+            le(vertices, &mut self.vertices)?;
+            le(offsets, &mut self.offsets)?;
+            self.frames += 1;
+            Ok(())
+        }
+
+        pub fn finish(self, model: &Model) -> std::io::Result<(PathBuf, PathBuf)> {
+            let v = model.num_vertices();
+            let mut pc2 = self.pc2.into_inner().map_err(|e| e.into_error())?;
+            pc2.seek(SeekFrom::Start(0))?;
+            let mut head = b"POINTCACHE2\0".to_vec();
+            head.extend_from_slice(&1i32.to_le_bytes());
+            head.extend_from_slice(&(v as i32).to_le_bytes());
+            head.extend_from_slice(&0f32.to_le_bytes());
+            head.extend_from_slice(&1f32.to_le_bytes());
+            head.extend_from_slice(&(self.frames as i32).to_le_bytes());
+            pc2.write_all(&head)?;
+            pc2.flush()?;
+            let mut parts = Vec::new();
+            for (name, w) in [("vertices", self.vertices), ("dynamic_offsets", self.offsets)] {
+                let mut f = w.into_inner().map_err(|e| e.into_error())?;
+                f.seek(SeekFrom::Start(0))?;
+                let mut data = Vec::new();
+                f.read_to_end(&mut data)?;
+                parts.push((name, npy("<f4", &format!("({}, {v}, 3)", self.frames), &data)));
+            }
+            let faces: Vec<u8> =
+                model.faces().iter().flatten().flat_map(|&i| (i as i32).to_le_bytes()).collect();
+            parts.push(("faces", npy("<i4", &format!("({}, 3)", faces.len() / 12), &faces)));
+            parts.push(("fps", npy("<f4", "()", &self.fps.to_le_bytes())));
+            let npz_path = self.dir.join("walk.npz");
+            let mut zip = BufWriter::new(File::create(&npz_path)?);
+            let mut central = Vec::new();
+            let mut offset = 0u32;
+            for (name, data) in &parts {
+                let file_name = format!("{name}.npy");
+                let crc = crc32(data);
+                let local = local_header(&file_name, crc, data.len() as u32);
+                zip.write_all(&local)?;
+                zip.write_all(data)?;
+                central.extend(central_header(&file_name, crc, data.len() as u32, offset));
+                offset += (local.len() + data.len()) as u32;
+            }
+            let end = end_record(parts.len() as u16, central.len() as u32, offset);
+            zip.write_all(&central)?;
+            zip.write_all(&end)?;
+            zip.flush()?;
+            std::fs::remove_file(self.dir.join(".walk.vertices.part"))?;
+            std::fs::remove_file(self.dir.join(".walk.offsets.part"))?;
+            Ok((self.dir.join("walk.pc2"), npz_path))
+        }
+    }
+
+    /// A `.npy` file (format 1.0) of little-endian `descr` values of `shape`.
+    fn npy(descr: &str, shape: &str, data: &[u8]) -> Vec<u8> {
+        let mut header =
+            format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+        while (10 + header.len() + 1) % 64 != 0 {
+            header.push(' ');
+        }
+        header.push('\n');
+        let mut out = b"\x93NUMPY\x01\x00".to_vec();
+        out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        out.extend_from_slice(header.as_bytes());
+        out.extend_from_slice(data);
+        out
+    }
+
+    fn crc32(data: &[u8]) -> u32 {
+        let mut table = [0u32; 256];
+        for (i, t) in table.iter_mut().enumerate() {
+            let mut c = i as u32;
+            for _ in 0..8 {
+                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+            }
+            *t = c;
+        }
+        !data.iter().fold(!0u32, |c, &b| table[((c ^ b as u32) & 0xff) as usize] ^ (c >> 8))
+    }
+
+    fn local_header(name: &str, crc: u32, size: u32) -> Vec<u8> {
+        let mut h = 0x0403_4b50u32.to_le_bytes().to_vec();
+        h.extend_from_slice(&[20, 0, 0, 0, 0, 0, 0, 0, 0x21, 0]); // version, flags, stored, time, date
+        h.extend_from_slice(&crc.to_le_bytes());
+        h.extend_from_slice(&size.to_le_bytes());
+        h.extend_from_slice(&size.to_le_bytes());
+        h.extend_from_slice(&(name.len() as u16).to_le_bytes());
+        h.extend_from_slice(&0u16.to_le_bytes());
+        h.extend_from_slice(name.as_bytes());
+        h
+    }
+
+    fn central_header(name: &str, crc: u32, size: u32, offset: u32) -> Vec<u8> {
+        let mut h = 0x0201_4b50u32.to_le_bytes().to_vec();
+        h.extend_from_slice(&[20, 0, 20, 0, 0, 0, 0, 0, 0, 0, 0x21, 0]);
+        h.extend_from_slice(&crc.to_le_bytes());
+        h.extend_from_slice(&size.to_le_bytes());
+        h.extend_from_slice(&size.to_le_bytes());
+        h.extend_from_slice(&(name.len() as u16).to_le_bytes());
+        h.extend_from_slice(&[0; 8]); // extra, comment, disk, internal attributes
+        h.extend_from_slice(&0u32.to_le_bytes()); // external attributes
+        h.extend_from_slice(&offset.to_le_bytes());
+        h.extend_from_slice(name.as_bytes());
+        h
+    }
+
+    fn end_record(entries: u16, size: u32, offset: u32) -> Vec<u8> {
+        let mut h = 0x0605_4b50u32.to_le_bytes().to_vec();
+        h.extend_from_slice(&[0, 0, 0, 0]);
+        h.extend_from_slice(&entries.to_le_bytes());
+        h.extend_from_slice(&entries.to_le_bytes());
+        h.extend_from_slice(&size.to_le_bytes());
+        h.extend_from_slice(&offset.to_le_bytes());
+        h.extend_from_slice(&0u16.to_le_bytes());
+        h
+    }
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let options = match parse_args() {
         Ok(options) => options,
@@ -185,12 +358,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut times = Vec::with_capacity(frames);
     let mut largest = (0.0f32, 0usize, 0usize); // (|offset| m, frame, vertex)
     let mut lowest = f32::INFINITY;
+    let mut caches = match &options.out {
+        Some(dir) => Some(caches::Caches::create(dir, FPS)?),
+        None => None,
+    };
     for frame in 0..frames {
         let t = frame as f32 / FPS;
         motion(t, model.num_joints(), &mut pose, &mut transl);
         let start = Instant::now();
         let vertices = character.step(&pose, &transl)?;
         times.push(start.elapsed().as_secs_f64() * 1e6);
+        if let Some(c) = &mut caches {
+            c.write(vertices, character.dynamic_offsets())?;
+        }
         lowest =
             lowest.min(vertices.iter().skip(1).step_by(3).fold(f32::INFINITY, |a, &b| a.min(b)));
         for (v, d) in character.dynamic_offsets().chunks_exact(3).enumerate() {
@@ -228,5 +408,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "last frame: root joint at {:?}, lowest vertex y over the motion {lowest:.3} m",
         &character.joints()[..3]
     );
+    if let Some(c) = caches {
+        let (pc2, npz) = c.finish(&model)?;
+        println!("wrote {} (posed vertices: Blender's Mesh Cache modifier, y up)", pc2.display());
+        println!(
+            "wrote {} (see it: python -m dsnet preview {} -o walk.png)",
+            npz.display(),
+            npz.display()
+        );
+    }
     Ok(())
 }

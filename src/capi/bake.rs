@@ -108,7 +108,14 @@ pub unsafe extern "C" fn dsnet_bake_run(
                 ];
                 for (i, &(name, ptr, len)) in outs.iter().enumerate() {
                     args::check_disjoint("poses", poses.as_ptr(), poses.len(), name, ptr, len)?;
-                    args::check_disjoint("transls", transls.as_ptr(), transls.len(), name, ptr, len)?;
+                    args::check_disjoint(
+                        "transls",
+                        transls.as_ptr(),
+                        transls.len(),
+                        name,
+                        ptr,
+                        len,
+                    )?;
                     for &(other, optr, olen) in &outs[i + 1..] {
                         args::check_disjoint(name, ptr, len, other, optr, olen)?;
                     }
