@@ -8,9 +8,13 @@
 //! 1. in order, on the calling thread: frame stage 1 ([`Character::begin_frame`]: history,
 //!    features) and the network ([`Character::network_step`] on the frame's features), keeping
 //!    every frame's network output;
-//! 2. in parallel over frames, on the model's workers ([`crate::model::ModelParams::threads`]):
-//!    the decoder (on a per-thread `DecoderScratch`), the output denormalization, the gain, and
-//!    the SMPL forward pass (on a per-thread [`PosedBody`]) into the caller's buffers.
+//! 2. in parallel, on the model's workers ([`crate::model::ModelParams::threads`]): the pose
+//!    blend shapes of all the chunk's frames as one product `P [frames, 9(J-1)] pose_dirs`, in
+//!    fixed column chunks (the 17 MB of SMPL weights read once per chunk of frames instead of
+//!    once per frame; each output is the same FMA chain as the single step's product, see
+//!    `Kernels::blend_matmul`); then, over frames, the decoder (on a per-thread
+//!    `DecoderScratch`), the output denormalization, the gain, and the rest of the SMPL forward
+//!    pass (on a per-thread [`PosedBody`]) into the caller's buffers.
 //!
 //! Every frame computes exactly what [`Character::step`] computes, with the same kernels and the
 //! same summation order, so a bake is bit-identical to stepping the character frame by frame, on
@@ -29,9 +33,19 @@ use crate::character::Character;
 use crate::decoder::DecoderScratch;
 use crate::error::{Error, Result};
 use crate::format::state_blob::{self, StateParts};
+use crate::kernels::Weights;
 use crate::model::Model;
+use half::slice::HalfFloatSliceExt;
 use std::marker::PhantomData;
 use std::sync::Arc;
+
+/// Columns of the pose blend-shape product per parallel piece (fixed: the pieces never depend on
+/// the thread count).
+pub const BLEND_COLUMNS: usize = 512;
+
+/// Fewest frames whose pose blend shapes run as one product (fewer: one product per frame; both
+/// give the same bits).
+pub const BLEND_MIN_FRAMES: usize = 4;
 
 /// A slice handed out in disjoint fixed-size parts to the participants of a pool run (the same
 /// contract as the batch's).
@@ -89,6 +103,14 @@ pub struct Bake {
     features: Vec<f32>,
     /// One per pool participant.
     workspaces: Vec<Workspace>,
+    /// Per chunk frame: the pose feature `[capacity, 9(J-1)]`.
+    pose_features: Vec<f32>,
+    /// The pose correctives of a chunk, column-piece-major: piece `c` holds `[frames, width_c]`
+    /// at `c * frames * BLEND_COLUMNS`.
+    blend: Vec<f32>,
+    /// Per pool participant: one piece of the pose blend shapes widened to f32,
+    /// `[9(J-1), BLEND_COLUMNS]`.
+    packed: Vec<f32>,
     /// The character's state blob, rebuilt after every chunk.
     blob: Vec<u8>,
 }
@@ -114,7 +136,12 @@ impl Bake {
             })
             .collect();
         let blob = vec![0u8; character.state_size()];
+        let pdim = model.body().pose_feature_len();
+        let cols = 3 * model.num_vertices();
         Ok(Bake {
+            pose_features: vec![0.0; capacity * pdim],
+            blend: vec![0.0; cols.div_ceil(BLEND_COLUMNS) * capacity * BLEND_COLUMNS],
+            packed: vec![0.0; model.threads() * pdim * BLEND_COLUMNS],
             shape,
             gain,
             capacity,
@@ -202,10 +229,13 @@ impl Bake {
     ) -> Result<()> {
         let pose_len = 3 * model.num_joints();
         let lw = model.latent_width();
+        let pdim = model.body().pose_feature_len();
         for f in 0..frames {
             let pose = &poses[f * pose_len..(f + 1) * pose_len];
             let ran = self.character.begin_frame(pose, &transls[3 * f..3 * f + 3])?;
             self.ran[f] = ran;
+            self.pose_features[f * pdim..(f + 1) * pdim]
+                .copy_from_slice(self.character.pose_feature());
             if ran {
                 let state = self.character.dynamics_state().expect("a frame that ran has dynamics");
                 self.features.copy_from_slice(state.last_input());
@@ -235,6 +265,14 @@ impl Bake {
         let dynamics = model.dynamics();
         let norm = dynamics.and_then(|d| d.output_normalization());
         let decoder = dynamics.and_then(|d| d.decoder());
+        let batched = frames >= BLEND_MIN_FRAMES;
+        if batched {
+            self.pose_correctives(model, frames);
+        }
+        let cols = vlen;
+        let pieces = cols.div_ceil(BLEND_COLUMNS);
+        let stride = frames * BLEND_COLUMNS;
+        let blend = &self.blend[..pieces * stride];
         let (shape, gain, ran, latents) = (&self.shape, self.gain, &self.ran, &self.latents);
         let has_joints = joints.is_some();
         let mut no_joints: [f32; 0] = [];
@@ -270,10 +308,48 @@ impl Bake {
             }
             let pose = &poses[f * pose_len..(f + 1) * pose_len];
             let t = [transls[3 * f], transls[3 * f + 1], transls[3 * f + 2]];
-            v.copy_from_slice(w.body.pose(kernels, body, shape, pose, t, Some(o)));
+            if batched {
+                // The same stages as `PosedBody::pose`, with the correctives from the product.
+                w.body.set_pose(pose);
+                let rest = w.body.rest_offsets_mut();
+                for c in 0..pieces {
+                    let c0 = c * BLEND_COLUMNS;
+                    let width = BLEND_COLUMNS.min(cols - c0);
+                    let at = c * stride + f * width;
+                    rest[c0..c0 + width].copy_from_slice(&blend[at..at + width]);
+                }
+                w.body.finish(kernels, body, shape, Some(o), t);
+                v.copy_from_slice(w.body.vertices());
+            } else {
+                v.copy_from_slice(w.body.pose(kernels, body, shape, pose, t, Some(o)));
+            }
+
             if has_joints {
                 j.copy_from_slice(w.body.joints());
             }
+        });
+    }
+
+    /// The pose correctives of the chunk's `frames` frames as one product over fixed column
+    /// pieces (in parallel), into `blend`.
+    fn pose_correctives(&mut self, model: &Model, frames: usize) {
+        let (kernels, body) = (model.kernels(), model.body());
+        let pdim = body.pose_feature_len();
+        let cols = 3 * model.num_vertices();
+        let stride = frames * BLEND_COLUMNS;
+        let pieces = cols.div_ceil(BLEND_COLUMNS);
+        let packed = Parts::new(&mut self.packed, pdim * BLEND_COLUMNS);
+        let blend = Parts::new(&mut self.blend[..pieces * stride], stride);
+        let pf = &self.pose_features[..frames * pdim];
+        model.workers().run(pieces, &|participant, c| {
+            let c0 = c * BLEND_COLUMNS;
+            let w = BLEND_COLUMNS.min(cols - c0);
+            // SAFETY: a participant id belongs to one thread during a run, and the pool runs
+            // each piece index once.
+            let (buf, y) = unsafe { (packed.get(participant), blend.get(c)) };
+            let (buf, y) = (&mut buf[..pdim * w], &mut y[..frames * w]);
+            widen_columns(&body.pose_dirs, cols, c0, w, buf);
+            kernels.blend_matmul(pf, frames, pdim, buf, w, y);
         });
     }
 
@@ -314,6 +390,19 @@ impl Bake {
         };
         state_blob::write(&parts, &mut self.blob)?;
         self.character.restore_state(&self.blob)
+    }
+}
+
+/// Columns `c0..c0 + w` of the row-major `[rows, cols]` weights, widened to f32, into `out`
+/// (`[rows, w]`).
+fn widen_columns(w_all: &Weights, cols: usize, c0: usize, w: usize, out: &mut [f32]) {
+    for (r, o) in out.chunks_exact_mut(w).enumerate() {
+        let at = r * cols + c0;
+        match w_all {
+            Weights::F32(v) => o.copy_from_slice(&v[at..at + w]),
+            Weights::F16(v) => v[at..at + w].convert_to_f32_slice(o),
+            Weights::Bf16(v) => v[at..at + w].convert_to_f32_slice(o),
+        }
     }
 }
 
