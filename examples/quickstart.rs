@@ -183,6 +183,11 @@ mod caches {
         fps: f32,
     }
 
+    /// A temporary file to write and read back.
+    fn scratch(path: &Path) -> std::io::Result<File> {
+        std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(true).open(path)
+    }
+
     fn le(values: &[f32], out: &mut impl Write) -> std::io::Result<()> {
         let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
         out.write_all(&bytes)
@@ -196,8 +201,8 @@ mod caches {
             Ok(Caches {
                 dir: dir.to_path_buf(),
                 pc2,
-                vertices: BufWriter::new(File::create(dir.join(".walk.vertices.part"))?),
-                offsets: BufWriter::new(File::create(dir.join(".walk.offsets.part"))?),
+                vertices: BufWriter::new(scratch(&dir.join(".walk.vertices.part"))?),
+                offsets: BufWriter::new(scratch(&dir.join(".walk.offsets.part"))?),
                 frames: 0,
                 fps,
             })
@@ -366,8 +371,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let t = frame as f32 / FPS;
         motion(t, model.num_joints(), &mut pose, &mut transl);
         let start = Instant::now();
-        let vertices = character.step(&pose, &transl)?;
+        character.step(&pose, &transl)?;
         times.push(start.elapsed().as_secs_f64() * 1e6);
+        let vertices = character.vertices();
         if let Some(c) = &mut caches {
             c.write(vertices, character.dynamic_offsets())?;
         }

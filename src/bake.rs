@@ -5,7 +5,7 @@
 //! frame's network output, decoding the dynamic offsets and posing the body depend on nothing
 //! else. So [`Bake::run`] goes through a chunk twice:
 //!
-//! 1. in order, on the calling thread: frame stage 1 ([`Character::begin_frame`]: history,
+//! 1. in order, on the calling thread: frame stage 1 (`Character::begin_frame`: history,
 //!    features) and the network ([`Character::network_step`] on the frame's features), keeping
 //!    every frame's network output;
 //! 2. in parallel, on the model's workers ([`crate::model::ModelParams::threads`]): the pose

@@ -11,6 +11,7 @@ mod alloc_support;
 #[path = "../capi_support/mod.rs"]
 mod capi_support;
 
+mod bake_noalloc;
 mod batch_noalloc;
 mod body_noalloc;
 mod capi_noalloc;
@@ -20,6 +21,7 @@ mod dynamics_noalloc;
 
 /// Every test of this binary, by harness name.
 const TESTS: &[(&str, fn())] = &[
+    ("bake_noalloc::bake_chunks_allocate_nothing", bake_noalloc::bake_chunks_allocate_nothing),
     (
         "batch_noalloc::batch_steps_allocate_nothing_after_warm_up",
         batch_noalloc::batch_steps_allocate_nothing_after_warm_up,

@@ -143,7 +143,7 @@ def render(fs: FrameSet, out, dpi: int = 110) -> Path:
     norm = Normalize(0.0, top)
     fig = plt.figure(figsize=(2.1 * cols + 1.2, 9.6))
     gs = fig.add_gridspec(3, cols + 1, height_ratios=[1.0, 1.0, 0.55], width_ratios=[1] * cols + [0.07],
-                          hspace=0.12, wspace=0.05, left=0.04, right=0.93, top=0.93, bottom=0.07)
+                          hspace=0.12, wspace=0.05, left=0.04, right=0.93, top=0.90, bottom=0.07)
     ys = np.concatenate([v[:, 1] for v in fs.vertices])
     ylo, yhi = float(ys.min()) - 0.05, float(ys.max()) + 0.05
     half = 0.55 * max(yhi - ylo, 1.0) / 2
@@ -182,7 +182,7 @@ def render(fs: FrameSet, out, dpi: int = 110) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", fontsize=8, frameon=False)
     if fs.title:
-        fig.suptitle(fs.title, fontsize=11)
+        fig.suptitle(fs.title, fontsize=11, y=0.985)
     out = Path(out)
     fig.savefig(out, dpi=dpi)
     plt.close(fig)
