@@ -107,8 +107,7 @@ class Motion:
 
     def frames(self, start: int, stop: Optional[int]) -> "Motion":
         """Frames ``start:stop`` (Python slice rules, non-empty)."""
-        m = replace(self, poses=self.poses[start:stop], trans=self.trans[start:stop])
-        return m
+        return replace(self, poses=self.poses[start:stop], trans=self.trans[start:stop])
 
 
 def _check_motion(m: Motion) -> None:
@@ -503,11 +502,6 @@ def _quat_mul(a, b):
                      aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
 
 
-def _rotation_matrix_x(angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
 def to_up(motion: Motion, up: str, pelvis=(0.0, 0.0, 0.0)) -> Motion:
     """The motion in a world with up axis ``up`` (``"y"`` or ``"z"``): the whole world is rotated
     by -90 deg (z-up -> y-up) or +90 deg (y-up -> z-up) about x, so a z-up world's +z becomes +y
@@ -519,11 +513,8 @@ def to_up(motion: Motion, up: str, pelvis=(0.0, 0.0, 0.0)) -> Motion:
     if up == motion.up:
         return motion
     angle = -math.pi / 2 if up == "y" else math.pi / 2
-    R = _rotation_matrix_x(angle)
-    if up == "y":  # exact matrices (no 6e-17 terms)
-        R = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])
-    else:
-        R = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+    # The rotation about x by `angle`, written out exactly (no 6e-17 terms).
+    R = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]]) if up == "y" else np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
     qr = np.array([math.cos(angle / 2), math.sin(angle / 2), 0.0, 0.0])
     poses = motion.poses.astype(np.float64)
     root = _quat_to_aa(_quat_mul(np.broadcast_to(qr, (motion.num_frames, 4)), _aa_to_quat(poses[:, 0])))
