@@ -18,9 +18,11 @@
 //!   given network inputs.
 //! - [`batch`]: batch steps of many characters of one model; `views` (cargo feature
 //!   `ndarray`): `ndarray` views of a character's outputs; [`engine_mesh`]: a character's
-//!   outputs in an engine's mesh layout and frame (vertex remap, vertex buffers, output frames).
+//!   outputs in an engine's mesh layout and frame (vertex remap, vertex buffers, output frames);
+//!   [`bake`]: a whole motion through one character, decoding and posing frames in parallel.
 //! - [`capi`]: the C ABI (`include/dsnet.h`).
 
+pub mod bake;
 pub mod batch;
 pub mod body;
 pub mod capi;

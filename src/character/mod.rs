@@ -178,6 +178,8 @@ impl Character {
             ran = d.begin_frame(state, pose, transl, self.shape.betas())?;
             self.playback.begin_model_frame();
         }
+        // From here on the clock runs (teleports are detected against this frame).
+        self.playback.record.clock_started = true;
         Ok(ran)
     }
 
@@ -240,6 +242,42 @@ impl Character {
             }
         }
         self.frames = self.frames.saturating_add(1);
+    }
+
+    /// The end of a bake chunk ([`crate::bake::Bake`]) whose frames went through
+    /// [`Character::begin_frame`] and whose offsets the bake computed: counts the `frames`
+    /// (`dynamic_frames` of them with offsets), takes the latent of the last frame that ran
+    /// (`None`: the dynamics state's; empty: unchanged), the last two frames' offsets (`prev`
+    /// `None` for a one-frame chunk: its `begin_frame` kept the one before) and poses the body at
+    /// the last frame, as stepping those frames would leave it.
+    pub(crate) fn finish_bake(
+        &mut self,
+        frames: u64,
+        dynamic_frames: u64,
+        latent: Option<&[f32]>,
+        last: &[f32],
+        prev: Option<&[f32]>,
+    ) {
+        match latent {
+            Some([]) => {}
+            Some(z) => self.latent.copy_from_slice(z),
+            None => {
+                if let Some(s) = &self.dynamics {
+                    self.latent.copy_from_slice(s.latent());
+                }
+            }
+        }
+        let p = &mut self.playback;
+        if let Some(prev) = prev {
+            p.prev_frame.copy_from_slice(prev);
+        }
+        p.frame.copy_from_slice(last);
+        p.interpolated = false;
+        p.record.accumulator = 0.0;
+        p.record.clock_started = true;
+        p.record.dynamic_frames = p.record.dynamic_frames.saturating_add(dynamic_frames);
+        self.frames = self.frames.saturating_add(frames);
+        self.pose_body();
     }
 
     /// Stage call, no state change: the input features of the history's newest frame into `out`

@@ -7,6 +7,7 @@
 mod dyn_support;
 
 mod advance;
+mod bake;
 mod batch;
 mod character_demo;
 mod character_dynamics;
