@@ -119,6 +119,25 @@ typedef enum {
 } dsnet_isa;
 
 /**
+ * The severity of a diagnostic message.
+ */
+typedef enum {
+    /**
+     * A call failed; the message is the one `dsnet_last_error()` returns on that thread.
+     */
+    DSNET_LOG_LEVEL_ERROR = 0,
+    /**
+     * Something works, but probably not as the caller meant (a forced kernel level, inputs a
+     * dynamics file reads that the body cannot give).
+     */
+    DSNET_LOG_LEVEL_WARNING = 1,
+    /**
+     * What a load made (counts, kernel level, dynamics).
+     */
+    DSNET_LOG_LEVEL_INFO = 2,
+} dsnet_log_level;
+
+/**
  * The result of a fallible call. Values are stable: they never change meaning between releases,
  * and new kinds get new values.
  *
@@ -298,6 +317,26 @@ typedef struct {
      */
     uint32_t threads;
 } dsnet_model_params;
+
+/**
+ * A diagnostic callback: `level`, a NUL-terminated UTF-8 `message` valid during the call, and the
+ * `user_data` given to `dsnet_set_log_callback()`. It is called on the thread whose call produced
+ * the message, possibly on several threads at once; it may call dsnet functions.
+ */
+typedef void (*dsnet_log_fn)(dsnet_log_level level, const char *message, void *user_data);
+
+/**
+ * An allocation function: returns `size` bytes aligned to `align` (a power of two, at least 16),
+ * or NULL when out of memory (the library then aborts the process, as Rust does on allocation
+ * failure). Called from any thread that is inside a dsnet call, possibly concurrently.
+ */
+typedef void *(*dsnet_alloc_fn)(size_t size, size_t align, void *user_data);
+
+/**
+ * The matching free function: releases a block `dsnet_alloc_fn` returned, given the same `size`
+ * and `align`. Called from any thread, possibly concurrently.
+ */
+typedef void (*dsnet_free_fn)(void *ptr, size_t size, size_t align, void *user_data);
 
 #ifdef __cplusplus
 extern "C" {
@@ -947,6 +986,28 @@ const char *dsnet_batch_error(const dsnet_batch *batch, size_t index);
  * Number of characters a step of this batch takes without allocating (0 for NULL).
  */
 size_t dsnet_batch_capacity(const dsnet_batch *batch);
+
+/**
+ * Installs `callback` (NULL removes it) with `user_data`, passed back on every call; replaces an
+ * earlier one. Thread-safe; a message being delivered on another thread may still reach the
+ * previous callback. Allocates nothing.
+ */
+void dsnet_set_log_callback(dsnet_log_fn callback, void *user_data);
+
+/**
+ * Routes every later allocation of the library through `alloc_fn` and `free_fn` (both required), with
+ * `user_data` passed back to each call. Call it once, before the first load: memory allocated
+ * earlier stays with the system allocator and is freed there. Steps allocate nothing, so once
+ * handles exist the functions are called only by loads, `*_new`, `*_clone`, `*_free`, state
+ * saves into library buffers and failing calls (their messages).
+ *
+ * Errors: `DSNET_STATUS_NULL_POINTER` (a NULL function), `DSNET_STATUS_INVALID_ARGUMENT` (a hook
+ * is already set: it cannot be changed, blocks made by it may still be live),
+ * `DSNET_STATUS_UNSUPPORTED` (a library built without the cargo feature `allocator-hook`).
+ */
+dsnet_status dsnet_set_allocator(dsnet_alloc_fn alloc_fn,
+                                 dsnet_free_fn free_fn,
+                                 void *user_data);
 
 #ifdef __cplusplus
 }  // extern "C"

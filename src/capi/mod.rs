@@ -22,7 +22,8 @@
 //! [`character`] (`dsnet_character`, per-character streaming state), [`skinning`] (the model's
 //! skinning weights, for skinning on a GPU), [`network`]
 //! (`dsnet_network`, a dynamics file run on given inputs) and [`batch`] (`dsnet_batch`, many
-//! characters of one model stepped together).
+//! characters of one model stepped together); the engine hooks: [`log`] (the diagnostic callback)
+//! and [`allocator`] (the allocator hook, cargo feature `allocator-hook`).
 
 // The C names (`dsnet_status`, `dsnet_model`, ...) are the ABI; keep them verbatim in Rust too, so that
 // the Rust source, the header and C code all read the same.
@@ -45,6 +46,10 @@ pub mod skinning;
 pub mod network;
 
 pub mod batch;
+
+pub mod log;
+
+pub mod allocator;
 
 pub(crate) mod args;
 

@@ -351,6 +351,7 @@ pub(crate) unsafe fn model_params(params: *const dsnet_model_params) -> CResult<
 
 /// Stores a new model handle in `*out_model`.
 fn store_model(out_model: std::ptr::NonNull<*mut dsnet_model>, model: Model, params: ModelParams) {
+    super::log::model_loaded(&model, &params);
     let handle = Box::into_raw(Box::new(dsnet_model::new(model, params)));
     // SAFETY: `out_model` was checked non-null and aligned by `args::out_pointer`, and the caller
     // guarantees it is writable.

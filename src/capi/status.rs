@@ -166,11 +166,13 @@ thread_local! {
     static LAST_ERROR: RefCell<CString> = RefCell::new(CString::default());
 }
 
-/// Stores `message` as this thread's last error (interior NULs are escaped).
+/// Stores `message` as this thread's last error (interior NULs are escaped) and sends the same
+/// text to the log callback, if any, at `DSNET_LOG_ERROR`.
 fn set_last_error(message: &str) {
     let c = CString::new(message.replace('\0', "\\0")).unwrap_or_default();
     // `try_with`: during thread teardown the slot may be gone; the status still reports the failure.
     let _ = LAST_ERROR.try_with(|slot| *slot.borrow_mut() = c);
+    super::log::emit(super::log::dsnet_log_level::Error, message);
 }
 
 /// Text of a panic payload.
