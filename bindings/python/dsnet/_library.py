@@ -3,10 +3,14 @@
 Nothing here runs at import time: :func:`load` is called when the first :class:`dsnet.Model` is
 made. The library is, in order:
 
-1. the file named by the environment variable ``DSNET_LIBRARY`` (the only way for an installed
-   package), else
-2. the repository's ``target/release``, then ``target/debug`` build, found relative to this file
-   (``bindings/python/dsnet`` -> ``../../../target/...``).
+1. the one bundled next to this file, in the package (what a wheel installs: ``pip install
+   bindings/python`` builds it in), else
+2. the file named by the environment variable ``DSNET_LIBRARY`` (an error if it is set but not a
+   file), else
+3. the repository's ``target/release``, then ``target/debug`` build, found relative to this file
+   (``bindings/python/dsnet`` -> ``../../../target/...``), for development from the source tree.
+
+When none exists, the error lists every place tried.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from ctypes import POINTER, c_char, c_char_p, c_double, c_float, c_int, c_int32,
 from pathlib import Path
 from typing import List, Optional
 
-__all__ = ["Error", "load", "library_path", "candidate_paths", "STATUS_OK", "ModelParams"]
+__all__ = ["Error", "load", "library_path", "bundled_path", "candidate_paths", "STATUS_OK", "ModelParams"]
 
 #: The environment variable naming the shared library file.
 ENV_VAR = "DSNET_LIBRARY"
@@ -57,29 +61,42 @@ def _library_file_name() -> str:
     return "libdsnet.so"
 
 
+def bundled_path() -> Path:
+    """Where a wheel puts the library: next to this file, inside the package."""
+    return Path(__file__).resolve().parent / _library_file_name()
+
+
 def candidate_paths() -> List[Path]:
-    """Where the library is looked for when ``DSNET_LIBRARY`` is not set, in order."""
+    """The repository builds looked for after the bundled library and ``DSNET_LIBRARY``, in order."""
     repo = Path(__file__).resolve().parents[3]
     name = _library_file_name()
     return [repo / "target" / "release" / name, repo / "target" / "debug" / name]
 
 
 def library_path() -> Path:
-    """The library file :func:`load` would use; raises :class:`Error` if there is none."""
+    """The library file :func:`load` would use (see the module's search order); raises
+    :class:`Error` naming every place tried if there is none."""
+    bundled = bundled_path()
+    if bundled.is_file():
+        return bundled
+    tried = [f"{bundled} (next to the package)"]
     env = os.environ.get(ENV_VAR)
     if env:
         path = Path(env)
-        if not path.is_file():
-            raise Error("LIBRARY_NOT_FOUND", f"{ENV_VAR}={env} is not a file")
-        return path
+        if path.is_file():
+            return path
+        tried.append(f"{ENV_VAR}={env} (not a file)")
+        raise Error("LIBRARY_NOT_FOUND", f"{ENV_VAR}={env} is not a file (tried: {'; '.join(tried)})")
+    tried.append(f"{ENV_VAR} (not set)")
     for path in candidate_paths():
         if path.is_file():
             return path
-    searched = ", ".join(str(p) for p in candidate_paths())
+        tried.append(f"{path} (repository build)")
     raise Error(
         "LIBRARY_NOT_FOUND",
-        f"libdsnet not found: set {ENV_VAR} to the path of the shared library, or build it with "
-        f"`cargo build --release --lib` (searched {searched})",
+        f"libdsnet not found (tried: {'; '.join(tried)}): install the wheel (pip install bindings/python, "
+        f"which bundles it), set {ENV_VAR} to the path of the shared library, or build it in the repository "
+        "with `cargo build --release --lib`",
     )
 
 

@@ -15,7 +15,8 @@ PYTHON_DIR = Path(__file__).resolve().parents[1]  # bindings/python
 REPO = PYTHON_DIR.parents[1]
 FIXTURES = REPO / "tests" / "fixtures"
 
-sys.path.insert(0, str(PYTHON_DIR))
+if os.environ.get("DSNET_TEST_INSTALLED") != "1":  # else: the installed package (.ci/check-wheel)
+    sys.path.insert(0, str(PYTHON_DIR))
 
 from dsnet._format import SafetensorsFile  # noqa: E402
 
@@ -54,7 +55,8 @@ def blocked_modules_dir(root: Path, names: Sequence[str] = ("chumpy", "scipy", "
 
 def run_module(module: str, args: Sequence[str], blocked: Path = None) -> subprocess.CompletedProcess:
     """Run ``python -m module args`` with PYTHONPATH=bindings/python (after ``blocked``)."""
-    paths = ([str(blocked)] if blocked else []) + [str(PYTHON_DIR)]
+    source = [str(PYTHON_DIR)] if os.environ.get("DSNET_TEST_INSTALLED") != "1" else []
+    paths = ([str(blocked)] if blocked else []) + source
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(paths)
     env.pop("PYTHONSTARTUP", None)

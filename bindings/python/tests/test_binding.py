@@ -25,7 +25,8 @@ FIXTURES = REPO / "tests" / "fixtures"
 BODY = FIXTURES / "body_small.body.safetensors"
 CASES = FIXTURES / "body_small.cases.safetensors"
 
-sys.path.insert(0, str(PYTHON_DIR))
+if os.environ.get("DSNET_TEST_INSTALLED") != "1":  # else: the installed package (.ci/check-wheel)
+    sys.path.insert(0, str(PYTHON_DIR))
 
 import dsnet  # noqa: E402
 from dsnet_testutil import skip_without_library  # noqa: E402
@@ -39,7 +40,8 @@ needs_library = skip_without_library()
 
 def run_python(code: str, env_update: dict) -> subprocess.CompletedProcess:
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(PYTHON_DIR)
+    if os.environ.get("DSNET_TEST_INSTALLED") != "1":
+        env["PYTHONPATH"] = str(PYTHON_DIR)
     for k, v in env_update.items():
         if v is None:
             env.pop(k, None)
@@ -75,6 +77,7 @@ def test_import_needs_no_library():
     assert r.stdout.strip() == dsnet.__version__
 
 
+@pytest.mark.skipif(_library.bundled_path().is_file(), reason="the package bundles libdsnet: DSNET_LIBRARY is not read")
 def test_missing_library_raises_dsnet_error():
     r = run_python(
         "import dsnet\n"

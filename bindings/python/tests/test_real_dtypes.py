@@ -7,6 +7,7 @@ float tensor writer; a refused call changes nothing.
 
 from __future__ import annotations
 
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -16,7 +17,8 @@ import pytest
 
 PYTHON_DIR = Path(__file__).resolve().parents[1]  # bindings/python
 FIXTURES = PYTHON_DIR.parents[1] / "tests" / "fixtures"
-sys.path.insert(0, str(PYTHON_DIR))
+if os.environ.get("DSNET_TEST_INSTALLED") != "1":  # else: the installed package (.ci/check-wheel)
+    sys.path.insert(0, str(PYTHON_DIR))
 
 import dsnet  # noqa: E402
 from dsnet_testutil import skip_without_library  # noqa: E402

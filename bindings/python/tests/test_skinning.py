@@ -10,6 +10,7 @@ while a wrong weight, joint, transform or rest shape misses by millimetres or mo
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -17,7 +18,8 @@ import numpy as np
 import pytest
 
 PYTHON_DIR = Path(__file__).resolve().parents[1]  # bindings/python
-sys.path.insert(0, str(PYTHON_DIR))
+if os.environ.get("DSNET_TEST_INSTALLED") != "1":  # else: the installed package (.ci/check-wheel)
+    sys.path.insert(0, str(PYTHON_DIR))
 
 import dsnet  # noqa: E402
 from dsnet_testutil import skip_without_library  # noqa: E402
