@@ -3,7 +3,7 @@
 //!
 //! Rust allocates through one global allocator per program. The C artifacts (libdsnet.so and
 //! libdsnet.a) are built with the cargo feature `allocator-hook`, which installs
-//! [`HookAllocator`] as that global allocator; the Rust library (rlib) is built without it by
+//! `HookAllocator` as that global allocator; the Rust library (rlib) is built without it by
 //! default, so a Rust program keeps its own global allocator. Without the feature,
 //! `dsnet_set_allocator()` reports `DSNET_STATUS_UNSUPPORTED`.
 //!
@@ -222,5 +222,49 @@ mod imp {
                 new
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    unsafe extern "C" fn never_alloc(
+        _size: usize,
+        _align: usize,
+        _user: *mut c_void,
+    ) -> *mut c_void {
+        std::ptr::null_mut()
+    }
+    unsafe extern "C" fn never_free(
+        _ptr: *mut c_void,
+        _size: usize,
+        _align: usize,
+        _user: *mut c_void,
+    ) {
+    }
+
+    #[test]
+    fn null_functions_are_refused_by_name() {
+        assert_eq!(
+            dsnet_set_allocator(None, Some(never_free), std::ptr::null_mut()),
+            dsnet_status::NullPointer
+        );
+        assert_eq!(
+            dsnet_set_allocator(Some(never_alloc), None, std::ptr::null_mut()),
+            dsnet_status::NullPointer
+        );
+    }
+
+    /// The test binary is built without the feature (it would replace the test harness's
+    /// allocator): the hook is refused, saying how to get it.
+    #[cfg(not(feature = "allocator-hook"))]
+    #[test]
+    fn without_the_feature_the_hook_is_unsupported() {
+        let status = dsnet_set_allocator(Some(never_alloc), Some(never_free), std::ptr::null_mut());
+        assert_eq!(status, dsnet_status::Unsupported);
+        // SAFETY: dsnet_last_error never returns NULL and is NUL-terminated.
+        let message = unsafe { std::ffi::CStr::from_ptr(crate::capi::dsnet_last_error()) };
+        assert!(message.to_str().unwrap().contains("--features allocator-hook"));
     }
 }

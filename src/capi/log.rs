@@ -120,6 +120,41 @@ fn load_warnings(model: &Model, params: &ModelParams, env_isa: Option<&str>) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::capi::status::{guard, Failure};
+    use std::sync::Mutex;
+
+    /// What the test callback received: (level, message) pairs.
+    static RECEIVED: Mutex<Vec<(dsnet_log_level, String)>> = Mutex::new(Vec::new());
+
+    unsafe extern "C" fn record(
+        level: dsnet_log_level,
+        message: *const c_char,
+        user_data: *mut c_void,
+    ) {
+        assert_eq!(user_data as usize, 0x5eed);
+        // SAFETY: the library passes a NUL-terminated message valid during the call.
+        let text = unsafe { std::ffi::CStr::from_ptr(message) }.to_string_lossy().into_owned();
+        RECEIVED.lock().unwrap().push((level, text));
+    }
+
+    #[test]
+    fn a_failure_reaches_the_callback_with_the_last_error_text() {
+        dsnet_set_log_callback(Some(record), 0x5eed as *mut c_void);
+        let marker = "log test: argument `x` is invalid\0 (interior NUL)";
+        guard(|| Err(Failure::invalid(marker)));
+        // SAFETY: dsnet_last_error never returns NULL and is NUL-terminated.
+        let last = unsafe { std::ffi::CStr::from_ptr(crate::capi::dsnet_last_error()) };
+        let last = last.to_str().unwrap().to_owned();
+        dsnet_set_log_callback(None, std::ptr::null_mut());
+        guard(|| Err(Failure::invalid("log test: after removal")));
+        let received = RECEIVED.lock().unwrap();
+        // Other tests may fail calls concurrently while the callback is installed: look for ours.
+        let ours: Vec<_> = received.iter().filter(|(_, m)| m.starts_with("log test:")).collect();
+        assert_eq!(ours.len(), 1, "{ours:?}");
+        assert_eq!(ours[0].0, dsnet_log_level::Error);
+        assert_eq!(ours[0].1, last);
+        assert!(last.contains("\\0"), "the interior NUL is escaped as in dsnet_last_error: {last}");
+    }
 
     #[cfg(feature = "demo")]
     #[test]
