@@ -345,6 +345,11 @@ class Model : public detail::Handle<dsnet_model, dsnet_model_free> {
 class Character : public detail::Handle<dsnet_character, dsnet_character_free> {
   public:
     Character() noexcept = default;
+    /** Takes ownership of a C handle of a character of `model` (which gives the output shapes). */
+    Character(dsnet_character *raw, const Model &model) noexcept
+        : Handle(raw), vertices_(model.num_vertices()), joints_(model.num_joints()), latent_(model.latent_width()) {}
+    /** Takes ownership of a C handle without its model: the shapes are unknown (0), so use the
+     * forms writing into caller buffers (try_*, step(pose, transl, out)). */
     explicit Character(dsnet_character *raw) noexcept : Handle(raw) {}
 
     /** dsnet_character_new. */

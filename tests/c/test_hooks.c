@@ -146,6 +146,13 @@ static void *workload(void *unused) {
         CHECK(record.warnings == warnings + 1);
         CHECK(contains(record.last_warning, "`scalar` forced by dsnet_model_params.isa"));
         dsnet_model_free(scalar);
+        scalar = NULL;
+        CHECK(setenv("DSNET_ISA", "scalar", 1) == 0);
+        CHECK_OK(dsnet_model_load(NULL, NULL, &scalar));
+        CHECK(unsetenv("DSNET_ISA") == 0);
+        CHECK(record.warnings == warnings + 2);
+        CHECK(contains(record.last_warning, "`scalar` forced by DSNET_ISA=scalar"));
+        dsnet_model_free(scalar);
     }
     if (model == NULL) return NULL;
 

@@ -158,9 +158,9 @@ int main(int argc, char **argv) {
         CHECK(ch && !moved);
         dsnet_character *released = moved.release();
         CHECK(released == nullptr);
-        dsnet::Character owner(raw);  // takes the C handle: freed at scope end
+        dsnet::Character owner(raw, model);  // takes the C handle: freed at scope end
         raw = nullptr;
-        CHECK(owner.frame_index() == 20);
+        CHECK(owner.frame_index() == 20 && owner.vertices().values() == c_vertices);
     }
 
     // Batch: two characters, against single steps (f32 rounding); a NaN pose is refused alone.
