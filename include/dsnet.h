@@ -12,7 +12,8 @@
  *   is immutable once loaded: share it freely between threads and characters. dsnet_character,
  *   dsnet_batch and dsnet_network are per-stream state: use each from one thread at a time (it
  *   may move between threads); different ones may run concurrently. A character or batch holds
- *   its own reference to its model, so the model may be freed first.
+ *   its own reference to its model, so the model may be freed first. A dsnet_vertex_remap is
+ *   immutable like a model (share it), and nothing holds a reference to it.
  * - Every fallible function returns a dsnet_status; DSNET_STATUS_OK is 0. On failure
  *   dsnet_last_error() gives this thread's message naming the problem, and nothing is written:
  *   out-pointers and output buffers are written only on success, and a handle's state is
@@ -119,6 +120,45 @@ typedef enum {
 } dsnet_isa;
 
 /**
+ * The severity of a diagnostic message.
+ */
+typedef enum {
+    /**
+     * A call failed; the message is the one `dsnet_last_error()` returns on that thread.
+     */
+    DSNET_LOG_LEVEL_ERROR = 0,
+    /**
+     * Something works, but probably not as the caller meant (a forced kernel level, inputs a
+     * dynamics file reads that the body cannot give).
+     */
+    DSNET_LOG_LEVEL_WARNING = 1,
+    /**
+     * What a load made (counts, kernel level, dynamics).
+     */
+    DSNET_LOG_LEVEL_INFO = 2,
+} dsnet_log_level;
+
+/**
+ * The coordinate frame of an engine's vertex data, for `dsnet_vertex_layout.frame` and the
+ * `dsnet_output_frame_*` helpers. Each is a signed axis permutation P times a scale s (C = s P).
+ */
+typedef enum {
+    /**
+     * SMPL's own: y up, right-handed, metres (the body faces +z, its left side towards +x).
+     */
+    DSNET_OUTPUT_FRAME_SMPL = 0,
+    /**
+     * Unity: y up, left-handed, metres (forward +z, right +x): (x, y, z) -> (-x, y, z).
+     */
+    DSNET_OUTPUT_FRAME_UNITY = 1,
+    /**
+     * Unreal: z up, left-handed, centimetres (forward +X, right +Y): X = 100 z, Y = -100 x,
+     * Z = 100 y.
+     */
+    DSNET_OUTPUT_FRAME_UNREAL = 2,
+} dsnet_output_frame;
+
+/**
  * The result of a fallible call. Values are stable: they never change meaning between releases,
  * and new kinds get new values.
  *
@@ -180,6 +220,26 @@ typedef enum {
      */
     DSNET_STATUS_BATCH_PARTIAL = 11,
 } dsnet_status;
+
+/**
+ * The scalar type of a vertex attribute in an engine vertex buffer (3 of them per attribute),
+ * for `dsnet_vertex_layout.position_format` and `.normal_format`.
+ */
+typedef enum {
+    /**
+     * The attribute is not written.
+     */
+    DSNET_VERTEX_FORMAT_NONE = 0,
+    /**
+     * 32-bit floats (12 bytes per attribute).
+     */
+    DSNET_VERTEX_FORMAT_F32 = 1,
+    /**
+     * IEEE half floats, rounded to nearest even (6 bytes per attribute); values beyond +-65504
+     * are refused (`DSNET_STATUS_INVALID_ARGUMENT`), not written as infinity.
+     */
+    DSNET_VERTEX_FORMAT_F16 = 2,
+} dsnet_vertex_format;
 
 /**
  * How a large weight tensor is kept in memory after load, for `dsnet_model_params.pose_blend_shapes`
@@ -260,6 +320,15 @@ typedef struct dsnet_model dsnet_model;
 typedef struct dsnet_network dsnet_network;
 
 /**
+ * An engine mesh's vertices as copies of a model's: the map engine vertex -> model vertex.
+ * Immutable once made: share it between threads and characters (like a model). It holds no
+ * reference to the model; use it with characters of models of the same vertex count.
+ *
+ * Made by `dsnet_vertex_remap_new()`, released by `dsnet_vertex_remap_free()`.
+ */
+typedef struct dsnet_vertex_remap dsnet_vertex_remap;
+
+/**
  * Options for loading a model (and a network). Get the defaults from
  * `dsnet_model_default_params()`, then change fields.
  *
@@ -309,7 +378,107 @@ typedef struct {
      * load, before any thread starts. [struct v2]
      */
     uint32_t threads;
+    /**
+     * Most model frames one `dsnet_character_advance()` runs, 1..=1000, 0 selecting the default
+     * (4); the engine time beyond them is dropped, the oldest first. [struct v3]
+     */
+    uint32_t max_steps_per_advance;
+    /**
+     * Seconds over which the dynamic offsets blend in from zero after a character's first
+     * dynamic frame, a reset or a teleport (0 by default: the exact model). [struct v3]
+     */
+    float startup_ramp_seconds;
+    /**
+     * Metres per model frame above which a root translation change is a teleport (the dynamics
+     * restart at the new pose); 0 turns detection off (0.5 by default). [struct v3]
+     */
+    float teleport_distance;
+    /**
+     * Seconds over which gain changes and switching dynamics off or on blend (0.1 by default).
+     * [struct v3]
+     */
+    float transition_seconds;
+    /**
+     * NULL (the default) or `vertex_weights_len` = V per-vertex weights in 0..=1 multiplying
+     * every character's dynamic offsets, copied at load (`dsnet_model_get_params()` reports
+     * NULL and 0: the model keeps its own copy). [struct v3]
+     */
+    const float *vertex_weights;
+    /**
+     * The number of values at `vertex_weights` (0 by default). [struct v3]
+     */
+    size_t vertex_weights_len;
 } dsnet_model_params;
+
+/**
+ * The layout of an engine's interleaved vertex buffer: engine vertex e's position at byte
+ * `e * stride + position_offset`, its normal at `e * stride + normal_offset`, each 3 scalars of
+ * its format in the machine's byte order, in `frame`. Offsets need no alignment; bytes the
+ * layout does not name (uv, colours, ...) are left as they are. Get the defaults (stride 12,
+ * f32 positions at offset 0, no normals, SMPL frame) from `dsnet_vertex_layout_default()`,
+ * then change fields.
+ *
+ * Versioned like `dsnet_model_params`: `struct_size` first, new fields at the end. This is the
+ * first version, the smallest `struct_size` accepted; a larger one (a newer header) is accepted
+ * if every byte beyond this library's struct is zero.
+ */
+typedef struct {
+    /**
+     * `sizeof(dsnet_vertex_layout)` of the caller's header, as set by
+     * `dsnet_vertex_layout_default()`.
+     */
+    size_t struct_size;
+    /**
+     * Bytes from one vertex to the next (1 to 65536).
+     */
+    size_t stride;
+    /**
+     * Byte offset of the position inside a vertex.
+     */
+    size_t position_offset;
+    /**
+     * Byte offset of the normal inside a vertex.
+     */
+    size_t normal_offset;
+    /**
+     * The positions' scalars, a `dsnet_vertex_format` value (`DSNET_VERTEX_FORMAT_NONE`: no
+     * position is written).
+     */
+    int position_format;
+    /**
+     * The normals' scalars, a `dsnet_vertex_format` value (`DSNET_VERTEX_FORMAT_NONE`, the
+     * default: no normal is written).
+     */
+    int normal_format;
+    /**
+     * The frame of positions and normals, a `dsnet_output_frame` value.
+     */
+    int frame;
+    /**
+     * Set to 0.
+     */
+    int reserved0;
+} dsnet_vertex_layout;
+
+/**
+ * A diagnostic callback: `level`, a NUL-terminated UTF-8 `message` valid during the call, and the
+ * `user_data` given to `dsnet_set_log_callback()`. It is called on the thread whose call produced
+ * the message, possibly on several threads at once; it may call dsnet functions.
+ */
+typedef void (*dsnet_log_fn)(dsnet_log_level level, const char *message, void *user_data);
+
+/**
+ * An allocation function: returns `size` bytes aligned to `align` (a power of two, at least 16),
+ * or NULL when out of memory (the library then aborts the process, as Rust does on allocation
+ * failure). Called from any thread that is inside a dsnet call, possibly concurrently.
+ */
+typedef void *(*dsnet_alloc_fn)(size_t size, size_t align, void *user_data);
+
+/**
+ * The matching free function: releases a block `dsnet_alloc_fn` returned, given the same `size`
+ * and `align`. Called from any thread, possibly concurrently.
+ */
+typedef void (*dsnet_free_fn)(void *ptr, size_t size, size_t align, void *user_data);
 
 #ifdef __cplusplus
 extern "C" {
@@ -756,6 +925,116 @@ dsnet_status dsnet_character_reset(dsnet_character *character);
 uint64_t dsnet_character_frame_index(const dsnet_character *character);
 
 /**
+ * Advances `character` by `dt_seconds` of engine time to `pose` (`pose_len` = 3 J values) and
+ * `transl` (3 values), at any frame rate: the model runs at its own rate
+ * (`dsnet_model_frame_rate()`) as many times as the accumulated time allows, at most
+ * `dsnet_model_params.max_steps_per_advance` per call (older excess time is dropped), each
+ * model frame fed the pose of its instant (per joint, a shortest-arc slerp from the previous
+ * call's pose, `dsnet_pose_interpolate()`; the translation linearly). The output is the body
+ * at `pose` with the dynamic offsets interpolated between the last two model frames by the time
+ * left over, so it lags the input by less than one model frame (no extrapolation).
+ *
+ * The first call after `dsnet_character_new()`, `dsnet_character_reset()` or a teleport runs
+ * one model frame at `pose` and starts the clock (`dt_seconds` is checked, not used). A
+ * translation change of more than `dsnet_model_params.teleport_distance` per model frame is a
+ * teleport (`dsnet_character_teleport()`). With `dt_seconds == 1 / dsnet_model_frame_rate()`
+ * on every call, the results equal `dsnet_character_step()`'s bit for bit. Without dynamics it
+ * just poses the body. Outputs, buffers and errors as `dsnet_character_step()`; `dt_seconds`
+ * must be finite and > 0 (else `DSNET_STATUS_INVALID_ARGUMENT`). On failure nothing changes.
+ *
+ * Thread safety: as `dsnet_character_step()` (one thread at a time per character). Allocates
+ * nothing.
+ */
+dsnet_status dsnet_character_advance(dsnet_character *character,
+                                     const float *pose,
+                                     size_t pose_len,
+                                     const float *transl,
+                                     double dt_seconds,
+                                     float *out_vertices,
+                                     size_t out_len);
+
+/**
+ * Restarts the dynamics of `character` at `pose` (`pose_len` = 3 J values) and `transl`, as if
+ * it had just been made there (frame history, recurrent state, start-up ramp, clock; betas,
+ * gain, decode interval and vertex weights stay), and runs its first model frame: a respawn or
+ * a cut without a velocity spike. Read the outputs with the getters. On failure nothing
+ * changes. Thread safety and allocation: as `dsnet_character_step()`.
+ */
+dsnet_status dsnet_character_teleport(dsnet_character *character,
+                                      const float *pose,
+                                      size_t pose_len,
+                                      const float *transl);
+
+/**
+ * Sets the dynamics gain of `character`: 0 = plain SMPL, 1 = the model (the default), above 1
+ * exaggerates, at most 10. A change moves linearly over `dsnet_model_params.transition_seconds`
+ * of model frames (no pop); before the first dynamic frame it applies at once. A gain outside
+ * 0..=10 or NaN is `DSNET_STATUS_INVALID_ARGUMENT` and changes nothing. Allocates nothing.
+ */
+dsnet_status dsnet_character_set_gain(dsnet_character *character, float gain);
+
+/**
+ * The gain set on `character` (the target of a transition; 1 by default; 0 if `character` is
+ * NULL).
+ */
+float dsnet_character_gain(const dsnet_character *character);
+
+/**
+ * Sets per-vertex weights (`weights_len` = V values, each 0..=1) multiplying the dynamic
+ * offsets of `character` from its next model frame on (e.g. 0 on the face and hands to keep
+ * them still); `weights` NULL with `weights_len` 0 goes back to the model's
+ * (`dsnet_model_params.vertex_weights`, else none). The weights are copied (this call
+ * allocates; frames do not). On failure (a wrong length, a value outside 0..=1 naming its
+ * index) nothing changes.
+ */
+dsnet_status dsnet_character_set_vertex_weights(dsnet_character *character,
+                                                const float *weights,
+                                                size_t weights_len);
+
+/**
+ * Level of detail: the decoder of `character` runs every `interval`-th model frame (1..=64; 1,
+ * the default, every frame); the network still steps every frame (its state stays exact) and
+ * the frames between show the last two decodes interpolated (lagging up to `interval - 1`
+ * model frames). The next model frame decodes. No effect on a model without a decoder. Out of
+ * range: `DSNET_STATUS_INVALID_ARGUMENT`, nothing changes. Allocates nothing.
+ */
+dsnet_status dsnet_character_set_decode_interval(dsnet_character *character, uint32_t interval);
+
+/**
+ * The decode interval of `character` (1 by default; 0 if `character` is NULL).
+ */
+uint32_t dsnet_character_decode_interval(const dsnet_character *character);
+
+/**
+ * Switches the dynamic offsets of `character` off (`enabled` 0: they fade out over
+ * `dsnet_model_params.transition_seconds`, then the decoder is skipped: the cheapest level of
+ * detail, the network keeps stepping) or on again (non-zero: they fade back in, no restart).
+ * Allocates nothing.
+ */
+dsnet_status dsnet_character_set_dynamics_enabled(dsnet_character *character, int32_t enabled);
+
+/**
+ * Seconds of engine time `dsnet_character_advance()` has accumulated since the last model
+ * frame of `character` (less than one model frame; 0 if `character` is NULL).
+ */
+double dsnet_character_time_since_model_frame(const dsnet_character *character);
+
+/**
+ * Interpolates two poses `a` and `b` (`len` values each, J axis-angle triples) at `t` in 0..=1
+ * into `out` (`out_len` >= `len`): per joint, a quaternion slerp on the shortest arc in double
+ * precision (a normalized lerp within about 1.8 degrees), rounded to float; `t` 0 gives `a`
+ * and 1 gives `b` exactly. The resampling `dsnet_character_advance()` uses, for resampling
+ * motions the same way. `len` must be a multiple of 3 and the values finite; `out` must not
+ * overlap the inputs. Any thread; allocates nothing.
+ */
+dsnet_status dsnet_pose_interpolate(const float *a,
+                                    const float *b,
+                                    size_t len,
+                                    double t,
+                                    float *out,
+                                    size_t out_len);
+
+/**
  * The largest number of skinning influences (stored non-zero weights) of any vertex of the
  * model's body, the `influences` at which `dsnet_model_get_skinning_weights()` keeps every
  * weight (at most 4 for the demo body); 0 if `model` is NULL.
@@ -949,6 +1228,29 @@ dsnet_status dsnet_batch_step(dsnet_batch *batch,
                               size_t *out_stepped);
 
 /**
+ * Advances `count` characters of the batch's model by `dt_seconds` of engine time each, like
+ * `dsnet_character_advance()` on each with the same time step (a crowd shares the frame
+ * clock; the characters' own clocks may differ). Arguments, outputs, statuses and results as
+ * `dsnet_batch_step()`; `dt_seconds` must be finite and > 0 (else
+ * `DSNET_STATUS_INVALID_ARGUMENT`, nothing stepped). Each round of model frames is one batched
+ * network step over the characters that have a frame in it. Allocates nothing after the first
+ * call at a batch size.
+ */
+dsnet_status dsnet_batch_advance(dsnet_batch *batch,
+                                 dsnet_character *const *characters,
+                                 size_t count,
+                                 const float *poses,
+                                 size_t poses_len,
+                                 const float *transls,
+                                 size_t transls_len,
+                                 double dt_seconds,
+                                 dsnet_status *out_statuses,
+                                 size_t statuses_len,
+                                 float *out_vertices,
+                                 size_t out_len,
+                                 size_t *out_stepped);
+
+/**
  * The message of character `index` of the batch's last `dsnet_batch_step()` (NUL-terminated,
  * valid until the next step or the batch's release), or NULL when that character was stepped,
  * `index` is out of range, `batch` is NULL or unusable.
@@ -959,6 +1261,199 @@ const char *dsnet_batch_error(const dsnet_batch *batch, size_t index);
  * Number of characters a step of this batch takes without allocating (0 for NULL).
  */
 size_t dsnet_batch_capacity(const dsnet_batch *batch);
+
+/**
+ * The default vertex layout (tightly packed f32 positions, SMPL frame), with `struct_size` set.
+ */
+dsnet_vertex_layout dsnet_vertex_layout_default(void);
+
+/**
+ * Makes the remap of an engine mesh of `model` (engine meshes split vertices at UV seams and
+ * hard edges, so an engine vertex is a copy of one model vertex): `indices[e]` (`num_indices`
+ * values, at least 1) is the model vertex engine vertex e copies, each less than
+ * `dsnet_model_num_vertices()`. Allocates the map once (4 bytes per engine vertex).
+ *
+ * On success stores a new handle in `*out_remap`. Errors: `DSNET_STATUS_INVALID_ARGUMENT` (no
+ * indices, or an index out of range: the message names the engine vertex),
+ * `DSNET_STATUS_NULL_POINTER`.
+ */
+dsnet_status dsnet_vertex_remap_new(const dsnet_model *model,
+                                    const uint32_t *indices,
+                                    size_t num_indices,
+                                    dsnet_vertex_remap **out_remap);
+
+/**
+ * Releases a remap. NULL is accepted and ignored. No other thread may be using the remap, and it
+ * must not be used afterwards (characters hold no reference to it).
+ */
+void dsnet_vertex_remap_free(dsnet_vertex_remap *remap);
+
+/**
+ * Number of engine vertices E of the remap (0 if `remap` is NULL); remapped outputs are 3 E
+ * values. Any thread (the remap is immutable).
+ */
+size_t dsnet_vertex_remap_num_vertices(const dsnet_vertex_remap *remap);
+
+/**
+ * Copies the posed vertices of the last step in the engine mesh's vertex order (3 E values,
+ * E = `dsnet_vertex_remap_num_vertices()`: engine vertex e gets model vertex `indices[e]`)
+ * into `out_vertices`, which holds `out_len` values. SMPL frame; for another frame or an
+ * interleaved buffer use `dsnet_character_write_vertex_buffer()`. The remap must be made for
+ * a model of the character's vertex count (else `DSNET_STATUS_MISMATCH`). Allocates nothing.
+ */
+dsnet_status dsnet_character_get_vertices_remapped(const dsnet_character *character,
+                                                   const dsnet_vertex_remap *remap,
+                                                   float *out_vertices,
+                                                   size_t out_len);
+
+/**
+ * Copies the dynamic offsets of the last step (rest pose) in the engine mesh's vertex order
+ * (3 E values) into `out_offsets`, which holds `out_len` values; as
+ * `dsnet_character_get_vertices_remapped()`.
+ */
+dsnet_status dsnet_character_get_dynamic_offsets_remapped(const dsnet_character *character,
+                                                          const dsnet_vertex_remap *remap,
+                                                          float *out_offsets,
+                                                          size_t out_len);
+
+/**
+ * Copies the normals of the last step in the engine mesh's vertex order (3 E values) into
+ * `out_normals`, which holds `out_len` values: the model mesh's area-weighted unit normals, so
+ * smooth across the engine's seams (the copies of a vertex get the same normal). Computed on
+ * the first request after a step and cached in the character (hence the non-const
+ * character, as `dsnet_character_get_normals()`); allocates nothing.
+ */
+dsnet_status dsnet_character_get_normals_remapped(dsnet_character *character,
+                                                  const dsnet_vertex_remap *remap,
+                                                  float *out_normals,
+                                                  size_t out_len);
+
+/**
+ * Writes the last step's posed vertices (and normals, if the layout has them) straight into an
+ * engine's interleaved vertex buffer `out_buffer` of `out_len` bytes, as `layout` says (stride,
+ * byte offsets, f32 or f16, output frame: positions scaled and mirrored, normals mirrored), one
+ * vertex per engine vertex of `remap` (NULL: the model's vertices in order). Needs
+ * `E * layout->stride` bytes (E: the remap's vertex count, else `dsnet_model_num_vertices()`);
+ * bytes of a vertex the layout does not name are left as they are. Normals are the model mesh's,
+ * computed on the first request after a step and cached in the character (hence non-const).
+ *
+ * Everything is checked first (the layout: `DSNET_STATUS_INVALID_ARGUMENT` naming the field;
+ * the buffer size: `DSNET_STATUS_BUFFER_TOO_SMALL` in bytes; f16 range; the remap's model:
+ * `DSNET_STATUS_MISMATCH`); on failure the buffer is unchanged. Allocates nothing.
+ */
+dsnet_status dsnet_character_write_vertex_buffer(dsnet_character *character,
+                                                 const dsnet_vertex_layout *layout,
+                                                 const dsnet_vertex_remap *remap,
+                                                 uint8_t *out_buffer,
+                                                 size_t out_len);
+
+/**
+ * Converts points (`len` values, 3 per point, SMPL frame, metres) into `frame` (engine axes and
+ * units) in `out`, which holds `out_len` values. Pure function: any thread, allocates nothing.
+ */
+dsnet_status dsnet_output_frame_convert_points(int frame,
+                                               const float *points,
+                                               size_t len,
+                                               float *out,
+                                               size_t out_len);
+
+/**
+ * Converts directions (normals, offsets' directions; `len` values, 3 each, SMPL frame) into
+ * `frame`'s axes, mirrored and permuted but not scaled, in `out` (`out_len` values). Pure
+ * function: any thread, allocates nothing.
+ */
+dsnet_status dsnet_output_frame_convert_directions(int frame,
+                                                   const float *directions,
+                                                   size_t len,
+                                                   float *out,
+                                                   size_t out_len);
+
+/**
+ * Converts row-major 4x4 transforms (`len` values, 16 each: skinning transforms, SMPL frame)
+ * into `frame`: T' = C T C^-1 (rotation block P R P^T, translation s P t), so T' maps rest
+ * points converted by `dsnet_output_frame_convert_points()` to posed points converted the same
+ * way. Pure function: any thread, allocates nothing.
+ */
+dsnet_status dsnet_output_frame_convert_transforms(int frame,
+                                                   const float *transforms,
+                                                   size_t len,
+                                                   float *out,
+                                                   size_t out_len);
+
+/**
+ * 1 if `frame` has the other handedness than SMPL (Unity, Unreal: the mesh is mirrored, so a
+ * triangle's winding must be reversed), 0 if not, -1 for a value that is no `dsnet_output_frame`.
+ * Pure function: any thread, allocates nothing.
+ */
+int dsnet_output_frame_flips_winding(int frame);
+
+/**
+ * Puts triangles (`len` indices, 3 per triangle, counter-clockwise seen from outside in SMPL's
+ * frame, e.g. an engine mesh's index buffer built on the model) into `frame`'s winding, in
+ * place: (a, b, c) becomes (a, c, b) when the frame flips handedness, so that with positions
+ * converted to `frame`, (v1 - v0) x (v2 - v0) points out of the body again (a left-handed
+ * engine's front faces: clockwise seen from the camera). Pure function, allocates nothing.
+ */
+dsnet_status dsnet_output_frame_fix_winding(int frame, uint32_t *faces, size_t len);
+
+/**
+ * Copies the model's faces (3 F values) in `frame`'s winding (see
+ * `dsnet_output_frame_fix_winding()`) into `out_faces`, which holds `out_len` values. Any
+ * thread (the model is shared), allocates nothing.
+ */
+dsnet_status dsnet_model_faces_in_frame(const dsnet_model *model,
+                                        int frame,
+                                        uint32_t *out_faces,
+                                        size_t out_len);
+
+/**
+ * Converts an engine root transform into SMPL's root pose and translation, so that the model
+ * sees the root motion in its own frame (its dynamics depend on the body's world velocity: pass
+ * the world motion in through the pose, do not move a standing body afterwards).
+ *
+ * `rotation` (9 floats, row-major 3x3 acting on column vectors, v' = R v; Unreal's FMatrix is
+ * the transpose) is the pelvis's world orientation relative to the rest pose, in `frame`'s axes;
+ * `position` (3 floats, `frame`'s units) the pelvis's world position; `rest_root` (3 floats,
+ * metres) the character's rest root joint (the first 3 values of
+ * `dsnet_character_get_rest_joints()`). Writes the root's axis-angle triple (`pose[0..3]`) to
+ * `out_root_pose` and the translation to `out_transl` (3 floats each). Stepping with them puts the
+ * pelvis at `position` turned by `rotation` (in `frame`); `dsnet_root_to_engine()` is the inverse.
+ * Errors: a rotation that is not orthonormal with determinant +1 (within 1e-3) or non-finite
+ * input: `DSNET_STATUS_INVALID_ARGUMENT` / `DSNET_STATUS_NON_FINITE`. Pure function: any thread,
+ * allocates nothing.
+ */
+dsnet_status dsnet_root_from_engine(int frame,
+                                    const float *rotation,
+                                    const float *position,
+                                    const float *rest_root,
+                                    float *out_root_pose,
+                                    float *out_transl);
+
+/**
+ * As `dsnet_root_from_engine()` with the rotation as a quaternion `(x, y, z, w)` (4 floats) in
+ * `frame`'s axes, rotating v to q v q^-1 (Unity's `Quaternion * Vector3`, Unreal's
+ * `FQuat::RotateVector`); normalized first, it must not be zero.
+ */
+dsnet_status dsnet_root_from_engine_quaternion(int frame,
+                                               const float *quaternion,
+                                               const float *position,
+                                               const float *rest_root,
+                                               float *out_root_pose,
+                                               float *out_transl);
+
+/**
+ * The inverse of `dsnet_root_from_engine()`: the engine root transform of SMPL's root pose
+ * triple `root_pose` (3 floats, axis-angle) and translation `transl` (3 floats, metres) for a
+ * character whose rest root joint is `rest_root`: the pelvis's world rotation (9 floats,
+ * row-major, `frame`'s axes) into `out_rotation` and its position (3 floats, `frame`'s units)
+ * into `out_position`. Pure function: any thread, allocates nothing.
+ */
+dsnet_status dsnet_root_to_engine(int frame,
+                                  const float *root_pose,
+                                  const float *transl,
+                                  const float *rest_root,
+                                  float *out_rotation,
+                                  float *out_position);
 
 /**
  * Makes a bake of a new character of `model` with the shape coefficients `betas[0..num_betas]`
@@ -1026,6 +1521,28 @@ dsnet_status dsnet_bake_save_state(const dsnet_bake *bake,
                                    uint8_t *out_blob,
                                    size_t out_len,
                                    size_t *out_written);
+
+/**
+ * Installs `callback` (NULL removes it) with `user_data`, passed back on every call; replaces an
+ * earlier one. Thread-safe; a message being delivered on another thread may still reach the
+ * previous callback. Allocates nothing.
+ */
+void dsnet_set_log_callback(dsnet_log_fn callback, void *user_data);
+
+/**
+ * Routes every later allocation of the library through `alloc_fn` and `free_fn` (both required), with
+ * `user_data` passed back to each call. Call it once, before the first load: memory allocated
+ * earlier stays with the system allocator and is freed there. Steps allocate nothing, so once
+ * handles exist the functions are called only by loads, `*_new`, `*_clone`, `*_free`, state
+ * saves into library buffers and failing calls (their messages).
+ *
+ * Errors: `DSNET_STATUS_NULL_POINTER` (a NULL function), `DSNET_STATUS_INVALID_ARGUMENT` (a hook
+ * is already set: it cannot be changed, blocks made by it may still be live),
+ * `DSNET_STATUS_UNSUPPORTED` (a library built without the cargo feature `allocator-hook`).
+ */
+dsnet_status dsnet_set_allocator(dsnet_alloc_fn alloc_fn,
+                                 dsnet_free_fn free_fn,
+                                 void *user_data);
 
 #ifdef __cplusplus
 }  // extern "C"

@@ -24,7 +24,8 @@
 //! (`dsnet_network`, a dynamics file run on given inputs), [`batch`] (`dsnet_batch`, many
 //! characters of one model stepped together), [`engine_mesh`] (`dsnet_vertex_remap`, engine
 //! vertex buffers, output frames) and [`bake`] (`dsnet_bake`, a motion baked through one
-//! character, frames decoded and posed in parallel).
+//! character, frames decoded and posed in parallel); the engine hooks: [`log`] (the diagnostic
+//! callback) and [`allocator`] (the allocator hook, cargo feature `allocator-hook`).
 
 // The C names (`dsnet_status`, `dsnet_model`, ...) are the ABI; keep them verbatim in Rust too, so that
 // the Rust source, the header and C code all read the same.
@@ -52,6 +53,10 @@ pub mod batch;
 
 pub mod engine_mesh;
 pub mod bake;
+
+pub mod log;
+
+pub mod allocator;
 
 pub(crate) mod args;
 
