@@ -61,6 +61,7 @@ fn check_storage(net: &NetworkRunner, params: &ModelParams) {
         WeightStorage::AsStored => return,
         WeightStorage::F32 => "F32",
         WeightStorage::F16 => "F16",
+        WeightStorage::Int8 => unreachable!("the loader refuses int8 dense weights"),
         WeightStorage::Bf16 => "BF16",
     };
     let mut checked = 0;

@@ -95,6 +95,13 @@ const PRECISIONS: &[Precision] = &[
         stages: PBS_STAGES,
     },
     Precision {
+        suffix: "-int8pbs",
+        pose_blend_shapes: WeightStorage::Int8,
+        dense_weights: WeightStorage::AsStored,
+        decoder_compute: DecoderCompute::F32,
+        stages: PBS_STAGES,
+    },
+    Precision {
         suffix: "-bf16dec",
         pose_blend_shapes: WeightStorage::AsStored,
         dense_weights: WeightStorage::AsStored,

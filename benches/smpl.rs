@@ -44,8 +44,12 @@ fn levels() -> Vec<Isa> {
 }
 
 /// The pose blend shape storages benchmarked, with their labels.
-const STORAGES: [(&str, WeightStorage); 3] =
-    [("f32", WeightStorage::F32), ("f16", WeightStorage::F16), ("bf16", WeightStorage::Bf16)];
+const STORAGES: [(&str, WeightStorage); 4] = [
+    ("f32", WeightStorage::F32),
+    ("f16", WeightStorage::F16),
+    ("bf16", WeightStorage::Bf16),
+    ("int8", WeightStorage::Int8),
+];
 
 fn model(isa: Isa, pbs: WeightStorage) -> Arc<Model> {
     let params = ModelParams { isa: Some(isa), pose_blend_shapes: pbs, ..Default::default() };
@@ -115,7 +119,7 @@ fn smpl_stages(c: &mut Criterion) {
         for (label, pbs) in STORAGES {
             let m = model(isa, pbs);
             let dirs = &m.body().pose_dirs;
-            g.throughput(Throughput::Bytes(dirs.len() as u64 * if label == "f32" { 4 } else { 2 }));
+            g.throughput(Throughput::Bytes(dirs.size_bytes() as u64));
             g.bench_function(
                 BenchmarkId::new("pose_blend_shapes", format!("{isa}-{label}")),
                 |b| {
@@ -169,7 +173,7 @@ fn memory_read(c: &mut Criterion) {
     let body = dsnet::demo::body::demo_body();
     let n = body.pose_dirs.len();
     let mut g = c.benchmark_group("memory_read");
-    for (label, bytes) in [("f32", 4 * n), ("16bit", 2 * n)] {
+    for (label, bytes) in [("f32", 4 * n), ("16bit", 2 * n), ("8bit", n)] {
         let words: Vec<u64> = (0..bytes / 8).map(|i| i as u64).collect();
         g.throughput(Throughput::Bytes(bytes as u64));
         g.bench_function(BenchmarkId::from_parameter(label), |b| {

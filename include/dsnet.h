@@ -203,6 +203,12 @@ typedef enum {
      * bfloat16 (rounded to nearest even at load).
      */
     DSNET_WEIGHT_STORAGE_BF16 = 3,
+    /**
+     * Symmetric int8 with one 32-bit scale per output coordinate, dequantized in registers
+     * (quantized at load unless the file stores it). Pose blend shapes only:
+     * `dsnet_model_params.dense_weights` refuses it.
+     */
+    DSNET_WEIGHT_STORAGE_INT8 = 4,
 } dsnet_weight_storage;
 
 /**

@@ -574,6 +574,10 @@ impl ContentHasher<'_> {
             Weights::F32(v) => v.iter().for_each(|x| (self.write)(&x.to_le_bytes())),
             Weights::F16(v) => v.iter().for_each(|x| (self.write)(&x.to_le_bytes())),
             Weights::Bf16(v) => v.iter().for_each(|x| (self.write)(&x.to_le_bytes())),
+            Weights::I8(q) => {
+                q.values().iter().for_each(|x| (self.write)(&x.to_le_bytes()));
+                self.f32s(q.scales());
+            }
         }
     }
     fn csr(&mut self, m: &Csr) {

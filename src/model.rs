@@ -48,8 +48,16 @@ pub struct ModelParams {
 /// current machine, so that a typo (100000) fails at once instead of starting thousands of threads.
 pub const MAX_THREADS: usize = 256;
 
-/// Checks `params.threads` against [`MAX_THREADS`].
-pub(crate) fn check_threads(params: &ModelParams) -> Result<()> {
+/// Checks the load parameters: `params.threads` against [`MAX_THREADS`], and that `params.dense_weights` is not
+/// [`WeightStorage::Int8`] (a pose-blend-shape storage only).
+pub(crate) fn check_params(params: &ModelParams) -> Result<()> {
+    if params.dense_weights == WeightStorage::Int8 {
+        return Err(Error::InvalidArgument(
+            "params.dense_weights is int8, which only the pose blend shapes support \
+             (params.pose_blend_shapes)"
+                .into(),
+        ));
+    }
     if params.threads > MAX_THREADS {
         return Err(Error::InvalidArgument(format!(
             "params.threads is {}, more than the maximum {MAX_THREADS} (DSNET_MAX_THREADS)",
@@ -101,9 +109,11 @@ pub(crate) fn kernels_for(params: &ModelParams) -> Result<Kernels> {
 ///
 /// # Errors
 /// A tensor error naming `pose_dirs` when a value does not fit the 16-bit range (f16 above
-/// 65504 becomes infinite).
+/// 65504 becomes infinite). [`WeightStorage::Int8`] quantizes with one scale per output
+/// coordinate ([`crate::kernels::Int8Weights::quantize`]).
 fn with_pose_blend_shape_storage(mut body: BodyModel, storage: WeightStorage) -> Result<BodyModel> {
-    let converted = body.pose_dirs.to_storage(storage);
+    let cols = 3 * body.num_vertices();
+    let converted = body.pose_dirs.to_storage_2d(storage, cols)?;
     if converted.dtype_name() != body.pose_dirs.dtype_name() {
         let name = format!("pose_dirs (as {})", converted.dtype_name());
         crate::error::check_finite_tensor(&name, (0..converted.len()).map(|i| converted.get(i)))?;
@@ -187,7 +197,7 @@ impl Model {
         file: Option<&[u8]>,
         params: &ModelParams,
     ) -> Result<Model> {
-        check_threads(params)?;
+        check_params(params)?;
         body.validate()?;
         if let Some(d) = &dynamics {
             check_dynamics_for_body(d, &body)?;

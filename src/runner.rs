@@ -5,7 +5,7 @@
 use crate::dynamics::{DynamicsModel, DynamicsState};
 use crate::error::{check_finite, Error, Result};
 use crate::kernels::{Kernels, WeightStorage};
-use crate::model::{check_threads, kernels_for, ModelParams};
+use crate::model::{check_params, kernels_for, ModelParams};
 use std::path::Path;
 use std::sync::Arc;
 
@@ -34,7 +34,7 @@ impl NetworkRunner {
 
     /// A network of an already loaded dynamics model, with a fresh (zero) state.
     pub fn new(dynamics: Arc<DynamicsModel>, params: &ModelParams) -> Result<NetworkRunner> {
-        check_threads(params)?;
+        check_params(params)?;
         let kernels = kernels_for(params)?;
         let dynamics = match params.dense_weights {
             WeightStorage::AsStored => dynamics,

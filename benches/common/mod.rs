@@ -44,6 +44,7 @@ pub fn check_precision(model: &Model, params: &ModelParams) {
         WeightStorage::F32 => "F32",
         WeightStorage::F16 => "F16",
         WeightStorage::Bf16 => "BF16",
+        WeightStorage::Int8 => "I8",
     };
     assert_eq!(
         model.body().pose_dirs.dtype_name(),

@@ -852,6 +852,7 @@ LEVEL_ORDER = {"scalar": 0, "avx2": 1, "avx512": 2, "neon": 3}
 PRECISION_NAMES = {
     "f16pbs": "f16 pose blend shapes",
     "bf16pbs": "bf16 pose blend shapes",
+    "int8pbs": "int8 pose blend shapes",
     "bf16dec": "bf16 decoder compute",
     "f16pbs-bf16dec": "f16 pose blend shapes + bf16 decoder compute",
     "bf16pbs-bf16dec": "bf16 pose blend shapes + bf16 decoder compute",

@@ -666,6 +666,13 @@ fn widen_columns(w_all: &Weights, cols: usize, c0: usize, w: usize, out: &mut [f
             Weights::F32(v) => o.copy_from_slice(&v[at..at + w]),
             Weights::F16(v) => v[at..at + w].convert_to_f32_slice(o),
             Weights::Bf16(v) => v[at..at + w].convert_to_f32_slice(o),
+            // The products the single step's int8 kernel forms: bit-identical batches.
+            Weights::I8(q) => {
+                let s = &q.scales()[c0..c0 + w];
+                for ((o, &v), &s) in o.iter_mut().zip(&q.values()[at..at + w]).zip(s) {
+                    *o = f32::from(v) * s;
+                }
+            }
         }
     }
 }

@@ -229,6 +229,14 @@ fn check_weights(name: &str, w: &Weights, rows: usize, cols: usize) -> Result<()
             format!("has {} values, expected [{rows}, {cols}] = {n}", w.len()),
         ));
     }
+    if let Weights::I8(q) = w {
+        if q.cols() != cols {
+            return Err(Error::tensor(
+                name,
+                format!("int8 with {} scales, expected one per column ({cols})", q.cols()),
+            ));
+        }
+    }
     crate::error::check_finite_tensor(name, (0..w.len()).map(|i| w.get(i)))
 }
 

@@ -77,6 +77,10 @@ pub enum dsnet_weight_storage {
     F16 = 2,
     /// bfloat16 (rounded to nearest even at load).
     Bf16 = 3,
+    /// Symmetric int8 with one 32-bit scale per output coordinate, dequantized in registers
+    /// (quantized at load unless the file stores it). Pose blend shapes only:
+    /// `dsnet_model_params.dense_weights` refuses it.
+    Int8 = 4,
 }
 
 /// Arithmetic of the decoder's Chebyshev convolutions, for `dsnet_model_params.decoder_compute`.
@@ -224,6 +228,7 @@ fn storage_from_code(what: &str, code: c_int) -> CResult<WeightStorage> {
         1 => WeightStorage::F32,
         2 => WeightStorage::F16,
         3 => WeightStorage::Bf16,
+        4 => WeightStorage::Int8,
         other => {
             return Err(Failure::invalid(format!(
                 "params.{what} is {other}, not a dsnet_weight_storage value"
@@ -239,6 +244,7 @@ pub(crate) fn storage_code(storage: WeightStorage) -> dsnet_weight_storage {
         WeightStorage::F32 => dsnet_weight_storage::F32,
         WeightStorage::F16 => dsnet_weight_storage::F16,
         WeightStorage::Bf16 => dsnet_weight_storage::Bf16,
+        WeightStorage::Int8 => dsnet_weight_storage::Int8,
     }
 }
 
@@ -687,6 +693,7 @@ fn held_as(w: &crate::kernels::Weights) -> dsnet_weight_storage {
         crate::kernels::Weights::F32(_) => dsnet_weight_storage::F32,
         crate::kernels::Weights::F16(_) => dsnet_weight_storage::F16,
         crate::kernels::Weights::Bf16(_) => dsnet_weight_storage::Bf16,
+        crate::kernels::Weights::I8(_) => dsnet_weight_storage::Int8,
     }
 }
 

@@ -3,6 +3,7 @@
 use super::{Json, TensorFile, TensorWriter};
 use crate::body::{BodyModel, Family};
 use crate::error::{Error, Result};
+use crate::kernels::{Int8Weights, Weights};
 
 /// The `format` metadata value of a body file.
 pub const BODY_FORMAT: &str = "dsnet-body";
@@ -99,7 +100,7 @@ pub fn read_body(bytes: &[u8]) -> Result<BodyModel> {
         .checked_add(num_expression)
         .ok_or_else(|| Error::metadata("num_betas", "num_betas + num_expression overflows"))?;
     let shape_dirs = file.weights_tensor("shape_dirs", &[b, nv3])?;
-    let pose_dirs = file.weights_tensor("pose_dirs", &[9 * (j - 1), nv3])?;
+    let pose_dirs = read_pose_dirs(&file, 9 * (j - 1), nv3)?;
     let joint_regressor = file.csr("joint_regressor", j, v)?;
     let skinning =
         file.csr_parts("skinning.indptr", "skinning.joints", "skinning.weights", v, j)?;
@@ -139,6 +140,31 @@ pub fn read_body(bytes: &[u8]) -> Result<BodyModel> {
     Ok(body)
 }
 
+/// The tensor of the int8 pose blend shapes' per-column scales (FORMAT.md section 1).
+pub const POSE_DIRS_SCALES: &str = "pose_dirs.scales";
+
+/// `pose_dirs` `[p, nv3]`: F32, F16 or BF16 as stored, or I8 with its scales
+/// (`pose_dirs.scales`, F32 `[nv3]`, finite and positive), which only an I8 `pose_dirs` may have.
+fn read_pose_dirs(file: &TensorFile, p: usize, nv3: usize) -> Result<Weights> {
+    let (dtype, _) = file.tensor_info("pose_dirs")?;
+    let has_scales = file.tensor_info(POSE_DIRS_SCALES).is_ok();
+    if dtype != "I8" {
+        if has_scales {
+            return Err(Error::tensor(
+                POSE_DIRS_SCALES,
+                format!("is present but pose_dirs is {dtype}, not I8"),
+            ));
+        }
+        return file.weights_tensor("pose_dirs", &[p, nv3]);
+    }
+    let values = file.i8_tensor("pose_dirs", &[p, nv3])?;
+    if !has_scales {
+        return Err(Error::tensor(POSE_DIRS_SCALES, "missing (pose_dirs is I8)"));
+    }
+    let scales = file.f32_tensor(POSE_DIRS_SCALES, &[nv3])?;
+    Ok(Weights::I8(Int8Weights::from_parts(POSE_DIRS_SCALES, values, scales)?))
+}
+
 /// Writes a body model as a body file (FORMAT.md section 1).
 pub fn write_body(body: &BodyModel) -> Vec<u8> {
     let (v, f) = (body.num_vertices(), body.num_faces());
@@ -157,9 +183,16 @@ pub fn write_body(body: &BodyModel) -> Vec<u8> {
     }
     w.f32("template", &[v, 3], &body.template)
         .weights("shape_dirs", &[body.num_shape_coeffs(), 3 * v], &body.shape_dirs)
-        .weights("pose_dirs", &[body.pose_feature_len(), 3 * v], &body.pose_dirs)
-        .csr("joint_regressor", &body.joint_regressor)
-        .csr_parts("skinning.indptr", "skinning.joints", "skinning.weights", &body.skinning);
+        .weights("pose_dirs", &[body.pose_feature_len(), 3 * v], &body.pose_dirs);
+    if let Weights::I8(q) = &body.pose_dirs {
+        w.f32(POSE_DIRS_SCALES, &[3 * v], q.scales());
+    }
+    w.csr("joint_regressor", &body.joint_regressor).csr_parts(
+        "skinning.indptr",
+        "skinning.joints",
+        "skinning.weights",
+        &body.skinning,
+    );
     let tri: Vec<i32> = body.triangles.iter().flat_map(|t| t.map(|i| i as i32)).collect();
     w.i32("triangles", &[f, 3], &tri);
     w.to_bytes()

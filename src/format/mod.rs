@@ -233,6 +233,13 @@ impl<'a> TensorFile<'a> {
         Ok(w)
     }
 
+    /// An I8 tensor of exactly `shape` (the int8 pose blend shapes; their scales are a tensor of
+    /// their own, checked by the caller).
+    pub fn i8_tensor(&self, name: &str, shape: &[usize]) -> Result<Vec<i8>> {
+        let t = self.checked_view(name, &[Dtype::I8], shape)?;
+        Ok(t.data().iter().map(|&b| b as i8).collect())
+    }
+
     /// An I32 tensor of exactly `shape`.
     pub fn i32_tensor(&self, name: &str, shape: &[usize]) -> Result<Vec<i32>> {
         let t = self.checked_view(name, &[Dtype::I32], shape)?;
@@ -354,12 +361,14 @@ impl TensorWriter {
         self.put(name, "I32", shape, bytes, values.len());
         self
     }
-    /// Adds a weights tensor in its own storage (F32, F16 or BF16).
+    /// Adds a weights tensor in its own storage (F32, F16, BF16, or I8: the int8 values only,
+    /// the caller writes their scales as a tensor of its own).
     pub fn weights(&mut self, name: &str, shape: &[usize], w: &Weights) -> &mut Self {
         let bytes: Vec<u8> = match w {
             Weights::F32(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
             Weights::F16(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
             Weights::Bf16(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            Weights::I8(q) => q.values().iter().flat_map(|x| x.to_le_bytes()).collect(),
         };
         self.put(name, w.dtype_name(), shape, bytes, w.len());
         self

@@ -210,4 +210,19 @@ impl Elem for bf16 {
     }
 }
 
+/// 8 int8 values at `p` widened exactly to f32 lanes (`vpmovsxbd`, `vcvtdq2ps`).
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline]
+unsafe fn load_i8(p: *const i8) -> V {
+    _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(p as *const __m128i)))
+}
+/// `n < 8` int8 values at `p` (copied into a zeroed buffer: nothing past `p + n` is read).
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline]
+unsafe fn load_i8_part(p: *const i8, n: usize) -> V {
+    let mut buf = [0i8; 8];
+    core::ptr::copy_nonoverlapping(p, buf.as_mut_ptr(), n);
+    load_i8(buf.as_ptr())
+}
+
 simd_kernels!("avx2,fma,f16c");

@@ -223,6 +223,19 @@ impl Elem for bf16 {
     }
 }
 
+/// 16 int8 values at `p` widened exactly to f32 lanes (`vpmovsxbd`, `vcvtdq2ps`).
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn load_i8(p: *const i8) -> V {
+    _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(_mm_loadu_si128(p as *const __m128i)))
+}
+/// `n < 16` int8 values at `p` by a byte-masked load (masked-off bytes are not read).
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+unsafe fn load_i8_part(p: *const i8, n: usize) -> V {
+    _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(_mm_maskz_loadu_epi8(mask(n), p)))
+}
+
 simd_kernels!("avx512f,avx512bw,avx512vl");
 
 /// Columns per block of [`blend_matmul`] (two vectors).

@@ -13,6 +13,7 @@ mod simd;
 pub mod aligned;
 pub mod cheb;
 mod cpu;
+pub mod int8;
 mod packed;
 pub mod scalar;
 
@@ -25,10 +26,12 @@ mod neon;
 
 use crate::error::{Error, Result};
 use half::{bf16, f16};
+pub use int8::Int8Weights;
 pub use packed::{GateKind, PackedGates, PackedView, PACK_CHUNK};
 use std::sync::OnceLock;
 
-/// Storage of a weight matrix or blend-shape tensor: f32, or 16-bit with f32 accumulation.
+/// Storage of a weight matrix or blend-shape tensor: f32, 16-bit, or int8 with per-column
+/// scales; always f32 accumulation.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Weights {
     /// 32-bit floats.
@@ -37,6 +40,9 @@ pub enum Weights {
     F16(Vec<f16>),
     /// bfloat16.
     Bf16(Vec<bf16>),
+    /// Symmetric int8 with one f32 scale per column (the pose blend shapes only; the dense layers
+    /// refuse it at load). Kernels other than `vecmat_acc` run it through the scalar reference.
+    I8(Int8Weights),
 }
 
 impl Weights {
@@ -46,18 +52,20 @@ impl Weights {
             Weights::F32(v) => v.len(),
             Weights::F16(v) => v.len(),
             Weights::Bf16(v) => v.len(),
+            Weights::I8(q) => q.len(),
         }
     }
     /// True when there are no values.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
-    /// The storage's name as in safetensors (`F32`, `F16`, `BF16`).
+    /// The storage's name as in safetensors (`F32`, `F16`, `BF16`, `I8`).
     pub fn dtype_name(&self) -> &'static str {
         match self {
             Weights::F32(_) => "F32",
             Weights::F16(_) => "F16",
             Weights::Bf16(_) => "BF16",
+            Weights::I8(_) => "I8",
         }
     }
     /// Value `i` widened to f32.
@@ -67,6 +75,7 @@ impl Weights {
             Weights::F32(v) => v[i],
             Weights::F16(v) => v[i].to_f32(),
             Weights::Bf16(v) => v[i].to_f32(),
+            Weights::I8(q) => q.get(i),
         }
     }
     /// All values widened to f32.
@@ -74,12 +83,15 @@ impl Weights {
         (0..self.len()).map(|i| self.get(i)).collect()
     }
     /// The same values in `storage`: [`WeightStorage::AsStored`] keeps this dtype (a copy);
-    /// F32 widens exactly; F16 and Bf16 round each value (widened to f32 first, which is exact)
-    /// to nearest even with the `half` crate. A value beyond the 16-bit range becomes infinite
-    /// (IEEE rounding), so callers check the result for finiteness.
+    /// F32 widens exactly (int8: dequantizes); F16 and Bf16 round each value (widened to f32
+    /// first) to nearest even with the `half` crate. A value beyond the 16-bit range becomes
+    /// infinite (IEEE rounding), so callers check the result for finiteness.
+    /// [`WeightStorage::Int8`] needs the matrix shape for its scales, so it is not a per-value
+    /// conversion: here it returns an unchanged copy; use [`Weights::to_storage_2d`].
     pub fn to_storage(&self, storage: WeightStorage) -> Weights {
         match (storage, self) {
             (WeightStorage::AsStored, _)
+            | (WeightStorage::Int8, _)
             | (WeightStorage::F32, Weights::F32(_))
             | (WeightStorage::F16, Weights::F16(_))
             | (WeightStorage::Bf16, Weights::Bf16(_)) => self.clone(),
@@ -92,12 +104,30 @@ impl Weights {
             }
         }
     }
-    /// Bytes the values occupy (4 per f32 value, 2 per 16-bit value).
+    /// [`Weights::to_storage`] for a row-major matrix of `cols` columns, where
+    /// [`WeightStorage::Int8`] quantizes with one scale per column ([`Int8Weights::quantize`],
+    /// from the values widened to f32; int8 weights with other columns are requantized).
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] for int8 when `cols` does not divide the length or a value is
+    /// not finite.
+    pub fn to_storage_2d(&self, storage: WeightStorage, cols: usize) -> Result<Weights> {
+        match (storage, self) {
+            (WeightStorage::Int8, Weights::I8(q)) if q.cols() == cols => Ok(self.clone()),
+            (WeightStorage::Int8, _) => {
+                Ok(Weights::I8(Int8Weights::quantize(&self.to_f32_vec(), cols)?))
+            }
+            _ => Ok(self.to_storage(storage)),
+        }
+    }
+    /// Bytes the values occupy (4 per f32 value, 2 per 16-bit value, 1 per int8 value plus 4
+    /// per scale).
     pub fn size_bytes(&self) -> usize {
         match self {
             Weights::F32(v) => 4 * v.len(),
             Weights::F16(v) => 2 * v.len(),
             Weights::Bf16(v) => 2 * v.len(),
+            Weights::I8(q) => q.size_bytes(),
         }
     }
 }
@@ -115,6 +145,10 @@ pub enum WeightStorage {
     F16,
     /// bfloat16 (rounded to nearest even at load).
     Bf16,
+    /// Symmetric int8 with one f32 scale per output coordinate (column), quantized at load
+    /// ([`Int8Weights::quantize`]); dequantized in registers, f32 accumulation. Pose blend
+    /// shapes only (a quarter of f32's bytes); the dense layers refuse it.
+    Int8,
 }
 
 /// Arithmetic of a compute-bound stage.

@@ -208,4 +208,20 @@ impl Elem for bf16 {
     }
 }
 
+/// 4 int8 values at `p` widened exactly to f32 lanes (one 32-bit load, two sign extensions).
+#[target_feature(enable = "neon")]
+#[inline]
+unsafe fn load_i8(p: *const i8) -> V {
+    let bytes = (p as *const u32).read_unaligned();
+    vcvtq_f32_s32(vmovl_s16(vget_low_s16(vmovl_s8(vreinterpret_s8_u32(vdup_n_u32(bytes))))))
+}
+/// `n < 4` int8 values at `p` (copied into a zeroed buffer: nothing past `p + n` is read).
+#[target_feature(enable = "neon")]
+#[inline]
+unsafe fn load_i8_part(p: *const i8, n: usize) -> V {
+    let mut buf = [0i8; 4];
+    core::ptr::copy_nonoverlapping(p, buf.as_mut_ptr(), n);
+    load_i8(buf.as_ptr())
+}
+
 simd_kernels!("neon");

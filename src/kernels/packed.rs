@@ -190,6 +190,11 @@ impl PackedGates {
                 WeightDtype::Bf16,
                 &Self::pack(v, bf16::ZERO, rows, chunks, slots, hidden, src),
             ),
+            // Int8 is a pose-blend-shape storage only: dequantized to f32 if it ever reaches here.
+            Weights::I8(_) => AlignedValues::new(
+                WeightDtype::F32,
+                &Self::pack(&w.to_f32_vec(), 0.0, rows, chunks, slots, hidden, src),
+            ),
         }
     }
 

@@ -38,6 +38,13 @@ pub fn vecmat_acc(w: &Weights, rows: usize, cols: usize, x: &[f32], y: &mut [f32
                     *yc += xr * wc;
                 }
             }
+            Weights::I8(q) => {
+                assert!(q.cols() == cols, "vecmat_acc: int8 scales for {} columns", q.cols());
+                let row = &q.values()[r * cols..(r + 1) * cols];
+                for ((yc, &qc), &sc) in y.iter_mut().zip(row).zip(q.scales()) {
+                    *yc += xr * (f32::from(qc) * sc);
+                }
+            }
             _ => {
                 for (c, yc) in y.iter_mut().enumerate() {
                     *yc += xr * w.get(r * cols + c);

@@ -153,6 +153,8 @@ macro_rules! simd_kernels {
                 Weights::F32(w) => gemv_t(w, rows, cols, x, y),
                 Weights::F16(w) => gemv_t(w, rows, cols, x, y),
                 Weights::Bf16(w) => gemv_t(w, rows, cols, x, y),
+                // Int8 is a pose-blend-shape storage only; no dense layer holds it.
+                Weights::I8(_) => $crate::kernels::scalar::gemv(w, rows, cols, x, y),
             }
         }
 
@@ -204,6 +206,79 @@ macro_rules! simd_kernels {
                 Weights::F32(w) => vecmat_t(w, cols, x, y),
                 Weights::F16(w) => vecmat_t(w, cols, x, y),
                 Weights::Bf16(w) => vecmat_t(w, cols, x, y),
+                Weights::I8(q) => {
+                    assert!(q.cols() == cols, "vecmat_acc: int8 scales for {} columns", q.cols());
+                    vecmat_i8(q.values(), q.scales(), cols, x, y)
+                }
+            }
+        }
+
+        /// `vecmat_acc` for int8 weights with per-column scales: each weight is dequantized in
+        /// registers (`q * scale`, the f32 product `Int8Weights::get` gives) and accumulated
+        /// like the f32 kernel, rows in order, so the result has the bits of `vecmat_acc` over
+        /// the dequantized f32 matrix.
+        #[target_feature(enable = $feat)]
+        unsafe fn vecmat_i8(q: &[i8], scales: &[f32], cols: usize, x: &[f32], y: &mut [f32]) {
+            let mut idx = [0usize; VECMAT_ROWS];
+            let mut cnt = 0;
+            for (r, &xr) in x.iter().enumerate() {
+                if xr != 0.0 {
+                    idx[cnt] = r;
+                    cnt += 1;
+                    if cnt == VECMAT_ROWS {
+                        vecmat_rows_i8::<VECMAT_ROWS>(q, scales, cols, x, &idx, y);
+                        cnt = 0;
+                    }
+                }
+            }
+            let mut i = 0;
+            while i + 4 <= cnt {
+                let four = [idx[i], idx[i + 1], idx[i + 2], idx[i + 3]];
+                vecmat_rows_i8::<4>(q, scales, cols, x, &four, y);
+                i += 4;
+            }
+            while i < cnt {
+                vecmat_rows_i8::<1>(q, scales, cols, x, &[idx[i]], y);
+                i += 1;
+            }
+        }
+
+        /// One pass over `y` adding `R` int8 rows (in order), scales loaded once per vector.
+        #[target_feature(enable = $feat)]
+        #[inline]
+        unsafe fn vecmat_rows_i8<const R: usize>(
+            q: &[i8],
+            scales: &[f32],
+            cols: usize,
+            x: &[f32],
+            idx: &[usize; R],
+            y: &mut [f32],
+        ) {
+            let mut rows = [q.as_ptr(); R];
+            let mut coefs = [zero(); R];
+            for i in 0..R {
+                rows[i] = q.as_ptr().add(idx[i] * cols);
+                coefs[i] = splat(x[idx[i]]);
+            }
+            let (yp, sp) = (y.as_mut_ptr(), scales.as_ptr());
+            let mut c = 0;
+            while c + L <= cols {
+                let s = load(sp.add(c));
+                let mut acc = load(yp.add(c));
+                for i in 0..R {
+                    acc = fma(coefs[i], mul(load_i8(rows[i].add(c)), s), acc);
+                }
+                store(yp.add(c), acc);
+                c += L;
+            }
+            if c < cols {
+                let n = cols - c;
+                let s = load_part(sp.add(c), n);
+                let mut acc = load_part(yp.add(c), n);
+                for i in 0..R {
+                    acc = fma(coefs[i], mul(load_i8_part(rows[i].add(c), n), s), acc);
+                }
+                store_part(yp.add(c), n, acc);
             }
         }
 

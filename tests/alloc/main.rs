@@ -29,6 +29,10 @@ const TESTS: &[(&str, fn())] = &[
         body_noalloc::step_set_betas_and_normals_allocate_nothing,
     ),
     (
+        "body_noalloc::int8_pose_blend_shape_steps_allocate_nothing",
+        body_noalloc::int8_pose_blend_shape_steps_allocate_nothing,
+    ),
+    (
         "body_noalloc::model_and_character_are_send_and_sync",
         body_noalloc::model_and_character_are_send_and_sync,
     ),

@@ -391,6 +391,7 @@ fn sixteen_bit_pose_blend_shapes_and_body_only_models() {
         ("f32", Weights::F32(f32_dirs.clone())),
         ("f16", Weights::F16(f32_dirs.iter().map(|&v| half::f16::from_f32(v)).collect())),
         ("bf16", Weights::Bf16(f32_dirs.iter().map(|&v| half::bf16::from_f32(v)).collect())),
+        ("int8", Weights::I8(dsnet::kernels::Int8Weights::quantize(&f32_dirs, 3 * 6890).unwrap())),
     ] {
         body.pose_dirs = dirs;
         for threads in [1, 2] {

@@ -12,5 +12,6 @@ mod batch_timing;
 mod decoder_cheb;
 mod decoder_timing;
 mod kernels_body;
+mod kernels_int8;
 mod kernels_isa;
 mod kernels_recurrent;
