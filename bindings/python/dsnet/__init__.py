@@ -179,9 +179,11 @@ class Model(_Closing):
         isa: kernel level, ``"auto"`` (default: ``$DSNET_ISA``, else the best the CPU has),
             ``"scalar"``, ``"avx2"``, ``"avx512"`` or ``"neon"``.
         pose_blend_shapes: in-memory storage of the pose blend shapes, ``"as_stored"`` (default:
-            the file's dtype), ``"f32"``, ``"f16"`` or ``"bf16"`` (16-bit halves the bytes the
-            memory-bound product reads; arithmetic stays f32).
-        dense_weights: in-memory storage of the dynamics' dense weight matrices, as above.
+            the file's dtype), ``"f32"``, ``"f16"``, ``"bf16"`` (16-bit halves the bytes the
+            memory-bound product reads; arithmetic stays f32) or ``"int8"`` (a quarter: symmetric
+            int8 with one scale per output coordinate, dequantized in registers).
+        dense_weights: in-memory storage of the dynamics' dense weight matrices, as above
+            (``"int8"`` excepted: refused).
         decoder_compute: arithmetic of the decoder's Chebyshev convolutions, ``"f32"`` (default)
             or ``"bf16"`` (bf16 activations and weights, f32 accumulation; faster, less precise).
         threads: worker threads for :meth:`step_batch` (0 or 1: the calling thread; default 0).

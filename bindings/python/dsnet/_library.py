@@ -101,7 +101,7 @@ class ModelParams(ctypes.Structure):
 ISA = {"auto": 0, "scalar": 1, "avx2": 2, "avx512": 3, "neon": 4}
 
 #: ``dsnet_weight_storage`` values by name (``"as_stored"``: the file's dtype).
-WEIGHT_STORAGE = {"as_stored": 0, "f32": 1, "f16": 2, "bf16": 3}
+WEIGHT_STORAGE = {"as_stored": 0, "f32": 1, "f16": 2, "bf16": 3, "int8": 4}
 
 #: ``dsnet_decoder_compute`` values by name.
 DECODER_COMPUTE = {"f32": 0, "bf16": 1}

@@ -3,7 +3,7 @@
 Command line::
 
     python -m dsnet.convert smpl IN.(npz|pkl) -o OUT.body.safetensors
-        [--family smpl|smplh|smplx|custom] [--dtype f32|f16|bf16] [--betas N] [--expression N]
+        [--family smpl|smplh|smplx|custom] [--dtype f32|f16|bf16|int8] [--betas N] [--expression N]
 
 ``IN`` is an official ``.npz`` or ``.pkl`` file (the v1.0 ``.pkl`` files whose arrays are chumpy
 objects included; chumpy is not needed, nor is scipy). The output follows docs/FORMAT.md,
@@ -45,6 +45,32 @@ from ._format import (
 # --------------------------------------------------------------------------------------------
 # Families
 # --------------------------------------------------------------------------------------------
+
+#: The converter's ``--dtype`` values: the weight storages, and ``int8`` (the pose blend shapes as
+#: symmetric int8 with one f32 scale per output coordinate, ``pose_dirs.scales``; the shape
+#: directions stay f32), docs/FORMAT.md section 1.
+BODY_STORAGES = (*WEIGHT_STORAGES, "int8")
+
+#: The tensor of the int8 pose blend shapes' per-column scales.
+POSE_DIRS_SCALES = "pose_dirs.scales"
+
+
+def int8_per_column(array, name: str = "pose_dirs"):
+    """``(q, scales)``: ``array`` ([rows, cols], rounded to float32 first) as symmetric int8 with
+    one float32 scale per column, exactly as the Rust loader's ``WeightStorage::Int8`` quantizes
+    (``scale = max |w| / 127`` in float32, 1.0 for a zero column; ``q = round(w / scale)``, ties
+    away from zero, clamped to -127..127). So a converted file holds the bits ``Int8`` gives at load.
+    """
+    a = np.frombuffer(f32_tensor(array, name).data, dtype="<f4").reshape(np.shape(array))
+    if a.ndim != 2:
+        raise DsnetError(f"{name}: int8 needs a 2-D array, got shape {list(a.shape)}")
+    m = np.abs(a).max(axis=0) if a.shape[0] else np.zeros(a.shape[1], np.float32)
+    s = (m / np.float32(127.0)).astype(np.float32)
+    s = np.where((s > 0) & (s >= np.finfo(np.float32).tiny), s, np.float32(1.0)).astype(np.float32)
+    r = (a / s).astype(np.float32).astype(np.float64)  # the float32 quotient, then exact rounding
+    q = np.clip(np.sign(r) * np.floor(np.abs(r) + 0.5), -127, 127).astype(np.int8)
+    return q, s
+
 
 #: SMPL's 24 joints.
 SMPL_JOINT_NAMES: List[str] = [
@@ -203,11 +229,15 @@ class BodyFile:
 
     def tensors(self) -> Dict[str, Tensor]:
         """The file's tensors, in file order."""
-        out: Dict[str, Tensor] = {
-            "template": f32_tensor(self.template, "template"),
-            "shape_dirs": weight_tensor(self.shape_dirs, self.storage, "shape_dirs"),
-            "pose_dirs": weight_tensor(self.pose_dirs, self.storage, "pose_dirs"),
-        }
+        out: Dict[str, Tensor] = {"template": f32_tensor(self.template, "template")}
+        if self.storage == "int8":
+            q, scales = int8_per_column(self.pose_dirs)
+            out["shape_dirs"] = f32_tensor(self.shape_dirs, "shape_dirs")
+            out["pose_dirs"] = Tensor("I8", tuple(q.shape), np.ascontiguousarray(q).tobytes())
+            out[POSE_DIRS_SCALES] = Tensor("F32", (int(scales.size),), scales.astype("<f4").tobytes())
+        else:
+            out["shape_dirs"] = weight_tensor(self.shape_dirs, self.storage, "shape_dirs")
+            out["pose_dirs"] = weight_tensor(self.pose_dirs, self.storage, "pose_dirs")
         out.update(self.joint_regressor.tensors("joint_regressor"))
         out.update(self.skinning.tensors("skinning", index_name="joints", value_name="weights"))
         out["triangles"] = i32_tensor(self.triangles, "triangles")
@@ -314,13 +344,14 @@ def build_body(
 ) -> BodyFile:
     """Validate the official arrays ``raw`` and lay them out as a :class:`BodyFile`.
 
-    ``family`` overrides detection; ``storage`` is the blend shapes' storage (f32, f16, bf16);
+    ``family`` overrides detection; ``storage`` is the blend shapes' storage (f32, f16, bf16, or
+    int8: the pose blend shapes only, with per-column scales; see :func:`int8_per_column`);
     ``betas`` keeps the first N shape components (default all); ``expression`` keeps the first N
     SMPL-X expression components (default all; SMPL-X only). Everything the Rust loader checks is
     checked here, so a file this writes loads.
     """
-    if storage not in WEIGHT_STORAGES:
-        raise DsnetError(f"unknown --dtype {storage!r} (expected f32, f16 or bf16)")
+    if storage not in BODY_STORAGES:
+        raise DsnetError(f"unknown --dtype {storage!r} (expected f32, f16, bf16 or int8)")
     if family is not None and family not in FAMILIES:
         raise DsnetError(f"unknown --family {family!r} (expected one of {', '.join(FAMILIES)})")
 
@@ -439,7 +470,7 @@ def _parser() -> ArgumentParser:
     smpl.add_argument("input", metavar="IN", help="official .npz or .pkl model file")
     smpl.add_argument("-o", "--output", required=True, metavar="OUT", help="output .body.safetensors")
     smpl.add_argument("--family", choices=FAMILIES, help="override the family detected from the joint count")
-    smpl.add_argument("--dtype", choices=sorted(WEIGHT_STORAGES), default="f32", help="storage of shape_dirs and pose_dirs (default f32)")
+    smpl.add_argument("--dtype", choices=sorted(BODY_STORAGES), default="f32", help="storage of shape_dirs and pose_dirs (default f32; int8: pose_dirs only, with per-column scales)")
     smpl.add_argument("--betas", type=int, metavar="N", help="keep the first N shape components (default all)")
     smpl.add_argument("--expression", type=int, metavar="N", help="SMPL-X: keep the first N expression components (default all)")
     return parser

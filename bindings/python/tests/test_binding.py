@@ -625,3 +625,27 @@ def test_pose_blend_shape_storage_reaches_the_model(storage, bound_um):
     assert dsnet.Model(pose_blend_shapes=storage).pose_blend_shapes_storage == storage
     d = np.linalg.norm(_demo_walk(pose_blend_shapes=storage) - _demo_walk(), axis=-1).max() * 1e6
     assert 0.0 < d <= bound_um, d
+
+
+@needs_library
+def test_int8_pose_blend_shapes_reach_the_model_and_match_the_converter(tmp_path):
+    # Bound: docs/KERNELS.md (demo walk 81 um measured, the 0.1 mm goal asserted).
+    assert dsnet.Model(pose_blend_shapes="int8").pose_blend_shapes_storage == "int8"
+    d = np.linalg.norm(_demo_walk(pose_blend_shapes="int8") - _demo_walk(), axis=-1).max() * 1e6
+    assert 0.0 < d <= 100.0, d
+    with pytest.raises(dsnet.Error, match="dense_weights"):
+        dsnet.Model(dense_weights="int8")
+    # The converter's int8 file holds the bits the loader's int8 quantization gives.
+    from dsnet import convert
+
+    official = convert.read_official(str(FIXTURES / "body_small.npz"))
+    for storage in ("int8", "f32"):
+        body = convert.build_body(official, storage=storage)
+        (tmp_path / f"{storage}.body.safetensors").write_bytes(body.to_bytes())
+    stored = dsnet.Model(body=tmp_path / "int8.body.safetensors")
+    quantized = dsnet.Model(body=tmp_path / "f32.body.safetensors", pose_blend_shapes="int8")
+    assert stored.pose_blend_shapes_storage == quantized.pose_blend_shapes_storage == "int8"
+    pose = 0.3 * np.sin(np.arange(3 * stored.num_joints, dtype=np.float32))
+    a = dsnet.Character(stored, np.zeros(3, np.float32)).step(pose, np.zeros(3, np.float32))
+    b = dsnet.Character(quantized, np.zeros(3, np.float32)).step(pose, np.zeros(3, np.float32))
+    assert np.array_equal(a, b)

@@ -378,3 +378,22 @@ def test_fixtures_are_regenerated_byte_identically(blocked):
         text=True,
     )
     assert r.returncode == 0, r.stderr
+
+
+def test_int8_pose_blend_shapes(tmp_path, blocked, official):
+    """--dtype int8 stores pose_dirs as I8 with one positive float32 scale per output coordinate
+    (pose_dirs.scales) and leaves every other tensor f32; each weight is within half a step of
+    its column's scale (symmetric rounding), and the largest magnitude of a column is +-127."""
+    f = _ok(tmp_path, blocked, "body_small.npz", "--dtype", "int8")
+    ref = _ok(tmp_path, blocked, "body_small.npz", out="ref.body.safetensors")
+    assert f.dtypes["pose_dirs"] == "I8" and f.dtypes["pose_dirs.scales"] == "F32"
+    q = f.array("pose_dirs").astype(np.float64)
+    s = f.array("pose_dirs.scales").astype(np.float64)
+    x = ref.array("pose_dirs").astype(np.float64)
+    assert s.shape == (x.shape[1],) and np.all(s > 0) and np.all(np.isfinite(s))
+    assert np.abs(q).max() <= 127
+    assert np.all(np.abs(q * s - x) <= 0.5 * s * (1 + 1e-6) + 1e-12)
+    nonzero = np.abs(x).max(axis=0) > 0
+    assert np.all(np.abs(q).max(axis=0)[nonzero] == 127)
+    for name in ("template", "shape_dirs", "joint_regressor.values", "skinning.weights"):
+        assert f.dtypes[name] == "F32" and np.array_equal(f.raw(name), ref.raw(name))
