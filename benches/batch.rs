@@ -1,8 +1,8 @@
 //! Batch steps of the demo model (latent 8, full size: the research architecture on the
 //! 6890-vertex demo body): [`Batch::step`] over 8 and 64 characters, on 1 and 2 threads
 //! (`ModelParams::threads`), at the best kernel level this host runs, for f32 and the
-//! reduced-precision modes of [`PRECISIONS`] (f16 pose blend shapes, and those plus the bf16
-//! decoder compute).
+//! reduced-precision modes of [`PRECISIONS`] (f16 pose blend shapes, int8 pose blend shapes, and
+//! f16 plus the bf16 decoder compute).
 //!
 //! Every character has its own shape (betas) and walks the walk of `benches/pipeline.rs` with
 //! its own phase offset and its own lane, so the characters' features, network states and pose
@@ -64,6 +64,11 @@ const PRECISIONS: &[Precision] = &[
     Precision {
         suffix: "-f16pbs",
         pose_blend_shapes: WeightStorage::F16,
+        decoder_compute: DecoderCompute::F32,
+    },
+    Precision {
+        suffix: "-int8pbs",
+        pose_blend_shapes: WeightStorage::Int8,
         decoder_compute: DecoderCompute::F32,
     },
     Precision {

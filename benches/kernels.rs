@@ -28,16 +28,18 @@ fn levels() -> Vec<Kernels> {
     Isa::ALL.into_iter().filter_map(|isa| Kernels::for_isa(isa).ok()).collect()
 }
 
-fn dtypes(v: &[f32]) -> [Weights; 3] {
+/// Every storage `vecmat_acc` reads (int8 with its per-column scales of a `cols`-column matrix).
+fn dtypes(v: &[f32], cols: usize) -> [Weights; 4] {
     [
         Weights::F32(v.to_vec()),
         Weights::F16(v.iter().map(|&x| f16::from_f32(x)).collect()),
         Weights::Bf16(v.iter().map(|&x| bf16::from_f32(x)).collect()),
+        Weights::I8(dsnet::kernels::Int8Weights::quantize(v, cols).unwrap()),
     ]
 }
 
 fn bytes_of(w: &Weights) -> u64 {
-    (w.len() * if matches!(w, Weights::F32(_)) { 4 } else { 2 }) as u64
+    w.size_bytes() as u64
 }
 
 /// The demo body's mesh Laplacian pattern (vertex plus its edge neighbours, about 7 entries a
@@ -80,7 +82,8 @@ fn bench_gemv(c: &mut Criterion) {
     for (rows, cols) in [(64usize, 204usize), (64, 16), (512, 64), (512, 128), (60, 128)] {
         let x = pseudo(1, cols, 1.0);
         let mut y = vec![0.0; rows];
-        for w in dtypes(&pseudo(2, rows * cols, 0.1)) {
+        // Dense layers: f32 and 16-bit only (int8 is a pose-blend-shape storage).
+        for w in dtypes(&pseudo(2, rows * cols, 0.1), cols).into_iter().take(3) {
             g.throughput(Throughput::Bytes(bytes_of(&w)));
             for k in levels() {
                 let id = BenchmarkId::new(format!("{rows}x{cols}/{}", w.dtype_name()), k.isa());
@@ -98,7 +101,7 @@ fn bench_vecmat(c: &mut Criterion) {
         let cols = 20670;
         let x = pseudo(3, rows, 1.0);
         let mut y = vec![0.0; cols];
-        for w in dtypes(&pseudo(4, rows * cols, 0.01)) {
+        for w in dtypes(&pseudo(4, rows * cols, 0.01), cols) {
             g.throughput(Throughput::Bytes(bytes_of(&w)));
             for k in levels() {
                 let id = BenchmarkId::new(format!("{rows}x{cols}/{}", w.dtype_name()), k.isa());
@@ -215,9 +218,47 @@ fn bench_gemm(c: &mut Criterion) {
     g.finish();
 }
 
+/// Independent FMA chains of `N` accumulators, `iters` rounds: the core's f32 FMA throughput
+/// (`fma_peak/avx2`: 8 lanes x 2 FLOP x N x iters per iteration; the roofline of the decoder).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fma_chains_avx2(iters: usize, seed: f32) -> f32 {
+    use std::arch::x86_64::*;
+    const N: usize = 12;
+    let (a, b) = (_mm256_set1_ps(0.999_9), _mm256_set1_ps(1e-4));
+    let mut acc = [_mm256_set1_ps(seed); N];
+    for _ in 0..iters {
+        for v in acc.iter_mut() {
+            *v = _mm256_fmadd_ps(*v, a, b);
+        }
+    }
+    let mut out = [0.0f32; 8];
+    let mut sum = _mm256_setzero_ps();
+    for v in acc {
+        sum = _mm256_add_ps(sum, v);
+    }
+    _mm256_storeu_ps(out.as_mut_ptr(), sum);
+    out.iter().sum()
+}
+
+fn bench_fma_peak(c: &mut Criterion) {
+    let mut g = c.benchmark_group("fma_peak");
+    #[cfg(target_arch = "x86_64")]
+    if Isa::Avx2.is_available() {
+        let iters = 100_000;
+        // 12 chains x 8 lanes x 2 FLOP per round.
+        g.throughput(Throughput::Elements((iters * 12 * 8 * 2) as u64));
+        g.bench_function("avx2_flop", |b| {
+            // SAFETY: AVX2 and FMA were detected just above.
+            b.iter(|| unsafe { fma_chains_avx2(black_box(iters), 0.5) })
+        });
+    }
+    g.finish();
+}
+
 criterion_group! {
     name = kernels;
     config = config();
-    targets = bench_vecmat, bench_gemv, bench_csr, bench_matmul, bench_cells, bench_gemm
+    targets = bench_fma_peak, bench_vecmat, bench_gemv, bench_csr, bench_matmul, bench_cells, bench_gemm
 }
 criterion_main!(kernels);
