@@ -252,9 +252,11 @@ fn sizes_outside_every_version_are_refused() {
 #[test]
 fn bad_enum_values_name_the_field() {
     type Edit = fn(&mut dsnet_model_params);
-    let cases: [(Edit, &str); 4] = [
+    let cases: [(Edit, &str); 5] = [
         (|p| p.isa = 17, "params.isa is 17"),
-        (|p| p.pose_blend_shapes = 4, "params.pose_blend_shapes is 4, not a dsnet_weight_storage"),
+        (|p| p.pose_blend_shapes = 5, "params.pose_blend_shapes is 5, not a dsnet_weight_storage"),
+        // DSNET_WEIGHT_STORAGE_INT8 is a pose-blend-shape storage only.
+        (|p| p.dense_weights = 4, "params.dense_weights is int8"),
         (|p| p.dense_weights = -1, "params.dense_weights is -1, not a dsnet_weight_storage"),
         (|p| p.decoder_compute = 2, "params.decoder_compute is 2, not a dsnet_decoder_compute"),
     ];
