@@ -88,10 +88,16 @@ impl DynamicsModel {
     /// (kilobytes, compute bound) stay f32.
     ///
     /// # Errors
-    /// A tensor error naming the layer when a weight does not fit the 16-bit range.
+    /// A tensor error naming the layer when a weight does not fit the 16-bit range;
+    /// [`Error::InvalidArgument`] for [`WeightStorage::Int8`].
     pub fn with_dense_weights(mut self, storage: WeightStorage) -> Result<DynamicsModel> {
         if storage == WeightStorage::AsStored {
             return Ok(self);
+        }
+        if storage == WeightStorage::Int8 {
+            return Err(Error::InvalidArgument(
+                "dense weights cannot be int8 (a pose-blend-shape storage only)".into(),
+            ));
         }
         let convert = |name: String, w: &Weights| -> Result<Weights> {
             let c = w.to_storage(storage);

@@ -95,7 +95,7 @@ pub struct BodyModel {
     pub template: Vec<f32>,
     /// Shape directions `[B + E, 3V]`: betas first, then expression directions.
     pub shape_dirs: Weights,
-    /// Pose blend shapes `[9 (J - 1), 3V]`.
+    /// Pose blend shapes `[9 (J - 1), 3V]` (f32, 16-bit, or int8 with one scale per column).
     pub pose_dirs: Weights,
     /// Joint regressor `[J, V]`.
     pub joint_regressor: Csr,
