@@ -95,7 +95,7 @@ pub struct BodyModel {
     pub template: Vec<f32>,
     /// Shape directions `[B + E, 3V]`: betas first, then expression directions.
     pub shape_dirs: Weights,
-    /// Pose blend shapes `[9 (J - 1), 3V]`.
+    /// Pose blend shapes `[9 (J - 1), 3V]` (f32, 16-bit, or int8 with one scale per column).
     pub pose_dirs: Weights,
     /// Joint regressor `[J, V]`.
     pub joint_regressor: Csr,
@@ -228,6 +228,14 @@ fn check_weights(name: &str, w: &Weights, rows: usize, cols: usize) -> Result<()
             name,
             format!("has {} values, expected [{rows}, {cols}] = {n}", w.len()),
         ));
+    }
+    if let Weights::I8(q) = w {
+        if q.cols() != cols {
+            return Err(Error::tensor(
+                name,
+                format!("int8 with {} scales, expected one per column ({cols})", q.cols()),
+            ));
+        }
     }
     crate::error::check_finite_tensor(name, (0..w.len()).map(|i| w.get(i)))
 }
