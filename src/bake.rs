@@ -33,9 +33,7 @@ use crate::body::posing::{PosedBody, ShapedBody};
 use crate::character::Character;
 use crate::decoder::DecoderScratch;
 use crate::error::{Error, Result};
-use crate::kernels::Weights;
 use crate::model::Model;
-use half::slice::HalfFloatSliceExt;
 use std::marker::PhantomData;
 use std::sync::Arc;
 
@@ -344,7 +342,7 @@ impl Bake {
             // each piece index once.
             let (buf, y) = unsafe { (packed.get(participant), blend.get(c)) };
             let (buf, y) = (&mut buf[..pdim * w], &mut y[..frames * w]);
-            widen_columns(&body.pose_dirs, cols, c0, w, buf);
+            body.pose_dirs.widen_columns(cols, c0, w, buf);
             kernels.blend_matmul(pf, frames, pdim, buf, w, y);
         });
     }
@@ -372,18 +370,6 @@ impl Bake {
     }
 }
 
-/// Columns `c0..c0 + w` of the row-major `[rows, cols]` weights, widened to f32, into `out`
-/// (`[rows, w]`).
-fn widen_columns(w_all: &Weights, cols: usize, c0: usize, w: usize, out: &mut [f32]) {
-    for (r, o) in out.chunks_exact_mut(w).enumerate() {
-        let at = r * cols + c0;
-        match w_all {
-            Weights::F32(v) => o.copy_from_slice(&v[at..at + w]),
-            Weights::F16(v) => v[at..at + w].convert_to_f32_slice(o),
-            Weights::Bf16(v) => v[at..at + w].convert_to_f32_slice(o),
-        }
-    }
-}
 
 fn frame_error(frame: usize, e: Error) -> Error {
     match e {

@@ -26,7 +26,6 @@ use crate::error::{Error, Result};
 use crate::kernels::{Kernels, Weights};
 use crate::model::Model;
 use crate::network::Layer;
-use half::slice::HalfFloatSliceExt;
 use std::marker::PhantomData;
 use std::sync::Arc;
 
@@ -550,7 +549,7 @@ impl Batch {
             // runs each chunk index once.
             let (buf, y) = unsafe { (packed_p.get(participant), blend_p.get(c)) };
             let (buf, y) = (&mut buf[..pdim * w], &mut y[..n * w]);
-            widen_columns(&body.pose_dirs, cols, c0, w, buf);
+            body.pose_dirs.widen_columns(cols, c0, w, buf);
             kernels.blend_matmul(pf, n, pdim, buf, w, y);
         });
     }
@@ -787,22 +786,3 @@ fn recurrent_gemm<C: AsMut<Character>>(
     }
 }
 
-/// Columns `c0 .. c0 + w` of the row-major `[rows, cols]` weights `w_all`, widened to f32 into
-/// `out` (`[rows, w]` row-major, `rows = out.len() / w`).
-fn widen_columns(w_all: &Weights, cols: usize, c0: usize, w: usize, out: &mut [f32]) {
-    for (r, o) in out.chunks_exact_mut(w).enumerate() {
-        let at = r * cols + c0;
-        match w_all {
-            Weights::F32(v) => o.copy_from_slice(&v[at..at + w]),
-            Weights::F16(v) => v[at..at + w].convert_to_f32_slice(o),
-            Weights::Bf16(v) => v[at..at + w].convert_to_f32_slice(o),
-            // The products the single step's int8 kernel forms: bit-identical batches.
-            Weights::I8(q) => {
-                let s = &q.scales()[c0..c0 + w];
-                for ((o, &v), &s) in o.iter_mut().zip(&q.values()[at..at + w]).zip(s) {
-                    *o = f32::from(v) * s;
-                }
-            }
-        }
-    }
-}

@@ -78,6 +78,27 @@ impl Weights {
             Weights::I8(q) => q.get(i),
         }
     }
+    /// Columns `c0 .. c0 + w` of these weights as a row-major `[rows, cols]` matrix, widened to
+    /// f32 into `out` (`[rows, w]` row-major, `rows = out.len() / w`): the column pieces of the
+    /// batched blend-shape products. Int8 values are widened to the products `value * scale` the
+    /// single step's int8 kernel forms, so batched products stay bit-identical to single steps.
+    pub fn widen_columns(&self, cols: usize, c0: usize, w: usize, out: &mut [f32]) {
+        use half::slice::HalfFloatSliceExt;
+        for (r, o) in out.chunks_exact_mut(w).enumerate() {
+            let at = r * cols + c0;
+            match self {
+                Weights::F32(v) => o.copy_from_slice(&v[at..at + w]),
+                Weights::F16(v) => v[at..at + w].convert_to_f32_slice(o),
+                Weights::Bf16(v) => v[at..at + w].convert_to_f32_slice(o),
+                Weights::I8(q) => {
+                    let s = &q.scales()[c0..c0 + w];
+                    for ((o, &v), &s) in o.iter_mut().zip(&q.values()[at..at + w]).zip(s) {
+                        *o = f32::from(v) * s;
+                    }
+                }
+            }
+        }
+    }
     /// All values widened to f32.
     pub fn to_f32_vec(&self) -> Vec<f32> {
         (0..self.len()).map(|i| self.get(i)).collect()
