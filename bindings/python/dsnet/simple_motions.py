@@ -64,14 +64,16 @@ def jump(
     crouch: float = 0.12,
     absorb_time: float = 0.15,
     settle: float = 1.5,
-    arms: float = 0.6,
+    arms: float = 0.5,
     lead_in: float = 0.3,
 ) -> Motion:
     """A vertical jump: stand ``lead_in`` s, crouch by ``crouch`` m (0.35 s), push off (0.15 s) to
     a flight of apex ``height`` m, land with the hips still moving down at the take-off speed
     and stop them within ``absorb_time`` s (the landing the simulation's checks are about), rise
-    (0.5 s) and stand ``settle`` s. The arms swing up by ``arms`` rad at the push and back down
-    on landing. Returns ``(poses [F, 72], transl [F, 3])``."""
+    (0.5 s) and stand ``settle`` s. The leg angles follow smooth curves of time (the legs pre-flex
+    in flight), the feet stay near the ground while it is touched. The arms swing up by ``arms``
+    rad at the push and back down on landing. Returns ``(poses [F, 72], transl [F, 3])``;
+    :func:`landing_frame` gives the touch-down frame."""
     v0 = float(np.sqrt(2 * GRAVITY * height))
     flight = 2 * v0 / GRAVITY
     drop = max(v0 * absorb_time / 2, 0.02)
@@ -79,37 +81,51 @@ def jump(
     times = np.cumsum([lead_in, t_crouch, t_push, flight, absorb_time, t_rise, settle])
     n = int(round(times[-1] * fps)) + 1
     t = np.arange(n) / fps
+    # h: the hips' height change; a: the legs' crouch angle (a smooth curve of time: the legs
+    # pre-flex in flight, so the knees bend at a finite rate at touch-down); arm: the arm raise.
+    a_crouch, a_absorb, a_flight = _leg_alpha(crouch), _leg_alpha(drop), 0.15
     h = np.zeros(n)
+    a = np.zeros(n)
     arm = np.zeros(n)
     for i, ti in enumerate(t):
         if ti < times[0]:
-            h[i] = 0.0
+            pass
         elif ti < times[1]:
             h[i] = _hermite(ti, times[0], times[1], 0.0, -crouch, 0.0, 0.0)
-            arm[i] = -0.3 * arms * (ti - times[0]) / t_crouch
+            a[i] = _hermite(ti, times[0], times[1], 0.0, a_crouch, 0.0, 0.0)
+            arm[i] = _hermite(ti, times[0], times[1], 0.0, -0.3 * arms, 0.0, 0.0)
         elif ti < times[2]:
             h[i] = _hermite(ti, times[1], times[2], -crouch, 0.0, 0.0, v0)
+            a[i] = _hermite(ti, times[1], times[2], a_crouch, 0.0, 0.0, 0.0)
             arm[i] = _hermite(ti, times[1], times[2], -0.3 * arms, arms, 0.0, 0.0)
         elif ti < times[3]:
             tau = ti - times[2]
             h[i] = v0 * tau - 0.5 * GRAVITY * tau**2
+            a[i] = a_flight * (0.5 - 0.5 * np.cos(np.pi * tau / flight))
             arm[i] = arms
         elif ti < times[4]:
             h[i] = _hermite(ti, times[3], times[4], 0.0, -drop, -v0, 0.0)
+            a[i] = _hermite(ti, times[3], times[4], a_flight, a_absorb, 0.0, 0.0)
             arm[i] = _hermite(ti, times[3], times[4], arms, 0.0, 0.0, 0.0)
         elif ti < times[5]:
             h[i] = _hermite(ti, times[4], times[5], -drop, 0.0, 0.0, 0.0)
-        else:
-            h[i] = 0.0
+            a[i] = _hermite(ti, times[4], times[5], a_absorb, 0.0, 0.0, 0.0)
     poses = np.zeros((n, 72))
     transl = np.zeros((n, 3))
     transl[:, 1] = h
     for i in range(n):
-        if h[i] < 0:
-            _crouch(poses, i, _leg_alpha(-h[i]))
+        _crouch(poses, i, a[i])
         poses[i, 3 * L_SHOULDER] = -arm[i]
         poses[i, 3 * R_SHOULDER] = -arm[i]
     return poses, transl
+
+
+def landing_frame(transl: np.ndarray) -> int:
+    """The touch-down frame of a :func:`jump`: the first frame after the highest one whose hip
+    height is back at or below zero."""
+    y = np.asarray(transl)[:, 1]
+    apex = int(np.argmax(y))
+    return apex + int(np.argmax(y[apex:] <= 0.0))
 
 
 def hops(fps: float = 60.0, count: int = 3, height: float = 0.08, settle: float = 1.0) -> Motion:

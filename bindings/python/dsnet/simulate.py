@@ -53,7 +53,7 @@ REGION_SOFTNESS: Dict[str, float] = {
     "upper_arms": 0.8,
     "hips": 0.5,
     "shoulders": 0.3,
-    "forearms": 0.2,
+    "forearms": 0.1,
     "back": 0.1,
     "neck": 0.05,
     "shins": 0.05,
@@ -61,6 +61,8 @@ REGION_SOFTNESS: Dict[str, float] = {
     "hands": 0.0,
     "feet": 0.0,
 }
+#: Regions of bone under thin skin: they keep their base softness (not smoothed into).
+RIGID_REGIONS = ("head", "hands", "feet")
 #: The regions DSNet is for and the ones that must not wobble (the checks compare them).
 SOFT_REGIONS = ("belly", "chest", "buttocks", "thighs", "upper_arms")
 STIFF_REGIONS = ("head", "hands", "feet", "shins")
@@ -194,7 +196,8 @@ def body_regions(rig: BodyRig) -> Dict[str, np.ndarray]:
 
 def softness_map(rig: BodyRig, params: Optional[SimulationParams] = None) -> np.ndarray:
     """Per-vertex softness in [0, 1] (1 soft): each region's base value (:data:`REGION_SOFTNESS`)
-    smoothed over the region borders by ``smoothing_iterations`` neighbour averagings, then
+    smoothed over the region borders by ``smoothing_iterations`` neighbour averagings (except
+    into the head, hands and feet, :data:`RIGID_REGIONS`, which keep their base value), then
     multiplied by ``smoothstep(r0, r1, d)``, ``d`` the vertex's rest distance to the nearest
     articulation joint (:data:`ARTICULATIONS`; ``joint_clearance`` = (r0, r1)): flesh near the
     joints and over the spine stays firm, the belly, chest, buttocks, thighs and upper arms are
@@ -206,6 +209,8 @@ def softness_map(rig: BodyRig, params: Optional[SimulationParams] = None) -> np.
         s[mask] = REGION_SOFTNESS[name]
     for _ in range(params.smoothing_iterations):
         s = 0.5 * s + 0.5 * rig.neighbour_average(s)
+    for name in RIGID_REGIONS:
+        s[regions[name]] = REGION_SOFTNESS[name]
     joints = rig.rest_joints[list(ARTICULATIONS)]
     d = np.linalg.norm(rig.rest[:, None, :] - joints[None, :, :], axis=2).min(1)
     r0, r1 = params.joint_clearance
