@@ -414,3 +414,30 @@ class SoftTissueSimulator:
                 v = v_new
             world[:, i] = u.reshape(n, m, 3).transpose(1, 0, 2)
         return world
+
+
+def landing_response(signal, fps: float) -> Dict[str, float]:
+    """The damped-oscillation measures of a region's offset after a landing (``signal``: one
+    coordinate from the touch-down frame on, e.g. the belly's mean vertical offset): ``lag``
+    (metres, the first downward peak, positive), ``period`` (seconds between the first two
+    downward peaks), ``overshoot`` (the rebound between them over ``lag``), ``decay`` (the
+    second downward peak over ``lag``) and ``residual`` (the largest magnitude from 1 s after
+    touch-down on, over ``lag``). ValueError when the signal does not oscillate."""
+    y = np.asarray(signal, dtype=np.float64)
+    d = np.diff(y)
+    ext = [i for i in range(1, len(y) - 1) if d[i - 1] * d[i] < 0]
+    try:
+        first = next(i for i in ext if y[i] < 0)
+        rebound = next(i for i in ext if i > first and y[i] > 0)
+        second = next(i for i in ext if i > rebound and y[i] < 0)
+    except StopIteration:
+        raise ValueError("the signal has no downward peak, rebound and second downward peak") from None
+    lag = -y[first]
+    late = y[int(round(fps)) :]
+    return {
+        "lag": float(lag),
+        "period": (second - first) / fps,
+        "overshoot": float(y[rebound] / lag),
+        "decay": float(-y[second] / lag),
+        "residual": float(np.abs(late).max() / lag) if late.size else 0.0,
+    }
