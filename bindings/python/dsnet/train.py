@@ -406,3 +406,218 @@ def predict_libdsnet(path_or_bytes, poses: np.ndarray, transl: np.ndarray, betas
         ch.step(poses[i], transl[i])
         out[i] = ch.dynamic_offsets
     return out
+
+
+# --------------------------------------------------------------------------------------------
+# Evaluation
+# --------------------------------------------------------------------------------------------
+
+
+def evaluate(dynamics, motions, regions: Dict[str, np.ndarray], first_frame: int = 2) -> Dict[str, Dict[str, float]]:
+    """The quality table of a dynamics file (path or bytes, for the demo body) on held-out
+    ``motions``: per region (and ``"all"``), the mean and 99th percentile of the posed vertex
+    error (mm) of libdsnet's prediction against the simulated surface, and of predicting no
+    dynamics at all, over every frame from ``first_frame`` on (the research start-up's first
+    offsets) and every vertex of the region. The simulated surface is the body posed by libdsnet
+    with the simulated rest-pose offsets (it equals the simulation's to 2e-6 m,
+    tests/test_simulate.py)."""
+    import dsnet
+
+    model = dsnet.Model(body=None, dynamics=dynamics)
+    errors = {"dsnet": [], "none": []}
+    for m in motions:
+        ch = model.character(m.get("betas"))
+        ref = model.character(m.get("betas"))
+        zero = np.zeros((model.num_vertices, 3), np.float32)
+        for i in range(len(m["poses"])):
+            pred = ch.step(m["poses"][i], m["transl"][i])
+            if i < first_frame:
+                continue
+            sim = ref.pose_with_offsets(m["poses"][i], m["transl"][i], m["offsets"][i])
+            still = ref.pose_with_offsets(m["poses"][i], m["transl"][i], zero)
+            errors["dsnet"].append(np.linalg.norm(pred - sim, axis=1))
+            errors["none"].append(np.linalg.norm(still - sim, axis=1))
+        ch.close()
+        ref.close()
+    err = {k: np.stack(v) * 1e3 for k, v in errors.items()}  # [frames, V] mm
+    table: Dict[str, Dict[str, float]] = {}
+    for name, mask in list(regions.items()) + [("all", np.ones(model.num_vertices, bool))]:
+        row = {}
+        for k, e in err.items():
+            sel = e[:, mask]
+            row[f"{k}_mean"] = float(sel.mean())
+            row[f"{k}_p99"] = float(np.percentile(sel, 99))
+        table[name] = row
+    return table
+
+
+def table_markdown(table: Dict[str, Dict[str, float]]) -> str:
+    """The quality table as Markdown (mm)."""
+    lines = [
+        "| region | DSNet mean | DSNet 99th pct | no dynamics mean | no dynamics 99th pct |",
+        "| --- | ---: | ---: | ---: | ---: |",
+    ]
+    for name, r in table.items():
+        lines.append(f"| {name} | {r['dsnet_mean']:.2f} | {r['dsnet_p99']:.2f} | {r['none_mean']:.2f} | {r['none_p99']:.2f} |")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+# Users' data and the command line
+# --------------------------------------------------------------------------------------------
+
+
+def read_pc2(path: str) -> np.ndarray:
+    """A PC2 point cache (``POINTCACHE2``, version 1) as [samples, points, 3] float32."""
+    with open(path, "rb") as f:
+        header = f.read(32)
+        if len(header) < 32 or header[:12] != b"POINTCACHE2\0":
+            raise ValueError(f"{path}: not a PC2 file (no POINTCACHE2 signature)")
+        version, points = np.frombuffer(header[12:20], "<i4")
+        samples = int(np.frombuffer(header[28:32], "<i4")[0])
+        if version != 1 or points <= 0 or samples < 0:
+            raise ValueError(f"{path}: unsupported PC2 header (version {version}, {points} points, {samples} samples)")
+        data = np.frombuffer(f.read(), "<f4")
+    if data.size < samples * points * 3:
+        raise ValueError(f"{path}: {data.size} values, the header promises {samples} x {points} x 3")
+    return data[: samples * points * 3].reshape(samples, points, 3).copy()
+
+
+def rest_pose_offsets(model, poses, transl, vertices, betas=None) -> np.ndarray:
+    """The rest-pose dynamic offsets [F, V, 3] of posed mesh sequences ``vertices`` [F, V, 3]:
+    their difference from the body skinned by libdsnet (no dynamics), mapped back by the inverse
+    of each vertex's blended skinning transform (what DSNet predicts)."""
+    joints, weights = model.skinning_weights()
+    ch = model.character(betas)
+    out = np.empty(np.shape(vertices), np.float32)
+    for i in range(len(poses)):
+        skinned = ch.step(poses[i], transl[i])
+        rot = ch.skinning_transforms[:, :3, :3]
+        blended = np.einsum("vk,vkab->vab", weights, rot[joints]).astype(np.float64)
+        out[i] = np.linalg.solve(blended, (np.asarray(vertices[i], np.float64) - skinned)[..., None])[..., 0]
+    ch.close()
+    return out
+
+
+def load_folder(folder: str, model=None, log=print) -> List[dict]:
+    """The motions of a training folder: every ``*.npz`` with ``poses`` [F, 3 J] and ``transl``
+    [F, 3] (optional ``betas``) and either ``offsets`` [F, V, 3] (rest-pose dynamic offsets),
+    ``vertices`` [F, V, 3] (posed meshes, same topology as the body) or a ``.pc2`` file of the
+    same name holding the posed meshes. Research features are computed with libdsnet when the
+    file has none."""
+    import glob
+    import os
+
+    import dsnet
+    from .sim_dataset import research_features
+
+    model = model if model is not None else dsnet.Model(dynamics="demo")
+    body = dsnet.Model() if model.has_dynamics else model
+    paths = sorted(glob.glob(os.path.join(folder, "*.npz")))
+    if not paths:
+        raise ValueError(f"{folder}: no .npz motion files")
+    out = []
+    for p in paths:
+        with np.load(p) as z:
+            m = {k: z[k] for k in z.files}
+        m["path"] = p
+        for key in ("poses", "transl"):
+            if key not in m:
+                raise ValueError(f"{p}: missing array {key!r}")
+        frames = len(m["poses"])
+        if "offsets" not in m:
+            verts = m.get("vertices")
+            pc2 = os.path.splitext(p)[0] + ".pc2"
+            if verts is None and os.path.exists(pc2):
+                verts = read_pc2(pc2)
+            if verts is None:
+                raise ValueError(f"{p}: needs 'offsets' or 'vertices' (or {os.path.basename(pc2)})")
+            if verts.shape != (frames, body.num_vertices, 3):
+                raise ValueError(f"{p}: meshes have shape {list(verts.shape)}, expected [{frames}, {body.num_vertices}, 3]")
+            m["offsets"] = rest_pose_offsets(body, m["poses"], m["transl"], verts, m.get("betas"))
+        if m["offsets"].shape != (frames, body.num_vertices, 3):
+            raise ValueError(f"{p}: offsets have shape {list(m['offsets'].shape)}, expected [{frames}, {body.num_vertices}, 3]")
+        if frames < 4:
+            raise ValueError(f"{p}: {frames} frames; training needs at least 4 (2 start-up frames)")
+        if "features" not in m:
+            m["features"] = research_features(m["poses"], m["transl"], model)
+        out.append(m)
+    log(f"{folder}: {len(out)} motions, {sum(len(m['poses']) for m in out)} frames")
+    return out
+
+
+def default_sizes(num_vertices: int, levels: int = 5) -> List[int]:
+    """The research code's level sizes: each a quarter of the previous, rounded up (6890 ->
+    1723 -> 431 -> 108 -> 27 for SMPL)."""
+    sizes = [int(num_vertices)]
+    for _ in range(levels - 1):
+        sizes.append(max(3, -(-sizes[-1] // 4)))
+    return sizes
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """``python -m dsnet.train DATA -o OUT.dsnet.safetensors`` (see docs/TRAINING.md)."""
+    import argparse
+
+    import dsnet
+    from .simulate import BodyRig, body_regions
+
+    parser = argparse.ArgumentParser(prog="python -m dsnet.train", description="Train DSNet's research architecture on a folder of motions with simulated or captured meshes, and export it for libdsnet.")
+    parser.add_argument("data", help="folder of .npz motions (poses, transl, offsets or vertices or a .pc2 beside)")
+    parser.add_argument("-o", "--output", required=True, help="the .dsnet.safetensors to write")
+    parser.add_argument("--heldout", help="folder of held-out motions (default: the last --heldout-fraction of DATA)")
+    parser.add_argument("--heldout-fraction", type=float, default=0.2)
+    parser.add_argument("--hierarchy-from", help="a dynamics file made for the body whose CoMA hierarchy to use (default: built by dsnet.hierarchy, the demo's builder, with levels of V/4, V/16, ...: on the demo body the same as the demo dynamics')")
+    parser.add_argument("--latent", type=int, default=8)
+    parser.add_argument("--decoder-epochs", type=int, default=TrainConfig.decoder_epochs)
+    parser.add_argument("--decoder-frame-stride", type=int, default=TrainConfig.decoder_frame_stride)
+    parser.add_argument("--lstm-epochs", type=int, default=TrainConfig.lstm_epochs)
+    parser.add_argument("--finetune-epochs", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--report", help="write the timings and the quality table as JSON here")
+    args = parser.parse_args(argv)
+
+    start = time.perf_counter()
+    if args.hierarchy_from:
+        hierarchy = hierarchy_from_dynamics_file(args.hierarchy_from)
+    else:
+        from . import hierarchy as hb
+
+        body = dsnet.Model()
+        hierarchy = hb.build(body.character().shaped_template, body.faces, default_sizes(body.num_vertices))
+        print(f"mesh hierarchy {hierarchy.sizes} built")
+    motions = load_folder(args.data)
+    if args.heldout:
+        heldout = load_folder(args.heldout)
+    else:
+        k = max(1, int(round(len(motions) * args.heldout_fraction))) if len(motions) > 1 else 0
+        motions, heldout = motions[: len(motions) - k], motions[len(motions) - k :]
+    cfg = TrainConfig(latent=args.latent, decoder_epochs=args.decoder_epochs, decoder_frame_stride=args.decoder_frame_stride, lstm_epochs=args.lstm_epochs, finetune_epochs=args.finetune_epochs, threads=args.threads, seed=args.seed)
+    frames = sum(len(m["poses"]) for m in motions)
+    print(f"training on {len(motions)} motions ({frames} frames), {len(heldout)} held out")
+    model, norms, report = train(motions, hierarchy, cfg)
+    rest = dsnet.Model().character().shaped_template
+    dm = export(model, hierarchy, norms, rest, source=f"dsnet.train: {len(motions)} motions, {frames} frames, latent {cfg.latent}")
+    data = dm.to_bytes()
+    dm.save(args.output)
+    report.update(train_motions=len(motions), train_frames=frames, file_bytes=len(data), total_seconds=time.perf_counter() - start)
+    if heldout:
+        # The runtime against PyTorch on the first held-out motion, then the quality table.
+        pt = predict_torch(model, norms, heldout[0]["features"])
+        lib = predict_libdsnet(data, heldout[0]["poses"], heldout[0]["transl"], heldout[0].get("betas"))
+        report["runtime_vs_torch_max_m"] = float(np.abs(lib[2:] - pt).max())
+        table = evaluate(data, heldout, body_regions(BodyRig()))
+        report["quality"] = table
+        report["heldout_frames"] = sum(len(m["poses"]) for m in heldout)
+        print(table_markdown(table))
+        print(f"libdsnet vs PyTorch: max |difference| {report['runtime_vs_torch_max_m']:.2e} m")
+    print(f"wrote {args.output} ({len(data)} bytes) in {report['total_seconds']:.0f} s")
+    if args.report:
+        with open(args.report, "w") as f:
+            json.dump(report, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
