@@ -258,7 +258,7 @@ class TrainConfig:
     lstm_epochs: int = 300
     lstm_lr: float = 1e-2
     finetune_epochs: int = 0
-    finetune_window: int = 48
+    finetune_window: int = 32
     finetune_lr: float = 5e-4
     seed: int = 0
     threads: int = 1
@@ -337,30 +337,35 @@ def train(motions, hierarchy: Hierarchy, config: Optional[TrainConfig] = None, l
         opt.step()
         sched.step()
         if (epoch + 1) % max(cfg.lstm_epochs // 10, 1) == 0:
-            log(f"stage 2 (LSTM) epoch {epoch + 1}/{cfg.lstm_epochs}: latent mse {float(loss):.4f}")
-    report["lstm_latent_mse"] = float(loss)
+            log(f"stage 2 (LSTM) epoch {epoch + 1}/{cfg.lstm_epochs}: latent mse {float(loss.detach()):.4f}")
+    report["lstm_latent_mse"] = float(loss.detach())
     report["lstm_seconds"] = time.perf_counter() - start
 
-    # Stage 3 (optional): end to end on windows from the sequences' starts (the state is zero
-    # at frame 2, as at run time).
+    # Stage 3 (optional): end to end. The LSTM runs over each whole sequence from frame 2 (its
+    # state is zero there, as at run time); the decoder and the loss (metres) take
+    # ``finetune_window`` random frames of it, so one motion costs one decoder batch.
     if cfg.finetune_epochs:
         start = time.perf_counter()
         params = list(model.parameters())
         opt = torch.optim.Adam(params, lr=cfg.finetune_lr)
-        ys_seq = [torch.tensor(((m["offsets"][2:].reshape(-1, v, 3) - out_mean.reshape(v, 3)) / out_std.reshape(v, 3)).astype(np.float32)) for m in motions]
+        mean_t = out_mean.reshape(v, 3)
         for epoch in range(cfg.finetune_epochs):
             total, count = 0.0, 0
             for i in torch.randperm(len(xs)).tolist():
-                x, y = xs[i][None], ys_seq[i]
-                pred = model(x)[0]
-                loss = (((pred - y) * std_t) ** 2).mean()
+                m = motions[i]
+                frames = len(xs[i])
+                pick = np.sort(np.random.default_rng(cfg.seed + 1000 * epoch + i).choice(frames, min(frames, cfg.finetune_window), replace=False))
+                y = torch.tensor(((m["offsets"][2:][pick] - mean_t) / out_std.reshape(v, 3)).astype(np.float32))
+                z = model.latents(xs[i][None])[0, torch.tensor(pick)]
+                loss = (((model.decode(z) - y) * std_t) ** 2).mean()
                 opt.zero_grad()
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(params, 1.0)
                 opt.step()
-                total += float(loss.detach()) * len(y)
-                count += len(y)
+                total += float(loss.detach()) * len(pick)
+                count += len(pick)
             log(f"stage 3 (end to end) epoch {epoch + 1}/{cfg.finetune_epochs}: rms {np.sqrt(total / count) * 1e3:.3f} mm")
+        report["finetune_rms_mm"] = float(np.sqrt(total / max(count, 1)) * 1e3)
         report["finetune_seconds"] = time.perf_counter() - start
     return model, norms, report
 
@@ -395,11 +400,12 @@ def predict_torch(model, norms, features: np.ndarray) -> np.ndarray:
     return (y * out_std.reshape(v, 3) + out_mean.reshape(v, 3)).astype(np.float32)
 
 
-def predict_libdsnet(path_or_bytes, poses: np.ndarray, transl: np.ndarray, betas=None) -> np.ndarray:
-    """libdsnet's dynamic offsets [F, V, 3] of a motion with the dynamics file (demo body)."""
+def predict_libdsnet(path_or_bytes, poses: np.ndarray, transl: np.ndarray, betas=None, body=None) -> np.ndarray:
+    """libdsnet's dynamic offsets [F, V, 3] of a motion with the dynamics file (path or bytes)
+    on ``body`` (a body file's path or bytes; None: the demo body)."""
     import dsnet
 
-    model = dsnet.Model(body=None, dynamics=path_or_bytes)
+    model = dsnet.Model(body=body, dynamics=path_or_bytes)
     ch = model.character(betas)
     out = np.empty((len(poses), model.num_vertices, 3), np.float32)
     for i in range(len(poses)):
@@ -413,8 +419,9 @@ def predict_libdsnet(path_or_bytes, poses: np.ndarray, transl: np.ndarray, betas
 # --------------------------------------------------------------------------------------------
 
 
-def evaluate(dynamics, motions, regions: Dict[str, np.ndarray], first_frame: int = 2) -> Dict[str, Dict[str, float]]:
-    """The quality table of a dynamics file (path or bytes, for the demo body) on held-out
+def evaluate(dynamics, motions, regions: Dict[str, np.ndarray], first_frame: int = 2, body=None) -> Dict[str, Dict[str, float]]:
+    """The quality table of a dynamics file (path or bytes, for ``body``: a body file's path or
+    bytes, None for the demo body) on held-out
     ``motions``: per region (and ``"all"``), the mean and 99th percentile of the posed vertex
     error (mm) of libdsnet's prediction against the simulated surface, and of predicting no
     dynamics at all, over every frame from ``first_frame`` on (the research start-up's first
@@ -423,7 +430,7 @@ def evaluate(dynamics, motions, regions: Dict[str, np.ndarray], first_frame: int
     tests/test_simulate.py)."""
     import dsnet
 
-    model = dsnet.Model(body=None, dynamics=dynamics)
+    model = dsnet.Model(body=body, dynamics=dynamics)
     errors = {"dsnet": [], "none": []}
     for m in motions:
         ch = model.character(m.get("betas"))
@@ -499,12 +506,15 @@ def rest_pose_offsets(model, poses, transl, vertices, betas=None) -> np.ndarray:
     return out
 
 
-def load_folder(folder: str, model=None, log=print) -> List[dict]:
+def load_folder(folder: str, model=None, body=None, log=print) -> List[dict]:
     """The motions of a training folder: every ``*.npz`` with ``poses`` [F, 3 J] and ``transl``
     [F, 3] (optional ``betas``) and either ``offsets`` [F, V, 3] (rest-pose dynamic offsets),
     ``vertices`` [F, V, 3] (posed meshes, same topology as the body) or a ``.pc2`` file of the
     same name holding the posed meshes. Research features are computed with libdsnet when the
-    file has none."""
+    file has none, by ``model`` (a :class:`dsnet.Model` with research feature input for the
+    body; default: the demo body with the demo dynamics); posed meshes are compared with
+    ``body`` (a :class:`dsnet.Model` of the same body without dynamics; default: the demo
+    body)."""
     import glob
     import os
 
@@ -512,7 +522,9 @@ def load_folder(folder: str, model=None, log=print) -> List[dict]:
     from .sim_dataset import research_features
 
     model = model if model is not None else dsnet.Model(dynamics="demo")
-    body = dsnet.Model() if model.has_dynamics else model
+    body = body if body is not None else dsnet.Model()
+    if body.has_dynamics:
+        raise ValueError("load_folder: body must be a model without dynamics (its skinning is the reference)")
     paths = sorted(glob.glob(os.path.join(folder, "*.npz")))
     if not paths:
         raise ValueError(f"{folder}: no .npz motion files")
@@ -568,6 +580,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument("--heldout", help="folder of held-out motions (default: the last --heldout-fraction of DATA)")
     parser.add_argument("--heldout-fraction", type=float, default=0.2)
     parser.add_argument("--hierarchy-from", help="a dynamics file made for the body whose CoMA hierarchy to use (default: built by dsnet.hierarchy, the demo's builder, with levels of V/4, V/16, ...: on the demo body the same as the demo dynamics')")
+    parser.add_argument("--body", help="the .body.safetensors the meshes are of (default: the embedded demo body)")
     parser.add_argument("--latent", type=int, default=8)
     parser.add_argument("--decoder-epochs", type=int, default=TrainConfig.decoder_epochs)
     parser.add_argument("--decoder-frame-stride", type=int, default=TrainConfig.decoder_frame_stride)
@@ -579,25 +592,35 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = parser.parse_args(argv)
 
     start = time.perf_counter()
+    body_bytes = open(args.body, "rb").read() if args.body else None
+    body = dsnet.Model(body=body_bytes)
+    rest = body.character().shaped_template
     if args.hierarchy_from:
         hierarchy = hierarchy_from_dynamics_file(args.hierarchy_from)
     else:
         from . import hierarchy as hb
 
-        body = dsnet.Model()
-        hierarchy = hb.build(body.character().shaped_template, body.faces, default_sizes(body.num_vertices))
-        print(f"mesh hierarchy {hierarchy.sizes} built")
-    motions = load_folder(args.data)
+        hierarchy = hb.build(rest, body.faces, default_sizes(body.num_vertices))
+        print(f"mesh hierarchy {hierarchy.sizes} built in {time.perf_counter() - start:.1f} s")
+    if hierarchy.sizes[0] != body.num_vertices:
+        raise SystemExit(f"python -m dsnet.train: the hierarchy has {hierarchy.sizes[0]} vertices, the body {body.num_vertices}")
+    # libdsnet computes the research features: with an untrained model of the architecture
+    # for this body (features do not depend on the weights).
+    width = 9 * 22 + 6
+    blank = build_model(hierarchy, width, args.latent)
+    v3 = 3 * body.num_vertices
+    blank_norms = (np.zeros(width, np.float32), np.ones(width, np.float32), np.zeros(v3, np.float32), np.ones(v3, np.float32))
+    feature_model = dsnet.Model(body=body_bytes, dynamics=export(blank, hierarchy, blank_norms, rest).to_bytes())
+    motions = load_folder(args.data, feature_model, body)
     if args.heldout:
-        heldout = load_folder(args.heldout)
+        heldout = load_folder(args.heldout, feature_model, body)
     else:
-        k = max(1, int(round(len(motions) * args.heldout_fraction))) if len(motions) > 1 else 0
+        k = max(1, int(round(len(motions) * args.heldout_fraction))) if len(motions) > 1 and args.heldout_fraction > 0 else 0
         motions, heldout = motions[: len(motions) - k], motions[len(motions) - k :]
     cfg = TrainConfig(latent=args.latent, decoder_epochs=args.decoder_epochs, decoder_frame_stride=args.decoder_frame_stride, lstm_epochs=args.lstm_epochs, finetune_epochs=args.finetune_epochs, threads=args.threads, seed=args.seed)
     frames = sum(len(m["poses"]) for m in motions)
     print(f"training on {len(motions)} motions ({frames} frames), {len(heldout)} held out")
     model, norms, report = train(motions, hierarchy, cfg)
-    rest = dsnet.Model().character().shaped_template
     dm = export(model, hierarchy, norms, rest, source=f"dsnet.train: {len(motions)} motions, {frames} frames, latent {cfg.latent}")
     data = dm.to_bytes()
     dm.save(args.output)
@@ -605,9 +628,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if heldout:
         # The runtime against PyTorch on the first held-out motion, then the quality table.
         pt = predict_torch(model, norms, heldout[0]["features"])
-        lib = predict_libdsnet(data, heldout[0]["poses"], heldout[0]["transl"], heldout[0].get("betas"))
+        lib = predict_libdsnet(data, heldout[0]["poses"], heldout[0]["transl"], heldout[0].get("betas"), body_bytes)
         report["runtime_vs_torch_max_m"] = float(np.abs(lib[2:] - pt).max())
-        table = evaluate(data, heldout, body_regions(BodyRig()))
+        table = evaluate(data, heldout, body_regions(BodyRig(body)), body=body_bytes)
         report["quality"] = table
         report["heldout_frames"] = sum(len(m["poses"]) for m in heldout)
         print(table_markdown(table))
@@ -621,3 +644,38 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def torch_model_from_file(path_or_bytes, hierarchy: Optional[Hierarchy] = None):
+    """The PyTorch model and normalization ``(model, norms)`` of a dynamics file written by
+    :func:`export` (research architecture): the file's weights put back into
+    :func:`build_model`'s module (each LSTM's summed bias as ``bias_ih``, ``bias_hh`` zero), to
+    compare the runtime with PyTorch on a stored model or to fine-tune it."""
+    torch = _torch()
+    from ._format import SafetensorsFile
+
+    data = path_or_bytes if isinstance(path_or_bytes, (bytes, bytearray)) else open(path_or_bytes, "rb").read()
+    f = SafetensorsFile(bytes(data), "dynamics file")
+    h = hierarchy or hierarchy_from_dynamics_file(bytes(data))
+    network = json.loads(f.metadata["network"])
+    decoder = json.loads(f.metadata["decoder"])
+    latent = int(network[-1]["out"])
+    model = build_model(h, int(network[0]["in"]), latent)
+    sd = {}
+    for layer in range(LSTM_LAYERS):
+        sd[f"lstm.weight_ih_l{layer}"] = f.array(f"network.{layer}.weight_ih")
+        sd[f"lstm.weight_hh_l{layer}"] = f.array(f"network.{layer}.weight_hh")
+        sd[f"lstm.bias_ih_l{layer}"] = f.array(f"network.{layer}.bias")
+        sd[f"lstm.bias_hh_l{layer}"] = np.zeros_like(f.array(f"network.{layer}.bias"))
+    sd["feat_layer.weight"] = f.array(f"network.{LSTM_LAYERS}.weight")
+    sd["feat_layer.bias"] = f.array(f"network.{LSTM_LAYERS}.bias")
+    sd["dec_lin.weight"] = f.array("decoder.0.weight")
+    sd["dec_lin.bias"] = f.array("decoder.0.bias")
+    convs = [i for i, st in enumerate(decoder) if st["type"] == "cheb_conv"]
+    for k, i in enumerate(convs):
+        sd[f"cheb_dec.{k}.weight"] = f.array(f"decoder.{i}.weight")
+        if f"decoder.{i}.bias" in f:
+            sd[f"cheb_dec.{k}.bias"] = f.array(f"decoder.{i}.bias")
+    model.load_state_dict({k: torch.tensor(np.asarray(v, np.float32)) for k, v in sd.items()})
+    norms = tuple(np.asarray(f.array(n), np.float32) for n in ("input.mean", "input.std", "output.mean", "output.std"))
+    return model, norms
