@@ -475,13 +475,16 @@ def table_markdown(table: Dict[str, Dict[str, float]]) -> str:
 
 
 def read_pc2(path: str) -> np.ndarray:
-    """A PC2 point cache (``POINTCACHE2``, version 1) as [samples, points, 3] float32."""
+    """A PC2 point cache (``POINTCACHE2``, version 1: signature, int32 version, int32 points,
+    float32 start frame, float32 sample rate, int32 samples, then float32 x y z per point and
+    sample) as [samples, points, 3] float32."""
+    import struct
+
     with open(path, "rb") as f:
         header = f.read(32)
         if len(header) < 32 or header[:12] != b"POINTCACHE2\0":
             raise ValueError(f"{path}: not a PC2 file (no POINTCACHE2 signature)")
-        version, points = np.frombuffer(header[12:20], "<i4")
-        samples = int(np.frombuffer(header[28:32], "<i4")[0])
+        version, points, _start, _rate, samples = struct.unpack("<iiffi", header[12:32])
         if version != 1 or points <= 0 or samples < 0:
             raise ValueError(f"{path}: unsupported PC2 header (version {version}, {points} points, {samples} samples)")
         data = np.frombuffer(f.read(), "<f4")
