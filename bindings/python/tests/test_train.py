@@ -29,9 +29,9 @@ CLIP = FIXTURES / "sim_heldout_clip.npz"
 #: Bounds on the clip (the first 2 s of held-out motion 2_001, hops; re-simulated here): the
 #: soft regions' mean error must stay under 1.5 x its value in docs/TRAINING.md's held-out table
 #: (SOFT_TABLE_MEAN_MM) and under CLIP_GAIN of predicting no dynamics.
-SOFT_TABLE_MEAN_MM = 2.5
+SOFT_TABLE_MEAN_MM = 2.09
 CLIP_SOFT_MEAN_MM = 1.5 * SOFT_TABLE_MEAN_MM
-CLIP_GAIN = 0.8
+CLIP_GAIN = 0.7
 RUNTIME_VS_TORCH_M = 1e-5
 
 
