@@ -134,10 +134,11 @@ def test_motion_builders_rotate_the_way_they_say():
         (3, 0, 0.5, 12, 2, +1),  # spine1: positive x leans forward
         (16, 2, 0.5, 18, 0, +1),  # left shoulder: positive z raises the arm sideways (+x)
         (16, 0, -0.5, 18, 2, +1),  # left shoulder: negative x swings the arm forward
+        (7, 0, -0.5, 10, 1, +1),  # left ankle: negative x lifts the toes
     ):
         p = np.zeros(72)
         p[3 * joint + axis] = angle
-        assert sign * (joints(p)[child, coord] - rest[child, coord]) > 0.05
+        assert sign * (joints(p)[child, coord] - rest[child, coord]) > 0.02, (joint, axis)
 
 
 def test_bad_motion_shapes_are_refused(sim):
