@@ -1,4 +1,5 @@
-"""``python -m dsnet`` (also the ``dsnet`` console script): ``bake``, ``preview``, ``motion``.
+"""``python -m dsnet`` (also the ``dsnet`` console script): ``bake``, ``preview``, ``motion``,
+``train`` (``dsnet.train``, docs/TRAINING.md).
 
     dsnet motion walk --seconds 10 --fps 120 -o walk.npz       # a procedural motion (AMASS-style)
     dsnet bake walk.npz -o walk.pc2                            # demo body + demo dynamics
@@ -94,9 +95,15 @@ def cmd_motion(args) -> int:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["train"]:  # its own parser (needs the dsnet[train] extra: torch)
+        from . import train
+
+        return train.main(argv[1:])
     ap = argparse.ArgumentParser(prog="dsnet", description="libdsnet tools: bake motions into deformation caches, "
                                  "preview them, make procedural motions")
     sub = ap.add_subparsers(dest="command", required=True)
+    sub.add_parser("train", help="train a DSNet on motions with mesh sequences (dsnet[train]; see `dsnet train -h`)")
     b = sub.add_parser("bake", help="bake a motion (.npz AMASS, .smpl) into a cache (.pc2, .mdd, .npz, .obj)")
     b.add_argument("motion")
     b.add_argument("-o", "--output", required=True)
