@@ -370,7 +370,6 @@ impl Bake {
     }
 }
 
-
 fn frame_error(frame: usize, e: Error) -> Error {
     match e {
         Error::InvalidArgument(m) => Error::InvalidArgument(format!("bake frame {frame}: {m}")),

@@ -785,4 +785,3 @@ fn recurrent_gemm<C: AsMut<Character>>(
         }
     }
 }
-

@@ -51,8 +51,8 @@ pub mod network;
 
 pub mod batch;
 
-pub mod engine_mesh;
 pub mod bake;
+pub mod engine_mesh;
 
 pub mod log;
 

@@ -466,9 +466,10 @@ pub unsafe extern "C" fn dsnet_model_load_with_dynamics(
     })
 }
 
-/// Loads the embedded demo body with the embedded demo dynamics named `dynamics`: `"demo"` (or
-/// `"demo-z8"`, latent 8, the research code's architecture at full size) or `"demo-z100"` (latent
-/// 100); NULL gives the demo body without dynamics (as `dsnet_model_load(NULL, ...)`). Needs no
+/// Loads the embedded demo body with the embedded demo dynamics named `dynamics`: `"demo"` (the
+/// research code's architecture at full size, latent 8, trained on a soft-tissue simulation of
+/// the demo body), `"demo-z8"` (the same architecture with generated weights) or `"demo-z100"`
+/// (generated, latent 100); NULL gives the demo body without dynamics (as `dsnet_model_load(NULL, ...)`). Needs no
 /// file. An unknown name is `DSNET_STATUS_INVALID_ARGUMENT`; a library built without the demo
 /// (cargo feature `demo`) gives `DSNET_STATUS_UNSUPPORTED` here and wherever the demo body is
 /// asked for (a NULL body path). Otherwise as `dsnet_model_load()`.

@@ -75,34 +75,44 @@ pub const INPUT_SCALES: [f32; 5] = [2.0, 3e-4, 1e-5, 40.0, 0.5];
 /// Typical size (metres) of `output.std`: sets the offsets' scale.
 pub const OUTPUT_SCALE: f32 = 0.025;
 
-/// Latent width of a demo dynamics model.
+/// One of the embedded demo dynamics models: the trained one, and the two with generated
+/// weights (by latent width) that exercise every kernel at the research architecture's size.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum DemoLatent {
-    /// z = 8, the research code's default (`"demo"`).
+    /// Generated weights, z = 8, the research code's default (`"demo-z8"`).
     Z8,
-    /// z = 100, the slides' size (`"demo-z100"`).
+    /// Generated weights, z = 100, the slides' size (`"demo-z100"`).
     Z100,
+    /// z = 8, trained on a soft-tissue simulation of the demo body (`"demo"`, docs/TRAINING.md):
+    /// the research architecture exactly as [`DemoLatent::Z8`], with learned weights
+    /// (`src/demo/trained_z8.dsnet.safetensors`, 1,080,764 bytes, exported by `dsnet.train`).
+    Trained,
 }
+
+/// The trained demo dynamics file ([`DemoLatent::Trained`]).
+const TRAINED_Z8: &[u8] = include_bytes!("trained_z8.dsnet.safetensors");
 
 impl DemoLatent {
     /// The latent width z.
     pub fn width(self) -> usize {
         match self {
-            DemoLatent::Z8 => 8,
+            DemoLatent::Z8 | DemoLatent::Trained => 8,
             DemoLatent::Z100 => 100,
         }
     }
-    /// The name a user gives for this variant (`"demo"` or `"demo-z100"`).
+    /// The name a user gives for this variant (`"demo"`, `"demo-z8"` or `"demo-z100"`).
     pub fn name(self) -> &'static str {
         match self {
-            DemoLatent::Z8 => "demo",
+            DemoLatent::Trained => "demo",
+            DemoLatent::Z8 => "demo-z8",
             DemoLatent::Z100 => "demo-z100",
         }
     }
     /// The variant of a name given by a user (`"demo"`, `"demo-z8"` or `"demo-z100"`).
     pub fn from_name(name: &str) -> Option<DemoLatent> {
         match name {
-            "demo" | "demo-z8" => Some(DemoLatent::Z8),
+            "demo" => Some(DemoLatent::Trained),
+            "demo-z8" => Some(DemoLatent::Z8),
             "demo-z100" => Some(DemoLatent::Z100),
             _ => None,
         }
@@ -111,6 +121,7 @@ impl DemoLatent {
         match self {
             DemoLatent::Z8 => 0,
             DemoLatent::Z100 => 1,
+            DemoLatent::Trained => 2,
         }
     }
 }
@@ -122,8 +133,8 @@ pub fn demo_hierarchy() -> Result<MeshHierarchy> {
 }
 
 /// The caches of the demo dynamics files' bytes and models, per variant.
-static BYTES: [Shared<Vec<u8>>; 2] = [Shared::new(), Shared::new()];
-static MODELS: [Shared<DynamicsModel>; 2] = [Shared::new(), Shared::new()];
+static BYTES: [Shared<Vec<u8>>; 3] = [Shared::new(), Shared::new(), Shared::new()];
+static MODELS: [Shared<DynamicsModel>; 3] = [Shared::new(), Shared::new(), Shared::new()];
 
 /// A lease of the demo dynamics file's bytes of `latent`: built on first use, released with the
 /// last lease.
@@ -151,8 +162,12 @@ pub fn demo_dynamics_bytes(latent: DemoLatent) -> Vec<u8> {
 }
 
 /// Builds the demo dynamics file from scratch (what [`demo_dynamics_bytes`] does the first
-/// time): the hierarchy, the weights, and the calibration of `output.mean`.
+/// time): the hierarchy, the weights, and the calibration of `output.mean`; the trained one is
+/// the embedded file.
 pub fn build_demo_dynamics_bytes(latent: DemoLatent) -> Result<Vec<u8>> {
+    if latent == DemoLatent::Trained {
+        return Ok(TRAINED_Z8.to_vec());
+    }
     let body = demo_body();
     let hierarchy = MeshHierarchy::build(&body.template, &body.triangles, &LEVEL_SIZES)?;
     let parts = DemoParts::new(&body, &hierarchy, latent)?;

@@ -1,5 +1,5 @@
 """DSNet trained on the soft-tissue simulation (docs/TRAINING.md): the stored trained demo model
-(tests/fixtures/sim_demo.dsnet.safetensors) against the simulation on a stored held-out clip,
+(src/demo/trained_z8.dsnet.safetensors, embedded as dynamics="demo") against the simulation on a stored held-out clip,
 within a bound derived from the quality table and well under predicting no dynamics; the Python
 mesh-hierarchy builder against the Rust builder's operators stored in that file; posed meshes
 back to rest-pose offsets; PC2 reading; and, when torch is installed (not a CI dependency), a
@@ -24,7 +24,7 @@ from dsnet_testutil import FIXTURES, skip_without_library  # noqa: E402
 
 pytestmark = skip_without_library()
 
-TRAINED = FIXTURES / "sim_demo.dsnet.safetensors"
+TRAINED = FIXTURES.parent.parent / "src" / "demo" / "trained_z8.dsnet.safetensors"
 CLIP = FIXTURES / "sim_heldout_clip.npz"
 #: Bounds on the clip (the first 2 s of held-out motion 2_001, hops; re-simulated here): the
 #: soft regions' mean error must stay under 1.5 x its value in docs/TRAINING.md's held-out table
