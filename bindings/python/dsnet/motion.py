@@ -572,6 +572,24 @@ def interpolate_pose(a, b, t) -> np.ndarray:
     return out
 
 
+def _library_interpolate(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> Optional[np.ndarray]:
+    """Rows ``a[k]``, ``b[k]`` interpolated at ``t[k]`` by the runtime itself
+    (``dsnet_pose_interpolate``: bit-identical to what ``Character.advance`` feeds its model
+    frames; numpy's and the library's ``sin``/``acos`` may differ in the last bit), or None when
+    the library is not available (then :func:`interpolate_pose`, within 1 ulp)."""
+    import dsnet
+    from . import _library
+
+    try:
+        _library.load()
+    except dsnet.Error:  # not built and DSNET_LIBRARY not set: numpy does it
+        return None
+    out = np.empty_like(np.asarray(a, np.float32))
+    for k in range(len(out)):
+        out[k] = dsnet.interpolate_pose(a[k].reshape(-1), b[k].reshape(-1), float(t[k])).reshape(out[k].shape)
+    return out
+
+
 def interpolate_translation(a, b, t) -> np.ndarray:
     """``a + t (b - a)`` in f64, rounded to float32 (t = 0 / 1: exact copies)."""
     a = np.asarray(a, np.float32)
@@ -611,6 +629,8 @@ def resample(motion: Motion, fps: float) -> Motion:
         return motion
     i, t = _sample_positions(motion.num_frames, motion.fps, fps)
     j = np.minimum(i + 1, motion.num_frames - 1)
-    poses = interpolate_pose(motion.poses[i], motion.poses[j], t)
+    poses = _library_interpolate(motion.poses[i], motion.poses[j], t)
+    if poses is None:
+        poses = interpolate_pose(motion.poses[i], motion.poses[j], t)
     trans = interpolate_translation(motion.trans[i], motion.trans[j], t)
     return replace(motion, poses=poses, trans=trans, fps=float(fps))

@@ -28,7 +28,7 @@ def research_features(poses: np.ndarray, transl: np.ndarray, model=None) -> np.n
     dynamics by default: features do not depend on the weights)."""
     import dsnet
 
-    model = model if model is not None else dsnet.Model(dynamics="demo")
+    model = model if model is not None else dsnet.Model(dynamics="demo", teleport_distance=0.0)
     ch = model.character()
     out = []
     for i in range(len(poses)):
@@ -59,7 +59,7 @@ def generate(out_dir: str, motions: int = 40, shapes_count: int = 4, seed: int =
 
     os.makedirs(out_dir, exist_ok=True)
     rng = np.random.default_rng(seed)
-    feature_model = dsnet.Model(dynamics="demo")
+    feature_model = dsnet.Model(dynamics="demo", teleport_distance=0.0)
     body_shapes = shapes(shapes_count, rng)
     plan: List[Tuple[int, str, Tuple[np.ndarray, np.ndarray]]] = []
     for i in range(motions):

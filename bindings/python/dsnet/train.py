@@ -405,7 +405,7 @@ def predict_libdsnet(path_or_bytes, poses: np.ndarray, transl: np.ndarray, betas
     on ``body`` (a body file's path or bytes; None: the demo body)."""
     import dsnet
 
-    model = dsnet.Model(body=body, dynamics=path_or_bytes)
+    model = dsnet.Model(body=body, dynamics=path_or_bytes, teleport_distance=0.0)
     ch = model.character(betas)
     out = np.empty((len(poses), model.num_vertices, 3), np.float32)
     for i in range(len(poses)):
@@ -430,7 +430,7 @@ def evaluate(dynamics, motions, regions: Dict[str, np.ndarray], first_frame: int
     tests/test_simulate.py)."""
     import dsnet
 
-    model = dsnet.Model(body=body, dynamics=dynamics)
+    model = dsnet.Model(body=body, dynamics=dynamics, teleport_distance=0.0)
     errors = {"dsnet": [], "none": []}
     for m in motions:
         ch = model.character(m.get("betas"))
@@ -524,7 +524,7 @@ def load_folder(folder: str, model=None, body=None, log=print) -> List[dict]:
     import dsnet
     from .sim_dataset import research_features
 
-    model = model if model is not None else dsnet.Model(dynamics="demo")
+    model = model if model is not None else dsnet.Model(dynamics="demo", teleport_distance=0.0)
     body = body if body is not None else dsnet.Model()
     if body.has_dynamics:
         raise ValueError("load_folder: body must be a model without dynamics (its skinning is the reference)")
@@ -613,7 +613,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     blank = build_model(hierarchy, width, args.latent)
     v3 = 3 * body.num_vertices
     blank_norms = (np.zeros(width, np.float32), np.ones(width, np.float32), np.zeros(v3, np.float32), np.ones(v3, np.float32))
-    feature_model = dsnet.Model(body=body_bytes, dynamics=export(blank, hierarchy, blank_norms, rest).to_bytes())
+    feature_model = dsnet.Model(body=body_bytes, dynamics=export(blank, hierarchy, blank_norms, rest).to_bytes(), teleport_distance=0.0)
     motions = load_folder(args.data, feature_model, body)
     if args.heldout:
         heldout = load_folder(args.heldout, feature_model, body)

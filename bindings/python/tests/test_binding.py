@@ -599,7 +599,8 @@ def test_step_batch_reports_refused_characters_and_steps_the_others():
 
 
 def _demo_walk(**options):
-    m = dsnet.Model(dynamics="demo", **options)
+    # The generated demo weights ("demo-z8"): the precision bounds of docs/KERNELS.md are theirs.
+    m = dsnet.Model(dynamics="demo-z8", **options)
     ch = m.character([0.5, -0.2])
     k = np.arange(72)
     return np.array([ch.step(0.3 * np.sin(0.2 * f + 0.7 * k), [0, 0, 0.02 * f]) for f in range(30)])
