@@ -163,9 +163,10 @@ class DSNET_OT_bake(bpy.types.Operator):
         mod.interpolation = "NONE"
         mod.forward_axis, mod.up_axis = "POS_Y", "POS_Z"  # the cache is in Blender's world already
         obj["dsnet_cache"] = str(job.path)
+        obj["dsnet_engine"] = job.engine
         _set_scene_range(context.scene, s, self._prepared)
         s.baking, s.progress = False, 1.0
-        self.report({"INFO"}, f"DSNet: baked {job.total} frames to {job.path}")
+        self.report({"INFO"}, f"DSNet: baked {job.total} frames to {job.path} ({job.engine})")
 
     def _fail(self, context, err):
         context.scene.dsnet.baking = False

@@ -91,7 +91,8 @@ def rest_mesh(model: dsnet.Model, betas) -> Tuple[np.ndarray, np.ndarray]:
 
 class BakeJob:
     """Bakes ``prepared`` (with dynamic offsets times ``gain``) into the PC2 file ``path``, ``chunk``
-    frames per :meth:`step`, through the library's bake (:meth:`dsnet.Model.baker`)."""
+    frames per :meth:`step`, through the library's bake (:meth:`dsnet.Model.baker`; a library
+    without it is stepped frame by frame, as ``python -m dsnet bake`` does)."""
 
     def __init__(self, model: dsnet.Model, prepared: _bake.Prepared, path, gain: float = 1.0, chunk: int = 32):
         self.path = Path(path)
@@ -100,7 +101,7 @@ class BakeJob:
         self.done = 0
         self.chunk = int(chunk)
         self._poses, self._trans = prepared.poses, prepared.trans
-        self._baker = model.baker(prepared.betas, gain=gain, chunk=self.chunk)
+        self._baker, self.engine = _bake._engine(model, prepared.betas, gain, self.chunk, "auto")
         self._writer = _cache.PC2Writer(self.path, model.num_vertices)
 
     @property

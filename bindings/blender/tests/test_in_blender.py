@@ -1,0 +1,212 @@
+"""The extension in a real Blender (the ``bpy`` module, headless), run by .ci/check-blender:
+
+    BLENDER_USER_RESOURCES=<empty dir> TMPDIR=<dir> timeout 300 python test_in_blender.py dsnet-<v>.zip <work dir>
+
+Installs the packaged zip into the isolated user directory (Blender's own extension install,
+enabled on install), then checks: the dsnet package and libdsnet come from the extension's
+bundled wheel; Bake on a procedural motion writes a PC2 (in the temp directory while the .blend
+is unsaved, next to it once saved) whose frames equal, at several scene frames, the evaluated
+mesh (Mesh Cache modifier) and the binding's own output (a character stepped frame by frame,
+independent of the library's bake); a missing motion file is an operator error naming it; Live
+follows the same frames forward, and a jump back restarts the character at the new frame;
+disabling the extension removes its handlers. Prints ``N passed, N failed``; exits 1 on a failure.
+"""
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+ZIP, WORK = Path(sys.argv[1]).resolve(), Path(sys.argv[2]).resolve()
+MODULE = "bl_ext.user_default.dsnet"
+KIND, SECONDS, GAIN, START = "walk", 1.5, 1.5, 5
+BETAS = [1.0, -0.5, 0.3, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0, 0.1]
+passed, failed = 0, 0
+
+
+def check(ok, what):
+    global passed, failed
+    if ok:
+        passed += 1
+        print(f"ok   {what}")
+    else:
+        failed += 1
+        print(f"FAIL {what}")
+
+
+def mesh_co(mesh):
+    a = np.empty(len(mesh.vertices) * 3, np.float32)
+    mesh.vertices.foreach_get("co", a)
+    return a.reshape(-1, 3)
+
+
+def evaluated_co(obj):
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    return mesh_co(ev.data)
+
+
+# --- install and enable the packaged extension into the isolated user directory ----------------
+check(Path(bpy.utils.resource_path("USER")) == Path(os.environ["BLENDER_USER_RESOURCES"]).resolve(),
+      f"user resources isolated in {bpy.utils.resource_path('USER')}")
+r = bpy.ops.extensions.package_install_files(filepath=str(ZIP), repo="user_default", enable_on_install=True)
+check(r == {"FINISHED"} and MODULE in bpy.context.preferences.addons, f"{ZIP.name} installed and enabled as {MODULE}")
+
+import dsnet  # noqa: E402  (installed by enabling the extension)
+from dsnet import _library, bake, procedural  # noqa: E402
+
+user = Path(bpy.utils.resource_path("USER"))
+check(user in Path(dsnet.__file__).parents and _library.library_path() == _library.bundled_path(),
+      f"dsnet and libdsnet come from the extension's wheel ({_library.library_path()})")
+
+# --- the reference: the binding stepping a character frame by frame -----------------------------
+model = dsnet.Model(body=None, dynamics="demo")
+prepared = bake.prepare(model, procedural.generate(KIND, seconds=SECONDS, fps=60.0), betas=np.float32(BETAS), up="z")
+F = prepared.poses.shape[0]
+
+
+def reference(first, count):
+    """Frames first..first+count-1 of a character that starts at ``first``."""
+    ch = model.character(prepared.betas)
+    out = []
+    for i in range(first, first + count):
+        p, t = prepared.poses[i], prepared.trans[i]
+        ch.step(p, t)
+        out.append(ch.pose_with_offsets(p, t, ch.dynamic_offsets * np.float32(GAIN)).copy())
+    ch.close()
+    return np.array(out)
+
+
+ref = reference(0, F)
+plain = model.character(prepared.betas)
+no_dyn = np.array([plain.pose_with_offsets(p, t, np.zeros((model.num_vertices, 3), np.float32))
+                   for p, t in zip(prepared.poses, prepared.trans)])
+check(np.abs(ref - no_dyn).max() > 1e-3, f"the reference has dynamics (max |offset * gain| {np.abs(ref - no_dyn).max():.4f} m)")
+
+# --- Bake ----------------------------------------------------------------------------------------
+scene = bpy.context.scene
+s = scene.dsnet
+s.procedural_kind, s.procedural_seconds, s.gain, s.frame_start = KIND, SECONDS, GAIN, START
+s.betas = BETAS
+
+s.motion_path = str(WORK / "no-such-motion.npz")
+before = len(bpy.data.objects)
+try:
+    bpy.ops.dsnet.bake()
+    check(False, "a missing motion file is an operator error")
+except RuntimeError as e:
+    check("no-such-motion.npz" in str(e) and "does not exist" in str(e) and len(bpy.data.objects) == before,
+          f"a missing motion file is an operator error naming it, no object made: {str(e).strip()}")
+s.motion_path = ""
+
+
+def bake_and_check(label):
+    r = bpy.ops.dsnet.bake()
+    obj = bpy.context.view_layer.objects.active
+    mod = obj.modifiers.get("DSNet cache")
+    path = Path(obj["dsnet_cache"])
+    check(r == {"FINISHED"} and mod is not None and mod.type == "MESH_CACHE" and path.is_file(),
+          f"{label}: Bake made {obj.name} with a Mesh Cache modifier on {mod.filepath if mod else None}")
+    check(obj.get("dsnet_engine") == "library", f"{label}: baked by the library's bake ({obj.get('dsnet_engine')})")
+    frames, start, sampling = dsnet.cache.read_pc2(path, mmap=False)
+    check(frames.shape == (F, model.num_vertices, 3), f"{label}: the PC2 holds {frames.shape[0]} frames of {frames.shape[1]} vertices")
+    check(scene.frame_start == START and scene.frame_end == START + F - 1 and abs(scene.render.fps / scene.render.fps_base - prepared.fps) < 1e-6,
+          f"{label}: scene frames {scene.frame_start}..{scene.frame_end} at {scene.render.fps / scene.render.fps_base:g} fps")
+    for i in (0, 1, F // 2, F - 1):
+        scene.frame_set(START + i)
+        ev = evaluated_co(obj)
+        check(np.array_equal(ev, frames[i]), f"{label}: scene frame {START + i}: the evaluated mesh equals PC2 frame {i}")
+        err = np.abs(frames[i] - ref[i]).max()
+        check(err <= 1e-5, f"{label}: PC2 frame {i} equals the binding's step (max |diff| {err:.2e} m)")
+    return obj, path
+
+
+obj, path = bake_and_check("unsaved")
+check(Path(tempfile.gettempdir()).resolve() in path.resolve().parents, f"unsaved .blend: the cache is in the temp directory ({path})")
+bpy.ops.wm.save_as_mainfile(filepath=str(WORK / "scene.blend"))
+obj, path = bake_and_check("saved")
+mod = obj.modifiers["DSNet cache"]
+check(path.parent == WORK and path.name.startswith("scene_") and mod.filepath.startswith("//"),
+      f"saved .blend: the cache is next to it, the modifier's path relative ({mod.filepath})")
+
+# --- Live ----------------------------------------------------------------------------------------
+ext = sys.modules[MODULE]
+check(bpy.ops.dsnet.live() == {"FINISHED"}, "Live started")
+live = bpy.context.view_layer.objects.active
+check(ext.live_objects() == [live.name] and ext._on_frame_change in bpy.app.handlers.frame_change_post,
+      f"the frame-change handler drives {live.name}")
+for i in range(0, 6):  # the operator showed frame 0; play forward
+    scene.frame_set(START + i)
+    err = np.abs(mesh_co(live.data) - ref[i]).max()
+    check(err <= 1e-5, f"live forward: frame {i} equals the binding's step (max |diff| {err:.2e} m)")
+restart = reference(3, 3)
+for k, i in enumerate((3, 4, 5)):  # jump back to 3: the character starts afresh there
+    scene.frame_set(START + i)
+    err = np.abs(mesh_co(live.data) - restart[k]).max()
+    check(err <= 1e-5, f"live after jumping back: frame {i} equals a character started at 3 (max |diff| {err:.2e} m)")
+check(np.abs(restart[2] - ref[5]).max() > 1e-4, "a restarted character differs from the continuous one (the reset is visible)")
+
+
+
+# --- the panel draws (headless Blender has no regions: a recording layout checks every property
+# and operator it names) and a cancelled bake leaves no file -------------------------------------
+class Layout:
+    def __init__(self, seen):
+        self.seen, self.enabled = seen, True
+
+    def column(self, **_kw):
+        return self
+
+    row = column
+
+    def prop(self, data, name, **_kw):
+        self.seen.append(("prop", name, name in data.bl_rna.properties))
+
+    def operator(self, idname, **_kw):
+        group, op = idname.split(".")
+        self.seen.append(("operator", idname, hasattr(getattr(bpy.ops, group), op)))
+
+    def progress(self, **kw):
+        self.seen.append(("progress", kw.get("text", ""), 0.0 <= kw["factor"] <= 1.0))
+
+    def label(self, **kw):
+        self.seen.append(("label", kw.get("text", ""), True))
+
+
+class Panel:
+    pass
+
+
+seen = []
+panel = Panel()
+panel.layout = Layout(seen)
+s.baking, s.progress, s.dynamics = True, 0.25, "FILE"
+ext.DSNET_PT_panel.draw(panel, bpy.context)
+s.baking, s.dynamics = False, "DEMO"
+kinds = {k for k, _, _ in seen}
+check(all(ok for _, _, ok in seen) and {"prop", "operator", "progress", "label"} <= kinds,
+      f"the panel draws {len(seen)} items, each property and operator exists: {[n for _, n, _ in seen]}")
+
+rt = sys.modules[MODULE + ".runtime"]
+job = rt.BakeJob(model, prepared, WORK / "cancelled.pc2", gain=GAIN, chunk=16)
+job.step()
+partial = dsnet.cache.read_pc2(job.path, mmap=False)[0].shape[0]
+job.cancel()
+check(partial == 16 and not job.path.exists(), "a bake job writes whole chunks; cancelling deletes the partial cache")
+
+# --- disabling removes the handlers --------------------------------------------------------------
+bpy.ops.preferences.addon_disable(module=MODULE)
+ours = [h for h in list(bpy.app.handlers.frame_change_post) + list(bpy.app.handlers.load_pre)
+        if getattr(h, "__module__", "").startswith(MODULE)]
+check(MODULE not in bpy.context.preferences.addons and not ours and not hasattr(bpy.types.Scene, "dsnet"),
+      "disabling the extension removes its handlers and settings")
+shape = mesh_co(live.data).copy()
+scene.frame_set(START + 10)
+check(np.array_equal(mesh_co(live.data), shape), "after disabling, frame changes no longer move the live mesh")
+
+plain.close()
+model.close()
+print(f"\n{passed} passed, {failed} failed")
+sys.exit(1 if failed else 0)
