@@ -7,7 +7,9 @@ enabled on install), then checks: the dsnet package and libdsnet come from the e
 bundled wheel; Bake on a procedural motion writes a PC2 (in the temp directory while the .blend
 is unsaved, next to it once saved) whose frames equal, at several scene frames, the evaluated
 mesh (Mesh Cache modifier) and the binding's own output (a character stepped frame by frame,
-independent of the library's bake); a missing motion file is an operator error naming it; Live
+independent of the library's bake); the same for an AMASS file (SMPL+H, z up, 120 fps, the
+file's betas); the panel's draw names only properties and operators that exist; a cancelled bake
+job deletes its partial cache; a missing motion file is an operator error naming it; Live
 follows the same frames forward, and a jump back restarts the character at the new frame;
 disabling the extension removes its handlers. Prints ``N passed, N failed``; exits 1 on a failure.
 """
@@ -67,7 +69,7 @@ prepared = bake.prepare(model, procedural.generate(KIND, seconds=SECONDS, fps=60
 F = prepared.poses.shape[0]
 
 
-def reference(first, count):
+def reference(first, count, prepared=prepared):
     """Frames first..first+count-1 of a character that starts at ``first``."""
     ch = model.character(prepared.betas)
     out = []
@@ -102,7 +104,8 @@ except RuntimeError as e:
 s.motion_path = ""
 
 
-def bake_and_check(label):
+def bake_and_check(label, ref=ref):
+    F = len(ref)
     r = bpy.ops.dsnet.bake()
     obj = bpy.context.view_layer.objects.active
     mod = obj.modifiers.get("DSNet cache")
@@ -130,6 +133,17 @@ obj, path = bake_and_check("saved")
 mod = obj.modifiers["DSNet cache"]
 check(path.parent == WORK and path.name.startswith("scene_") and mod.filepath.startswith("//"),
       f"saved .blend: the cache is next to it, the modifier's path relative ({mod.filepath})")
+
+# An AMASS file (SMPL+H layout, z up, 120 fps, betas in the file): read, mapped to SMPL's joints,
+# resampled to the model's 60 fps and given the file's betas, as `dsnet bake` does.
+amass = WORK / "arms_smplh.npz"
+m = procedural.generate("arms", seconds=1.0, fps=120.0, layout="smplh")
+m.betas = np.float32([0.5, 1.0, -1.0])
+dsnet.motion.save_amass(amass, m)
+ref_amass = reference(0, 60, bake.prepare(model, dsnet.motion.load(amass), up="z"))
+s.motion_path, s.use_motion_betas = str(amass), True
+bake_and_check("AMASS file", ref_amass)
+s.motion_path, s.use_motion_betas = "", False
 
 # --- Live ----------------------------------------------------------------------------------------
 ext = sys.modules[MODULE]
