@@ -15,6 +15,14 @@ file), betas and a gain.
   or scrubbing resets the character at the new frame (its tissue starts at rest, as at the motion's
   first frame), so play forward from where you want to judge the motion. **Stop Live** (or
   deleting the object, or disabling the extension) removes the handler.
+- **Soft Tissue on Mesh** adds dynamic offsets to the active mesh, an existing SMPL-topology body
+  (the model's vertex count and order) skinned by an Armature modifier whose bones carry the
+  model's joint names (``pelvis``, ``left_hip``, ...): at every frame change the pose bones'
+  orientations (armature space, relative to their rest) give the SMPL pose, the pelvis bone's
+  head the translation; the character steps (same reset rule as Live) and its offsets times the
+  gain go into a shape key, "DSNet offsets", which the armature then skins. The rig may be z up
+  (SMPL's y up rotated, as the SMPL-X add-on imports) or y up, told apart by the mesh's extent;
+  the armature object's own transform is not read.
 
 The dsnet Python package with libdsnet inside comes with the extension as a bundled wheel
 (blender_manifest.toml ``wheels``), which Blender installs into the extension's own site-packages.
@@ -243,8 +251,40 @@ class DSNET_OT_bake(bpy.types.Operator):
 _LIVE = {}
 
 
+#: mesh object name -> (RigDriver, armature object name, bone name of each joint).
+_RIGS = {}
+
+SHAPE_KEY = "DSNet offsets"
+
+
+def _drive_rig(name, scene, depsgraph):
+    driver, arm_name, bones = _RIGS[name]
+    obj, arm = bpy.data.objects.get(name), bpy.data.objects.get(arm_name)
+    keys = obj.data.shape_keys if obj is not None and obj.type == "MESH" else None
+    if arm is None or keys is None or SHAPE_KEY not in keys.key_blocks:
+        _stop_rig(name)
+        return
+    pose = arm.evaluated_get(depsgraph or bpy.context.evaluated_depsgraph_get()).pose
+    pbs = [pose.bones[b] for b in bones]
+    rest = np.array([pb.bone.matrix_local.to_3x3() for pb in pbs])
+    posed = np.array([pb.matrix.to_3x3() for pb in pbs])
+    off = driver.frame(scene.frame_current, rest, posed, np.array(pbs[0].head))
+    basis = np.empty(len(obj.data.vertices) * 3, np.float32)
+    keys.reference_key.data.foreach_get("co", basis)
+    keys.key_blocks[SHAPE_KEY].data.foreach_set("co", basis + off.ravel())
+    obj.data.update()
+
+
+def _stop_rig(name):
+    entry = _RIGS.pop(name, None)
+    if entry is not None:
+        entry[0].close()
+
+
 @bpy.app.handlers.persistent
 def _on_frame_change(scene, depsgraph=None):
+    for name in list(_RIGS):
+        _drive_rig(name, scene, depsgraph)
     for name, (driver, start) in list(_LIVE.items()):
         obj = bpy.data.objects.get(name)
         if obj is None or obj.type != "MESH":
@@ -254,7 +294,7 @@ def _on_frame_change(scene, depsgraph=None):
         if v is not None:
             obj.data.vertices.foreach_set("co", np.ascontiguousarray(v, np.float32).ravel())
             obj.data.update()
-    if not _LIVE:
+    if not _LIVE and not _RIGS:
         _remove_handler()
 
 
@@ -263,6 +303,8 @@ def _on_load(*_args):
     # Another .blend replaces the objects: the drivers of this one go.
     for name in list(_LIVE):
         _stop_live(name)
+    for name in list(_RIGS):
+        _stop_rig(name)
     _remove_handler()
 
 
@@ -279,7 +321,12 @@ def _stop_live(name):
 
 def live_objects():
     """Names of the objects the frame-change handler drives (for scripts and tests)."""
-    return sorted(_LIVE)
+    return sorted(set(_LIVE) | set(_RIGS))
+
+
+def rig_driver(name):
+    """The :class:`runtime.RigDriver` of mesh object ``name`` (for scripts and tests)."""
+    return _RIGS[name][0]
 
 
 class DSNET_OT_live(bpy.types.Operator):
@@ -305,6 +352,48 @@ class DSNET_OT_live(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class DSNET_OT_rig(bpy.types.Operator):
+    """Add dynamic offsets to the active SMPL-topology mesh, read from its armature's pose bones (named like the model's joints) at every frame change"""
+
+    bl_idname = "dsnet.rig"
+    bl_label = "Soft Tissue on Mesh"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        s, obj = context.scene.dsnet, context.view_layer.objects.active
+        try:
+            rt = _runtime()
+            dyn = {"DEMO": "demo", "NONE": "none"}.get(s.dynamics) or bpy.path.abspath(s.dynamics_path)
+            model = rt.load_model(bpy.path.abspath(s.body_path) if s.body_path else "", dyn)
+            if obj is None or obj.type != "MESH" or len(obj.data.vertices) != model.num_vertices:
+                raise ValueError(f"the active object must be a mesh of the body's {model.num_vertices} vertices"
+                                 + (f" ({obj.name} has {len(obj.data.vertices)})" if obj is not None and obj.type == "MESH" else ""))
+            arm = next((m.object for m in obj.modifiers if m.type == "ARMATURE" and m.object is not None), None)
+            if arm is None:
+                raise ValueError(f"{obj.name} has no Armature modifier with an armature")
+            names = model.joint_names
+            missing = [n for n in names if n not in arm.pose.bones]
+            if missing:
+                raise ValueError(f"armature {arm.name} has no bones named {', '.join(missing)}")
+            co = np.empty(len(obj.data.vertices) * 3, np.float32)
+            obj.data.vertices.foreach_get("co", co)
+            extent = np.ptp(co.reshape(-1, 3), axis=0)
+            to_mesh = rt.Z_UP if extent[2] > extent[1] else np.eye(3, dtype=np.float32)
+            driver = rt.RigDriver(model, np.array(s.betas, np.float32), gain=s.gain, to_mesh=to_mesh)
+        except Exception as err:
+            self.report({"ERROR"}, f"DSNet soft tissue: {err}")
+            return {"CANCELLED"}
+        if obj.data.shape_keys is None:
+            obj.shape_key_add(name="Basis", from_mix=False)
+        key = obj.data.shape_keys.key_blocks.get(SHAPE_KEY) or obj.shape_key_add(name=SHAPE_KEY, from_mix=False)
+        key.value = 1.0
+        _stop_rig(obj.name)
+        _RIGS[obj.name] = (driver, arm.name, names)
+        if _on_frame_change not in bpy.app.handlers.frame_change_post:
+            bpy.app.handlers.frame_change_post.append(_on_frame_change)
+        return {"FINISHED"}
+
+
 class DSNET_OT_live_stop(bpy.types.Operator):
     """Stop driving the live bodies (the meshes keep their last shape)"""
 
@@ -314,6 +403,8 @@ class DSNET_OT_live_stop(bpy.types.Operator):
     def execute(self, context):
         for name in list(_LIVE):
             _stop_live(name)
+        for name in list(_RIGS):
+            _stop_rig(name)
         _remove_handler()
         return {"FINISHED"}
 
@@ -352,12 +443,13 @@ class DSNET_PT_panel(bpy.types.Panel):
         row.enabled = not s.baking
         row.operator(DSNET_OT_bake.bl_idname, icon="MOD_MESHDEFORM")
         row.operator(DSNET_OT_live.bl_idname, icon="PLAY")
-        if _LIVE:
+        col.operator(DSNET_OT_rig.bl_idname, icon="ARMATURE_DATA")
+        if _LIVE or _RIGS:
             col.operator(DSNET_OT_live_stop.bl_idname, icon="PAUSE")
             col.label(text="Live: play forward; jumping back resets")
 
 
-_CLASSES = (DSNetSettings, DSNET_OT_bake, DSNET_OT_live, DSNET_OT_live_stop, DSNET_PT_panel)
+_CLASSES = (DSNetSettings, DSNET_OT_bake, DSNET_OT_live, DSNET_OT_rig, DSNET_OT_live_stop, DSNET_PT_panel)
 
 
 def register():
@@ -370,6 +462,8 @@ def register():
 def unregister():
     for name in list(_LIVE):
         _stop_live(name)
+    for name in list(_RIGS):
+        _stop_rig(name)
     _remove_handler()
     while _on_load in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.remove(_on_load)

@@ -168,3 +168,83 @@ class LiveDriver:
 
     def close(self) -> None:
         self.character.close()
+
+
+def matrix_to_axis_angle(R: np.ndarray) -> np.ndarray:
+    """Axis-angle vectors ``[..., 3]`` of rotation matrices ``[..., 3, 3]`` (through the unit
+    quaternion, Shepperd's branch choice: accurate near 0 and 180 degrees)."""
+    R = np.asarray(R, np.float64)
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    cand = np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
+    k = np.argmax(cand, -1)
+    q = np.empty(R.shape[:-2] + (4,))
+    for b in range(4):
+        sel = k == b
+        if not sel.any():
+            continue
+        r = R[sel]
+        s = 2.0 * np.sqrt(np.maximum(cand[sel, b], 1e-300))
+        if b == 0:
+            q[sel] = np.stack([s / 4, (r[:, 2, 1] - r[:, 1, 2]) / s, (r[:, 0, 2] - r[:, 2, 0]) / s, (r[:, 1, 0] - r[:, 0, 1]) / s], -1)
+        elif b == 1:
+            q[sel] = np.stack([(r[:, 2, 1] - r[:, 1, 2]) / s, s / 4, (r[:, 0, 1] + r[:, 1, 0]) / s, (r[:, 0, 2] + r[:, 2, 0]) / s], -1)
+        elif b == 2:
+            q[sel] = np.stack([(r[:, 0, 2] - r[:, 2, 0]) / s, (r[:, 0, 1] + r[:, 1, 0]) / s, s / 4, (r[:, 1, 2] + r[:, 2, 1]) / s], -1)
+        else:
+            q[sel] = np.stack([(r[:, 1, 0] - r[:, 0, 1]) / s, (r[:, 0, 2] + r[:, 2, 0]) / s, (r[:, 1, 2] + r[:, 2, 1]) / s, s / 4], -1)
+    q *= np.where(q[..., :1] < 0, -1.0, 1.0)  # w >= 0: angle in [0, pi]
+    v = q[..., 1:]
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(n, q[..., :1])
+    return np.where(n > 1e-12, v / np.maximum(n, 1e-300) * angle, 2.0 * v)
+
+
+class RigDriver:
+    """Soft tissue for an existing SMPL-topology mesh skinned by an armature whose bones carry the
+    model's joint names: :meth:`frame` turns the bones' rest and posed orientations into the SMPL
+    pose, steps a character (the same reset rule as :class:`LiveDriver`) and returns the dynamic
+    offsets times ``gain`` in the mesh's space, for a shape key that the armature then skins.
+
+    ``to_mesh`` is the rotation from SMPL's y-up frame to the armature's (and mesh's) space:
+    :data:`Z_UP` for a z-up rig, the identity for a y-up one."""
+
+    def __init__(self, model: dsnet.Model, betas, gain: float = 1.0, to_mesh=Z_UP):
+        self.model, self.gain = model, np.float32(gain)
+        self.betas = _motion.fit_betas(np.asarray(betas, np.float32), model.num_betas, "betas")
+        self.character = model.character(self.betas)
+        self.character.step(np.zeros(3 * model.num_joints, np.float32), np.zeros(3, np.float32))
+        self.pelvis = self.character.rest_joints[0].astype(np.float64)
+        self.character.reset()
+        self.parents = model.parents
+        self.C = np.asarray(to_mesh, np.float64)
+        self.last: Optional[int] = None
+        self.pose = np.zeros(3 * model.num_joints, np.float32)
+        self.trans = np.zeros(3, np.float32)
+
+    def smpl_pose(self, rest, posed, pelvis_head):
+        """``(pose [3 J], trans [3])`` in SMPL's frame from each joint's bone orientation at rest
+        and posed, ``[J, 3, 3]`` in armature space, and the posed pelvis bone head (armature space):
+        the global rotation of joint j is ``posed_j rest_j^T``, its local one the parent's
+        inverse times it, both carried into SMPL's frame by ``to_mesh``."""
+        G = np.asarray(posed, np.float64) @ np.transpose(np.asarray(rest, np.float64), (0, 2, 1))
+        G = self.C.T @ G @ self.C
+        local = G.copy()
+        for j, p in enumerate(self.parents):
+            if p >= 0:
+                local[j] = G[p].T @ G[j]
+        trans = self.C.T @ np.asarray(pelvis_head, np.float64) - self.pelvis
+        return matrix_to_axis_angle(local).astype(np.float32).ravel(), trans.astype(np.float32)
+
+    def frame(self, i: int, rest, posed, pelvis_head) -> np.ndarray:
+        """The offsets ``[V, 3]`` (mesh space, times gain) at scene frame ``i``."""
+        self.pose, self.trans = self.smpl_pose(rest, posed, pelvis_head)
+        if self.last is None or i != self.last + 1:
+            self.character.reset()
+        if self.last != i:
+            self.character.step(self.pose, self.trans)
+        self.last = i
+        off = self.character.dynamic_offsets.astype(np.float64) * float(self.gain)
+        return (off @ self.C.T).astype(np.float32)
+
+    def close(self) -> None:
+        self.character.close()

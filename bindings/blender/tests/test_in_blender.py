@@ -40,8 +40,10 @@ def check(ok, what):
 
 
 def mesh_co(mesh):
-    a = np.empty(len(mesh.vertices) * 3, np.float32)
-    mesh.vertices.foreach_get("co", a)
+    """A mesh's (or a shape key's) vertex coordinates [V, 3]."""
+    points = mesh.data if isinstance(mesh, bpy.types.ShapeKey) else mesh.vertices
+    a = np.empty(len(points) * 3, np.float32)
+    points.foreach_get("co", a)
     return a.reshape(-1, 3)
 
 
@@ -164,6 +166,86 @@ check(np.abs(restart[2] - ref[5]).max() > 1e-4, "a restarted character differs f
 
 
 
+# --- soft tissue on an existing mesh skinned by an armature with SMPL joint names ---------------
+# The rig: one bone per joint at the rest joint (z up), pointing at its first child (else up), so
+# each bone has its own rest orientation; the mesh: the rest body with the model's skinning
+# weights as vertex groups and an Armature modifier. The pose bones are keyframed from a y-up
+# procedural motion (SMPL rotation R_j -> basis B_j^T (C R_j C^T) B_j, C = z-up).
+from mathutils import Matrix  # noqa: E402
+
+rt = sys.modules[MODULE + ".runtime"]
+C = rt.Z_UP.astype(np.float64)
+RIG_START, K = 200, 8
+names, parents = model.joint_names, model.parents
+rig_prep = bake.prepare(model, procedural.generate("jump", seconds=1.0, fps=60.0), betas=np.float32(BETAS), up="y")
+ch = model.character(rig_prep.betas)
+ch.step(np.zeros(3 * model.num_joints, np.float32), np.zeros(3, np.float32))
+joints_z = ch.rest_joints.astype(np.float64) @ C.T
+ch.close()
+arm = bpy.data.objects.new("SMPL rig", bpy.data.armatures.new("SMPL rig"))
+scene.collection.objects.link(arm)
+bpy.context.view_layer.objects.active = arm
+bpy.ops.object.mode_set(mode="EDIT")
+for j, n in enumerate(names):
+    eb = arm.data.edit_bones.new(n)
+    eb.head = joints_z[j]
+    kids = [k for k in range(len(names)) if parents[k] == j]
+    eb.tail = joints_z[kids[0]] if kids else joints_z[j] + np.array([0.0, 0.0, 0.05])
+    if parents[j] >= 0:
+        eb.parent = arm.data.edit_bones[names[parents[j]]]
+bpy.ops.object.mode_set(mode="OBJECT")
+verts, faces = rt.rest_mesh(model, rig_prep.betas)
+mesh = bpy.data.meshes.new("SMPL mesh")
+mesh.from_pydata(verts.tolist(), [], faces.tolist())
+body = bpy.data.objects.new("SMPL mesh", mesh)
+scene.collection.objects.link(body)
+indptr, wj, ww = model.skinning_weights_sparse()
+groups = [body.vertex_groups.new(name=n) for n in names]
+for v in range(model.num_vertices):
+    for e in range(indptr[v], indptr[v + 1]):
+        groups[wj[e]].add([v], float(ww[e]), "REPLACE")
+body.modifiers.new("Armature", "ARMATURE").object = arm
+B = np.array([np.array(arm.data.bones[n].matrix_local.to_3x3()) for n in names])
+for i in range(K):
+    aa = rig_prep.poses[i].reshape(-1, 3).astype(np.float64)
+    for j, n in enumerate(names):
+        pb = arm.pose.bones[n]
+        pb.rotation_mode = "QUATERNION"
+        Rj = np.array(Matrix.Rotation(float(np.linalg.norm(aa[j])), 3, aa[j] if np.linalg.norm(aa[j]) > 0 else (1, 0, 0)))
+        pb.rotation_quaternion = Matrix((B[j].T @ (C @ Rj @ C.T) @ B[j]).tolist()).to_quaternion()
+        pb.keyframe_insert("rotation_quaternion", frame=RIG_START + i)
+    pb = arm.pose.bones[names[0]]
+    pb.location = B[0].T @ (C @ rig_prep.trans[i].astype(np.float64))
+    pb.keyframe_insert("location", frame=RIG_START + i)
+bpy.context.view_layer.objects.active = body
+check(bpy.ops.dsnet.rig() == {"FINISHED"} and body.name in ext.live_objects(), f"Soft Tissue on Mesh drives {body.name} from {arm.name}")
+rig_ref = model.character(rig_prep.betas)
+key = body.data.shape_keys.key_blocks["DSNet offsets"]
+largest = 0.0
+for i in range(K):
+    scene.frame_set(RIG_START + i)
+    drv = ext.rig_driver(body.name)
+    perr = max(np.abs(drv.pose - rig_prep.poses[i]).max(), np.abs(drv.trans - rig_prep.trans[i]).max())
+    rig_ref.step(rig_prep.poses[i], rig_prep.trans[i])
+    want = (rig_ref.dynamic_offsets.astype(np.float64) * GAIN) @ C.T
+    got = mesh_co(key) - mesh_co(body.data.shape_keys.reference_key)
+    err = np.abs(got - want).max()
+    largest = max(largest, np.abs(want).max())
+    check(perr < 1e-5 and err < 1e-5,
+          f"rig frame {i}: the bones give the motion's pose (max |diff| {perr:.1e}), the shape key its offsets * gain (max |diff| {err:.1e} m)")
+check(largest > 1e-3, f"the rig's offsets are not zero (max {largest:.4f} m)")
+# The armature skins the shape key as the library skins the offsets (linear blend skinning).
+with_key = evaluated_co(body)
+key.value = 0.0
+without = evaluated_co(body)
+key.value = 1.0
+p, t = rig_prep.poses[K - 1], rig_prep.trans[K - 1]
+lib_skinned = (rig_ref.pose_with_offsets(p, t, rig_ref.dynamic_offsets * np.float32(GAIN)).astype(np.float64)
+               - rig_ref.pose_with_offsets(p, t, np.zeros((model.num_vertices, 3), np.float32))) @ C.T
+err = np.abs((with_key - without) - lib_skinned).max()
+check(err < 1e-5, f"Blender's armature skins the offsets as the library does (max |diff| {err:.1e} m)")
+rig_ref.close()
+
 # --- the panel draws (headless Blender has no regions: a recording layout checks every property
 # and operator it names) and a cancelled bake leaves no file -------------------------------------
 class Layout:
@@ -203,7 +285,6 @@ kinds = {k for k, _, _ in seen}
 check(all(ok for _, _, ok in seen) and {"prop", "operator", "progress", "label"} <= kinds,
       f"the panel draws {len(seen)} items, each property and operator exists: {[n for _, n, _ in seen]}")
 
-rt = sys.modules[MODULE + ".runtime"]
 job = rt.BakeJob(model, prepared, WORK / "cancelled.pc2", gain=GAIN, chunk=16)
 job.step()
 partial = dsnet.cache.read_pc2(job.path, mmap=False)[0].shape[0]
