@@ -81,12 +81,18 @@ class DSNetSettings(bpy.types.PropertyGroup):
     baking: BoolProperty(default=False)
 
 
-def _settings_inputs(s: DSNetSettings):
-    rt = _runtime()
+def _settings_model(s: DSNetSettings):
+    """The model of the panel's body and dynamics."""
     dyn = {"DEMO": "demo", "NONE": "none"}.get(s.dynamics) or bpy.path.abspath(s.dynamics_path)
     if s.dynamics == "FILE" and not s.dynamics_path:
         raise ValueError("Dynamics is File but no dynamics file is set")
-    model = rt.load_model(bpy.path.abspath(s.body_path) if s.body_path else "", dyn)
+    return _runtime().load_model(bpy.path.abspath(s.body_path) if s.body_path else "", dyn)
+
+
+def _settings_inputs(s: DSNetSettings):
+    """The model and the prepared motion of the panel's settings."""
+    rt = _runtime()
+    model = _settings_model(s)
     motion = rt.load_motion(bpy.path.abspath(s.motion_path) if s.motion_path else "", s.procedural_kind,
                             s.procedural_seconds)
     betas = motion.betas if (s.use_motion_betas and s.motion_path) else np.array(s.betas, np.float32)
@@ -363,8 +369,7 @@ class DSNET_OT_rig(bpy.types.Operator):
         s, obj = context.scene.dsnet, context.view_layer.objects.active
         try:
             rt = _runtime()
-            dyn = {"DEMO": "demo", "NONE": "none"}.get(s.dynamics) or bpy.path.abspath(s.dynamics_path)
-            model = rt.load_model(bpy.path.abspath(s.body_path) if s.body_path else "", dyn)
+            model = _settings_model(s)
             if obj is None or obj.type != "MESH" or len(obj.data.vertices) != model.num_vertices:
                 raise ValueError(f"the active object must be a mesh of the body's {model.num_vertices} vertices"
                                  + (f" ({obj.name} has {len(obj.data.vertices)})" if obj is not None and obj.type == "MESH" else ""))

@@ -11,7 +11,9 @@ independent of the library's bake); the same for an AMASS file (SMPL+H, z up, 12
 file's betas); the panel's draw names only properties and operators that exist; a cancelled bake
 job deletes its partial cache; a missing motion file is an operator error naming it; Live
 follows the same frames forward, and a jump back restarts the character at the new frame;
-disabling the extension removes its handlers. Prints ``N passed, N failed``; exits 1 on a failure.
+disabling the extension removes its handlers. Soft Tissue on Mesh on a keyframed SMPL-named rig: the
+pose read from the bones, the shape key against the library's offsets, Blender's skinning of it
+against the library's. Prints ``N passed, N failed``; exits 1 on a failure.
 """
 
 import os
@@ -217,6 +219,11 @@ for i in range(K):
     pb = arm.pose.bones[names[0]]
     pb.location = B[0].T @ (C @ rig_prep.trans[i].astype(np.float64))
     pb.keyframe_insert("location", frame=RIG_START + i)
+try:  # the armature itself is active: refused, naming what is needed
+    bpy.ops.dsnet.rig()
+    check(False, "Soft Tissue on Mesh refuses an active object that is not the body's mesh")
+except RuntimeError as e:
+    check("must be a mesh of the body's 6890 vertices" in str(e), f"Soft Tissue on Mesh refuses a non-mesh: {str(e).strip()}")
 bpy.context.view_layer.objects.active = body
 check(bpy.ops.dsnet.rig() == {"FINISHED"} and body.name in ext.live_objects(), f"Soft Tissue on Mesh drives {body.name} from {arm.name}")
 rig_ref = model.character(rig_prep.betas)
