@@ -8,8 +8,8 @@ file), betas and a gain.
   .blend (``<blend>_<object>.pc2``; in the temp directory while the file is unsaved) and adds a
   Mesh Cache modifier that plays it from the scene's start frame. From the UI the bake runs as a
   modal operator, one chunk per timer tick, with a progress bar in the panel and the window's
-  progress cursor; Esc cancels (the partial cache is deleted). From a script or in background mode
-  it runs to the end at once.
+  progress cursor; Esc cancels (the partial cache and the new body are deleted). From a script
+  or in background mode it runs to the end at once.
 - **Live** creates the body mesh and drives it from a frame-change handler: each frame that follows
   the previous one steps the character (the soft tissue carries on); jumping back, skipping ahead
   or scrubbing resets the character at the new frame (its tissue starts at rest, as at the motion's
@@ -158,9 +158,8 @@ class DSNET_OT_bake(bpy.types.Operator):
         s = context.scene.dsnet
         model, prepared = _settings_inputs(s)
         obj = _body_object(context, model, prepared, "DSNet body")
-        path = cache_path(obj.name)
-        self._job = _runtime().BakeJob(model, prepared, path, gain=s.gain)
         self._obj_name = obj.name
+        self._job = _runtime().BakeJob(model, prepared, cache_path(obj.name), gain=s.gain)
         self._prepared = prepared
         s.baking, s.progress = True, 0.0
 
@@ -182,6 +181,18 @@ class DSNET_OT_bake(bpy.types.Operator):
         s.baking, s.progress = False, 1.0
         self.report({"INFO"}, f"DSNet: baked {job.total} frames to {job.path} ({job.engine})")
 
+    def _discard(self):
+        """Cancels the job (deleting its partial cache) and removes the body it made."""
+        if self._job is not None:
+            self._job.cancel()
+            self._job = None
+        obj = bpy.data.objects.get(self._obj_name) if self._obj_name else None
+        if obj is not None:
+            mesh = obj.data
+            bpy.data.objects.remove(obj)
+            if mesh.users == 0:
+                bpy.data.meshes.remove(mesh)
+
     def _fail(self, context, err):
         context.scene.dsnet.baking = False
         self.report({"ERROR"}, f"DSNet bake: {err}")
@@ -199,8 +210,7 @@ class DSNET_OT_bake(bpy.types.Operator):
                 wm.progress_end()
             self._finish(context)
         except Exception as err:  # every failure reaches the user as the operator's report
-            if self._job is not None:
-                self._job.cancel()
+            self._discard()
             return self._fail(context, err)
         return {"FINISHED"}
 
@@ -210,6 +220,7 @@ class DSNET_OT_bake(bpy.types.Operator):
         try:
             self._start(context)
         except Exception as err:
+            self._discard()
             return self._fail(context, err)
         wm = context.window_manager
         wm.progress_begin(0, self._job.total)
@@ -221,7 +232,7 @@ class DSNET_OT_bake(bpy.types.Operator):
         wm, s = context.window_manager, context.scene.dsnet
         if event.type == "ESC":
             self._end_modal(context)
-            self._job.cancel()
+            self._discard()
             s.baking = False
             self.report({"WARNING"}, "DSNet bake cancelled")
             return {"CANCELLED"}
@@ -231,7 +242,7 @@ class DSNET_OT_bake(bpy.types.Operator):
             done = self._job.step()
         except Exception as err:
             self._end_modal(context)
-            self._job.cancel()
+            self._discard()
             return self._fail(context, err)
         s.progress = self._job.fraction
         wm.progress_update(done)

@@ -96,7 +96,10 @@ class BakeJob:
 
     def __init__(self, model: dsnet.Model, prepared: _bake.Prepared, path, gain: float = 1.0, chunk: int = 32):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise OSError(f"cannot write the cache {self.path}: {e.strerror}: {e.filename}") from None
         self.total = int(prepared.poses.shape[0])
         self.done = 0
         self.chunk = int(chunk)

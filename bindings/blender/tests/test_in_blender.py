@@ -130,6 +130,17 @@ def bake_and_check(label, ref=ref):
     return obj, path
 
 
+blocker = Path(tempfile.gettempdir()) / "dsnet_blender"  # a file where the cache directory goes
+blocker.write_bytes(b"")
+meshes = len(bpy.data.meshes)
+try:
+    bpy.ops.dsnet.bake()
+    check(False, "an unwritable cache location is an operator error")
+except RuntimeError as e:
+    check("cannot write the cache" in str(e) and len(bpy.data.objects) == before and len(bpy.data.meshes) == meshes,
+          f"a bake failing after the body was made removes it: {str(e).strip()}")
+blocker.unlink()
+
 obj, path = bake_and_check("unsaved")
 check(Path(tempfile.gettempdir()).resolve() in path.resolve().parents, f"unsaved .blend: the cache is in the temp directory ({path})")
 bpy.ops.wm.save_as_mainfile(filepath=str(WORK / "scene.blend"))
