@@ -28,8 +28,6 @@ The dsnet Python package with libdsnet inside comes with the extension as a bund
 (blender_manifest.toml ``wheels``), which Blender installs into the extension's own site-packages.
 """
 
-from __future__ import annotations
-
 import sys
 import tempfile
 from pathlib import Path

@@ -1,6 +1,6 @@
 """The extension in a real Blender (the ``bpy`` module, headless), run by .ci/check-blender:
 
-    BLENDER_USER_RESOURCES=<empty dir> TMPDIR=<dir> timeout 300 python test_in_blender.py dsnet-<v>.zip <work dir>
+    BLENDER_USER_RESOURCES=<empty dir> TMPDIR=<dir> timeout 120 python test_in_blender.py dsnet-<v>.zip <work dir>
 
 Installs the packaged zip into the isolated user directory (Blender's own extension install,
 enabled on install), then checks: the dsnet package and libdsnet come from the extension's
@@ -16,6 +16,7 @@ pose read from the bones, the shape key against the library's offsets, Blender's
 against the library's. Prints ``N passed, N failed``; exits 1 on a failure.
 """
 
+import atexit
 import os
 import sys
 import tempfile
@@ -29,6 +30,14 @@ MODULE = "bl_ext.user_default.dsnet"
 KIND, SECONDS, GAIN, START = "walk", 1.5, 1.5, 5
 BETAS = [1.0, -0.5, 0.3, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0, 0.1]
 passed, failed = 0, 0
+
+
+@atexit.register
+def _no_handlers_at_exit():
+    # A frame-change handler still registered when the interpreter ends (a check raised before
+    # the extension was disabled) can hang the bpy module's shutdown.
+    for h in list(bpy.app.handlers.frame_change_post):
+        bpy.app.handlers.frame_change_post.remove(h)
 
 
 def check(ok, what):
