@@ -21,7 +21,7 @@ file), betas and a gain.
   orientations (armature space, relative to their rest) give the SMPL pose, the pelvis bone's
   head the translation; the character steps (same reset rule as Live) and its offsets times the
   gain go into a shape key, "DSNet offsets", which the armature then skins. The rig may be z up
-  (SMPL's y up rotated, as the SMPL-X add-on imports) or y up, told apart by the mesh's extent;
+  (SMPL's y up rotated +90 deg about x) or y up, told apart by the mesh's extent;
   the armature object's own transform is not read.
 
 The dsnet Python package with libdsnet inside comes with the extension as a bundled wheel
