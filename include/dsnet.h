@@ -569,9 +569,10 @@ dsnet_status dsnet_model_load_with_dynamics(const char *body_path,
                                             dsnet_model **out_model);
 
 /**
- * Loads the embedded demo body with the embedded demo dynamics named `dynamics`: `"demo"` (or
- * `"demo-z8"`, latent 8, the research code's architecture at full size) or `"demo-z100"` (latent
- * 100); NULL gives the demo body without dynamics (as `dsnet_model_load(NULL, ...)`). Needs no
+ * Loads the embedded demo body with the embedded demo dynamics named `dynamics`: `"demo"` (the
+ * research code's architecture at full size, latent 8, trained on a soft-tissue simulation of
+ * the demo body), `"demo-z8"` (the same architecture with generated weights) or `"demo-z100"`
+ * (generated, latent 100); NULL gives the demo body without dynamics (as `dsnet_model_load(NULL, ...)`). Needs no
  * file. An unknown name is `DSNET_STATUS_INVALID_ARGUMENT`; a library built without the demo
  * (cargo feature `demo`) gives `DSNET_STATUS_UNSUPPORTED` here and wherever the demo body is
  * asked for (a NULL body path). Otherwise as `dsnet_model_load()`.
@@ -1269,6 +1270,73 @@ const char *dsnet_batch_error(const dsnet_batch *batch, size_t index);
 size_t dsnet_batch_capacity(const dsnet_batch *batch);
 
 /**
+ * Makes a bake of a new character of `model` with the shape coefficients `betas[0..num_betas]`
+ * (as `dsnet_character_new()`), for chunks of up to `max_frames` frames (at least 1), every
+ * dynamic offset multiplied by `gain` (f32, `offset * gain`; 1 leaves them as they are). All
+ * buffers are allocated here (per frame of a chunk: the network output; per thread: a posed
+ * body and decoder buffers): `dsnet_bake_run()` allocates nothing.
+ *
+ * Stores the new handle in `*out_bake` on success. Errors: `DSNET_STATUS_INVALID_ARGUMENT` (a
+ * non-finite gain, `max_frames` 0), those of `dsnet_character_new()`.
+ */
+dsnet_status dsnet_bake_new(const dsnet_model *model,
+                            const float *betas,
+                            size_t num_betas,
+                            float gain,
+                            size_t max_frames,
+                            dsnet_bake **out_bake);
+
+/**
+ * Releases a bake handle. NULL is accepted and ignored.
+ */
+void dsnet_bake_free(dsnet_bake *bake);
+
+/**
+ * Steps `frames` frames (at most the bake's `max_frames`): frame f has the pose
+ * `poses[f * 3J .. (f + 1) * 3J]` (`poses_len` = frames * 3 J) and the translation
+ * `transls[3f .. 3f + 3]` (`transls_len` = frames * 3), with the ranges of
+ * `dsnet_character_step()`. Writes the posed vertices of every frame (frames * 3 V values) to
+ * `out_vertices`, the dynamic offsets times the gain (rest pose, frames * 3 V) to `out_offsets`
+ * and, unless `out_joints` is NULL with `joints_len` 0, the posed joints (frames * 3 J) to
+ * `out_joints`. Buffers must not overlap.
+ *
+ * Afterwards the bake's character is in the state of having stepped these frames
+ * (`dsnet_bake_save_state()`). Every length and every frame is checked first: on failure
+ * (`DSNET_STATUS_WRONG_LENGTH`, `DSNET_STATUS_NON_FINITE` and `DSNET_STATUS_INVALID_ARGUMENT`
+ * naming the frame, `DSNET_STATUS_BUFFER_TOO_SMALL`, `DSNET_STATUS_NULL_POINTER`) nothing has
+ * changed.
+ */
+dsnet_status dsnet_bake_run(dsnet_bake *bake,
+                            const float *poses,
+                            size_t poses_len,
+                            const float *transls,
+                            size_t transls_len,
+                            size_t frames,
+                            float *out_vertices,
+                            size_t vertices_len,
+                            float *out_offsets,
+                            size_t offsets_len,
+                            float *out_joints,
+                            size_t joints_len);
+
+/**
+ * Size in bytes of the bake character's state blob (as `dsnet_character_state_size()`); 0 if
+ * `bake` is NULL.
+ */
+size_t dsnet_bake_state_size(const dsnet_bake *bake);
+
+/**
+ * Saves the state of the bake's character (having stepped every frame baked so far) as a state
+ * blob (docs/FORMAT.md section 3) into `out_blob` (`out_len` bytes, at least
+ * `dsnet_bake_state_size()`); `dsnet_character_restore_state()` continues from it. Stores the
+ * number of bytes written in `*out_written` unless it is NULL.
+ */
+dsnet_status dsnet_bake_save_state(const dsnet_bake *bake,
+                                   uint8_t *out_blob,
+                                   size_t out_len,
+                                   size_t *out_written);
+
+/**
  * The default vertex layout (tightly packed f32 positions, SMPL frame), with `struct_size` set.
  */
 dsnet_vertex_layout dsnet_vertex_layout_default(void);
@@ -1460,73 +1528,6 @@ dsnet_status dsnet_root_to_engine(int frame,
                                   const float *rest_root,
                                   float *out_rotation,
                                   float *out_position);
-
-/**
- * Makes a bake of a new character of `model` with the shape coefficients `betas[0..num_betas]`
- * (as `dsnet_character_new()`), for chunks of up to `max_frames` frames (at least 1), every
- * dynamic offset multiplied by `gain` (f32, `offset * gain`; 1 leaves them as they are). All
- * buffers are allocated here (per frame of a chunk: the network output; per thread: a posed
- * body and decoder buffers): `dsnet_bake_run()` allocates nothing.
- *
- * Stores the new handle in `*out_bake` on success. Errors: `DSNET_STATUS_INVALID_ARGUMENT` (a
- * non-finite gain, `max_frames` 0), those of `dsnet_character_new()`.
- */
-dsnet_status dsnet_bake_new(const dsnet_model *model,
-                            const float *betas,
-                            size_t num_betas,
-                            float gain,
-                            size_t max_frames,
-                            dsnet_bake **out_bake);
-
-/**
- * Releases a bake handle. NULL is accepted and ignored.
- */
-void dsnet_bake_free(dsnet_bake *bake);
-
-/**
- * Steps `frames` frames (at most the bake's `max_frames`): frame f has the pose
- * `poses[f * 3J .. (f + 1) * 3J]` (`poses_len` = frames * 3 J) and the translation
- * `transls[3f .. 3f + 3]` (`transls_len` = frames * 3), with the ranges of
- * `dsnet_character_step()`. Writes the posed vertices of every frame (frames * 3 V values) to
- * `out_vertices`, the dynamic offsets times the gain (rest pose, frames * 3 V) to `out_offsets`
- * and, unless `out_joints` is NULL with `joints_len` 0, the posed joints (frames * 3 J) to
- * `out_joints`. Buffers must not overlap.
- *
- * Afterwards the bake's character is in the state of having stepped these frames
- * (`dsnet_bake_save_state()`). Every length and every frame is checked first: on failure
- * (`DSNET_STATUS_WRONG_LENGTH`, `DSNET_STATUS_NON_FINITE` and `DSNET_STATUS_INVALID_ARGUMENT`
- * naming the frame, `DSNET_STATUS_BUFFER_TOO_SMALL`, `DSNET_STATUS_NULL_POINTER`) nothing has
- * changed.
- */
-dsnet_status dsnet_bake_run(dsnet_bake *bake,
-                            const float *poses,
-                            size_t poses_len,
-                            const float *transls,
-                            size_t transls_len,
-                            size_t frames,
-                            float *out_vertices,
-                            size_t vertices_len,
-                            float *out_offsets,
-                            size_t offsets_len,
-                            float *out_joints,
-                            size_t joints_len);
-
-/**
- * Size in bytes of the bake character's state blob (as `dsnet_character_state_size()`); 0 if
- * `bake` is NULL.
- */
-size_t dsnet_bake_state_size(const dsnet_bake *bake);
-
-/**
- * Saves the state of the bake's character (having stepped every frame baked so far) as a state
- * blob (docs/FORMAT.md section 3) into `out_blob` (`out_len` bytes, at least
- * `dsnet_bake_state_size()`); `dsnet_character_restore_state()` continues from it. Stores the
- * number of bytes written in `*out_written` unless it is NULL.
- */
-dsnet_status dsnet_bake_save_state(const dsnet_bake *bake,
-                                   uint8_t *out_blob,
-                                   size_t out_len,
-                                   size_t *out_written);
 
 /**
  * Installs `callback` (NULL removes it) with `user_data`, passed back on every call; replaces an

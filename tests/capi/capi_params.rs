@@ -381,13 +381,14 @@ fn pose_blend_shapes_storage_reports_what_the_model_holds() {
     free(m);
 }
 
-/// Largest Euclidean vertex distance (m) between the demo model (with dynamics) loaded with
+/// Largest Euclidean vertex distance (m) between the generated demo-z8 model (whose precision
+/// bounds docs/KERNELS.md records) loaded with
 /// `params` and with the defaults, over a 30-frame motion through the C API.
 fn demo_walk_difference(params: &dsnet_model_params) -> f64 {
     let walk = |p: *const dsnet_model_params| -> Vec<Vec<f32>> {
         let mut m = null_mut();
         // SAFETY: a static name, valid params (or NULL) and out-pointer.
-        let s = unsafe { dsnet_model_load_demo(c"demo".as_ptr(), p, &mut m) };
+        let s = unsafe { dsnet_model_load_demo(c"demo-z8".as_ptr(), p, &mut m) };
         assert_eq!(s, dsnet_status::Ok, "{}", last_error());
         let mut c = null_mut();
         let betas = [0.5f32, -0.2];
