@@ -291,7 +291,8 @@ fn bytes_are_deterministic_and_round_trip() {
     let loaded = DynamicsModel::load(&path).unwrap();
     std::fs::remove_dir_all(&dir).ok();
     assert_eq!(loaded, demo_dynamics(DemoLatent::Z8).unwrap());
-    assert_eq!(DemoLatent::from_name("demo"), Some(DemoLatent::Z8));
+    assert_eq!(DemoLatent::from_name("demo"), Some(DemoLatent::Trained));
+    assert_eq!(DemoLatent::from_name("demo-z8"), Some(DemoLatent::Z8));
     assert_eq!(DemoLatent::from_name("demo-z100"), Some(DemoLatent::Z100));
     assert_eq!(DemoLatent::from_name("demo-z7"), None);
 }

@@ -95,6 +95,9 @@ fn regions(blob: &[u8]) -> Vec<(&'static str, usize, usize)> {
         ("history", nh),
         ("recurrent", nr),
         ("offsets", no),
+        ("previous offsets", no),
+        ("decoded", no),
+        ("previous decoded", no),
     ] {
         out.push((name, at, len));
         at += len;
@@ -315,19 +318,34 @@ fn header_fields_are_checked() {
     for (i, name) in names.iter().enumerate() {
         let at = 32 + 4 * i;
         let n = get_u32(&blob, at);
-        let (_, start, len) = *regions.iter().find(|r| r.0 == region_of[i]).unwrap();
-        // One value more (inserted at the region's end), one less (removed), none at all.
+        // `no` sizes the four offset sections of a version-2 blob: change all of them, the last
+        // first (so earlier regions keep their places).
+        let mut ranges: Vec<(usize, usize)> = regions
+            .iter()
+            .filter(|r| {
+                r.0 == region_of[i]
+                    || (region_of[i] == "offsets"
+                        && r.0.contains("offsets") | r.0.contains("decoded"))
+            })
+            .map(|r| (r.1, r.2))
+            .collect();
+        ranges.sort_by(|a, b| b.0.cmp(&a.0));
+        // One value more (inserted at each region's end), one less (removed), none at all.
         let mut more = blob.clone();
-        more.splice(start + len..start + len, 0f32.to_le_bytes());
+        for &(start, len) in &ranges {
+            more.splice(start + len..start + len, 0f32.to_le_bytes());
+        }
         put_u32(&mut more, at, n + 1);
         cases.push((format!("{name} + 1 with the data"), resign(more), "do not fit"));
         if n > 0 {
             let mut less = blob.clone();
-            less.drain(start + len - 4..start + len);
+            let mut none = blob.clone();
+            for &(start, len) in &ranges {
+                less.drain(start + len - 4..start + len);
+                none.drain(start..start + len);
+            }
             put_u32(&mut less, at, n - 1);
             cases.push((format!("{name} - 1 with the data"), resign(less), "do not fit"));
-            let mut none = blob.clone();
-            none.drain(start..start + len);
             put_u32(&mut none, at, 0);
             cases.push((format!("{name} = 0 with the data"), resign(none), "do not fit"));
         }
@@ -585,8 +603,8 @@ fn c_api_refuses_malformed_blobs_and_keeps_the_character() {
     m[8] ^= 1;
     cases.push(("identity, re-signed".into(), resign(m), dsnet_status::Mismatch));
     let mut m = blob.clone();
-    put_u32(&mut m, 4, 2);
-    cases.push(("version 2".into(), resign(m), dsnet_status::Unsupported));
+    put_u32(&mut m, 4, STATE_VERSION + 1);
+    cases.push(("an unknown version".into(), resign(m), dsnet_status::Unsupported));
     let mut m = blob.clone();
     put_u32(&mut m, 32 + 4 * 5, u32::MAX);
     cases.push(("nr = u32::MAX".into(), resign(m), dsnet_status::MalformedFile));
