@@ -58,19 +58,6 @@ pub(crate) unsafe fn element_handle<'a, T>(
     Ok(unsafe { &*ptr })
 }
 
-/// Borrows the handle `ptr` points to, mutably.
-///
-/// # Safety
-/// A non-null `ptr` must point to a live `T` made by this library, not accessed elsewhere during `'a`.
-pub(crate) unsafe fn handle_mut<'a, T>(what: &str, ptr: *mut T) -> CResult<&'a mut T> {
-    if ptr.is_null() {
-        return Err(Failure::null(what));
-    }
-    check_layout(what, ptr, 1)?;
-    // SAFETY: non-null and aligned (checked); live and exclusively ours by the caller's contract.
-    Ok(unsafe { &mut *ptr })
-}
-
 /// Borrows the caller's input array of `len` values. `ptr` may be NULL only when `len` is 0.
 ///
 /// # Safety

@@ -49,7 +49,7 @@ unsafe impl Send for Slot {}
 impl AsMut<Character> for Slot {
     fn as_mut(&mut self) -> &mut Character {
         // SAFETY: see `Slot`: live, aligned (checked), and exclusively this slot's during the step.
-        unsafe { (*self.0).handle_mut().value_mut() }
+        unsafe { (*self.0).handle().value_mut() }
     }
 }
 
@@ -89,37 +89,54 @@ pub unsafe extern "C" fn dsnet_batch_free(batch: *mut dsnet_batch) {
     })
 }
 
-/// Checks the character handles of a step and marks them busy; on failure none is left marked.
-/// Allocates nothing unless it fails (the messages name `characters[i]`).
+/// Checks the character handles of a step and claims them (busy) for it; on failure none is
+/// left claimed. Allocates nothing unless it fails (the messages name `characters[i]`).
 ///
 /// # Safety
-/// Each non-null pointer of `characters` is a live character handle not used by another thread.
-unsafe fn mark_busy(characters: &[*mut dsnet_character]) -> CResult<()> {
+/// Each non-null pointer of `characters` is a live character handle.
+unsafe fn mark_busy(characters: &[*mut dsnet_character]) -> CResult<Marked<'_>> {
     for (i, &c) in characters.iter().enumerate() {
         // SAFETY: forwarded from the caller.
         let handle = unsafe { args::element_handle("characters", i, c.cast_const()) }?;
-        if handle.handle().is_busy() {
+        if handle.handle().is_poisoned() {
             return Err(handle::poisoned(&format!("characters[{i}]")));
         }
     }
     for (i, &c) in characters.iter().enumerate() {
-        // SAFETY: checked live and aligned above; only this thread uses it (caller's contract).
-        let handle = unsafe { (*c).handle_mut() };
-        if handle.is_busy() {
-            // Not poisoned (checked above): marked by this loop, so it is a repeated handle.
-            let first = characters.iter().position(|&d| d == c).unwrap_or(0);
+        // SAFETY: checked live and aligned above (a shared reference: the claim decides who
+        // reaches the value).
+        let handle = unsafe { (*c).handle() };
+        if let Err(e) = handle.enter("") {
             for &d in &characters[..i] {
-                // SAFETY: as above.
-                unsafe { (*d).handle_mut().set_busy(false) };
+                // SAFETY: as above; claimed by this loop.
+                unsafe { (*d).handle().leave() };
             }
-            return Err(Failure::invalid(format!(
-                "characters[{i}] is characters[{first}] again: a character can be stepped once \
-                 per batch step"
-            )));
+            let name = format!("characters[{i}]");
+            return Err(match characters[..i].iter().position(|&d| d == c) {
+                // Claimed by this loop, so it is a repeated handle.
+                Some(first) => Failure::invalid(format!(
+                    "{name} is characters[{first}] again: a character can be stepped once per \
+                     batch step"
+                )),
+                None if e.status == dsnet_status::Panic => handle::poisoned(&name),
+                None => handle::in_use(&name),
+            });
         }
-        handle.set_busy(true);
     }
-    Ok(())
+    Ok(Marked(characters))
+}
+
+/// The characters of a step claimed by [`mark_busy`]; dropping it leaves them (poisoned while a
+/// panic unwinds).
+struct Marked<'a>(&'a [*mut dsnet_character]);
+
+impl Drop for Marked<'_> {
+    fn drop(&mut self) {
+        for &c in self.0 {
+            // SAFETY: live (checked by `mark_busy`) and claimed by this step.
+            unsafe { (*c).handle().leave() };
+        }
+    }
 }
 
 /// The outputs of a batch step: per character its status, its vertices when stepped (into
@@ -326,8 +343,8 @@ unsafe fn batch_call(
         args::check_disjoint("out_statuses", sp, count, "out_vertices", vp, vn)?;
         args::check_disjoint("out_statuses", sp, count, "poses", poses.as_ptr(), poses.len())?;
 
-        // SAFETY: the caller passes live character handles used by no other thread now.
-        unsafe { mark_busy(chars) }?;
+        // SAFETY: the caller passes live character handles.
+        let marked = unsafe { mark_busy(chars) }?;
         b.slots.clear();
         b.slots.extend(chars.iter().map(|&c| Slot(c)));
         b.errors.clear();
@@ -336,14 +353,11 @@ unsafe fn batch_call(
             None => b.batch.step(&mut b.slots, poses, transls, &mut b.errors),
             Some(dt) => b.batch.advance(&mut b.slots, poses, transls, dt, &mut b.errors),
         };
-        for &c in chars {
-            // SAFETY: live and marked by `mark_busy`; only this thread uses it.
-            unsafe { (*c).handle_mut().set_busy(false) };
-        }
         let stepped = result?;
 
-        // SAFETY: the handles are live (checked by `mark_busy`) and only this thread uses them.
+        // SAFETY: the handles are live and claimed by this step (`marked`).
         unsafe { write_outputs(b, chars, statuses, vertices) };
+        drop(marked);
         if let Some(out) = stepped_out {
             // SAFETY: checked non-null and aligned; writable by the caller's contract.
             unsafe { out.as_ptr().write(stepped) };

@@ -4,41 +4,96 @@
 //! through. Each opaque C type is a plain (not `repr(C)`) struct around a [`Handle`], so cbindgen
 //! emits it as an opaque struct of its own name; [`Opaque`] ties the C type to its value and kind.
 
+use std::cell::UnsafeCell;
 use std::ptr::NonNull;
+use std::sync::atomic::{AtomicU8, Ordering};
 
 use super::args;
 use super::dsnet_status;
 use super::status::{CResult, Failure};
 
-/// A C handle's value and its busy flag.
+/// [`Handle::state`]: no call runs on the handle.
+const IDLE: u8 = 0;
+/// A call runs on the handle.
+const BUSY: u8 = 1;
+/// A panic interrupted a call on the handle: the value may be half updated.
+const POISONED: u8 = 2;
+
+/// A C handle's value and its state (idle, busy, poisoned).
+///
+/// The state is atomic, so that a second thread entering a handle another thread is using (the
+/// misuse the C API forbids) is refused with an error instead of racing on the value: entering
+/// takes the handle from idle to busy in one compare-and-swap, and only the thread that did so
+/// touches the value until it leaves.
 pub(crate) struct Handle<T> {
-    value: T,
-    /// Set while a call is inside the Rust code; still set after a caught panic, which marks the
-    /// handle unusable.
-    busy: bool,
+    value: UnsafeCell<T>,
+    state: AtomicU8,
 }
 
+// SAFETY: the value is only reached by the thread that took `state` from IDLE to BUSY (or, for
+// `value_mut`, by a caller holding that claim), so sharing `&Handle` between threads never shares
+// the value; `T: Send` lets it move to the thread that holds the claim.
+unsafe impl<T: Send> Sync for Handle<T> {}
+
 impl<T> Handle<T> {
-    /// A handle of `value`, not busy.
+    /// A handle of `value`, idle.
     pub(crate) fn new(value: T) -> Self {
-        Handle { value, busy: false }
+        Handle { value: UnsafeCell::new(value), state: AtomicU8::new(IDLE) }
     }
-    /// True while a call runs on the handle, and for ever after a panic interrupted one.
-    pub(crate) fn is_busy(&self) -> bool {
-        self.busy
+    /// True once a panic interrupted a call on the handle.
+    pub(crate) fn is_poisoned(&self) -> bool {
+        self.state.load(Ordering::Acquire) == POISONED
     }
-    /// Marks the handle busy (a call runs on it) or not.
-    pub(crate) fn set_busy(&mut self, busy: bool) {
-        self.busy = busy;
+    /// Claims the handle for a call (idle to busy); `what` names it in the error: poisoned, or
+    /// in use by another call (another thread, which the C API forbids).
+    pub(crate) fn enter(&self, what: &str) -> CResult<()> {
+        match self.state.compare_exchange(IDLE, BUSY, Ordering::Acquire, Ordering::Acquire) {
+            Ok(_) => Ok(()),
+            Err(POISONED) => Err(poisoned(what)),
+            Err(_) => Err(in_use(what)),
+        }
+    }
+    /// Ends the call [`Handle::enter`] started: idle again, or poisoned while a panic unwinds.
+    pub(crate) fn leave(&self) {
+        let state = if std::thread::panicking() { POISONED } else { IDLE };
+        self.state.store(state, Ordering::Release);
+    }
+    /// The value, mutably.
+    ///
+    /// # Safety
+    /// The caller holds the claim of [`Handle::enter`] (or otherwise knows no other thread uses
+    /// the handle) and makes no other reference to the value while this one lives.
+    #[allow(clippy::mut_from_ref)]
+    pub(crate) unsafe fn value_mut(&self) -> &mut T {
+        // SAFETY: exclusive by the caller's contract.
+        unsafe { &mut *self.value.get() }
     }
     /// The value.
-    pub(crate) fn value(&self) -> &T {
-        &self.value
+    ///
+    /// # Safety
+    /// As [`Handle::value_mut`], except that other shared references may exist.
+    pub(crate) unsafe fn value(&self) -> &T {
+        // SAFETY: no mutable reference exists, by the caller's contract.
+        unsafe { &*self.value.get() }
     }
-    /// The value, mutably (the caller keeps the busy flag up to date).
-    pub(crate) fn value_mut(&mut self) -> &mut T {
-        &mut self.value
+}
+
+/// Leaves a claimed handle when dropped (also while a panic unwinds, which poisons it).
+struct Claim<'a, T>(&'a Handle<T>);
+
+impl<T> Drop for Claim<'_, T> {
+    fn drop(&mut self) {
+        self.0.leave();
     }
+}
+
+/// The error of a call on a handle that another call (on another thread) is using: the C API
+/// allows one thread at a time per character, network or batch.
+pub(crate) fn in_use(what: &str) -> Failure {
+    Failure::invalid(format!(
+        "{what} is in use by another call (another thread?): a handle may be used by one thread \
+         at a time"
+    ))
 }
 
 /// The error of every call on a handle that a panic interrupted earlier; `what` names it as the
@@ -62,8 +117,6 @@ pub(crate) trait Opaque: Sized {
     fn wrap(handle: Handle<Self::Inner>) -> Self;
     /// The wrapped handle.
     fn handle(&self) -> &Handle<Self::Inner>;
-    /// The wrapped handle, mutably.
-    fn handle_mut(&mut self) -> &mut Handle<Self::Inner>;
 }
 
 /// Implements [`Opaque`] for the C handle type `$name`, a tuple struct around a `Handle<$inner>`
@@ -81,9 +134,6 @@ macro_rules! opaque_handle {
             fn handle(&self) -> &$crate::capi::handle::Handle<$inner> {
                 &self.0
             }
-            fn handle_mut(&mut self) -> &mut $crate::capi::handle::Handle<$inner> {
-                &mut self.0
-            }
         }
 
         const _: () = {
@@ -95,26 +145,21 @@ macro_rules! opaque_handle {
 pub(crate) use opaque_handle;
 
 /// Runs `f` on the value of the live handle behind `ptr`, marking the handle unusable if `f`
-/// panics (the busy flag stays set).
+/// panics (it stays claimed, poisoned). A handle another call is using is refused
+/// ([`in_use`]), not entered.
 ///
 /// # Safety
-/// A non-null `ptr` must be a live handle of its type not used by another thread during the call.
+/// A non-null `ptr` must be a live handle of its type.
 pub(crate) unsafe fn with_mut<H: Opaque, R>(
     ptr: *mut H,
     f: impl FnOnce(&mut H::Inner) -> CResult<R>,
 ) -> CResult<R> {
     // SAFETY: forwarded from the caller.
-    let handle = unsafe { args::handle_mut(H::KIND, ptr) }?.handle_mut();
-    if handle.busy {
-        return Err(poisoned(H::KIND));
-    }
-    handle.busy = true;
-    let result = f(&mut handle.value);
-    handle.busy = false;
-    result
+    unsafe { with_claim(ptr.cast_const(), |h| f(h.value_mut())) }
 }
 
-/// Runs `f` on the value of the live handle behind `ptr`, read-only.
+/// Runs `f` on the value of the live handle behind `ptr`, read-only (claiming the handle for the
+/// call as [`with_mut`] does, so that no other thread changes it meanwhile).
 ///
 /// # Safety
 /// As [`with_mut`].
@@ -123,11 +168,23 @@ pub(crate) unsafe fn with_ref<H: Opaque, R>(
     f: impl FnOnce(&H::Inner) -> CResult<R>,
 ) -> CResult<R> {
     // SAFETY: forwarded from the caller.
+    unsafe { with_claim(ptr, |h| f(h.value())) }
+}
+
+/// Claims the live handle behind `ptr` for the call `f` (which may then reach the value).
+///
+/// # Safety
+/// As [`with_mut`]; `f` gets the handle claimed by this thread.
+unsafe fn with_claim<H: Opaque, R>(
+    ptr: *const H,
+    f: impl FnOnce(&Handle<H::Inner>) -> CResult<R>,
+) -> CResult<R> {
+    // SAFETY: forwarded from the caller (a shared reference: other threads may hold one too; the
+    // value itself is only reached under the claim).
     let handle = unsafe { args::handle(H::KIND, ptr) }?.handle();
-    if handle.busy {
-        return Err(poisoned(H::KIND));
-    }
-    f(&handle.value)
+    handle.enter(H::KIND)?;
+    let _claim = Claim(handle);
+    f(handle)
 }
 
 /// `f` of the handle's value, or `fallback` when `ptr` is NULL or the handle is unusable (for the

@@ -16,5 +16,6 @@ mod capi_handles;
 mod capi_messages;
 mod capi_params;
 mod capi_status;
+mod capi_threads;
 mod header;
 mod layers;
