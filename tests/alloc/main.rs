@@ -17,6 +17,7 @@ mod capi_noalloc;
 mod character_noalloc;
 mod demo_release;
 mod dynamics_noalloc;
+mod hostile_alloc;
 
 /// Every test of this binary, by harness name.
 const TESTS: &[(&str, fn())] = &[
@@ -53,6 +54,10 @@ const TESTS: &[(&str, fn())] = &[
         demo_release::freeing_the_last_demo_model_releases_the_demo_cache,
     ),
     ("dynamics_noalloc::steps_do_not_allocate", dynamics_noalloc::steps_do_not_allocate),
+    (
+        "hostile_alloc::hostile_headers_are_refused_before_allocating",
+        hostile_alloc::hostile_headers_are_refused_before_allocating,
+    ),
 ];
 
 fn main() {

@@ -25,6 +25,14 @@ thread_local! {
     static ACTIVE: Cell<bool> = const { Cell::new(false) };
     /// Allocations counted on this thread.
     static MINE: Cell<usize> = const { Cell::new(0) };
+    /// Bytes requested by the allocations counted on this thread (reallocations: the new size).
+    static MINE_BYTES: Cell<usize> = const { Cell::new(0) };
+}
+
+fn count_bytes(n: usize) {
+    if ACTIVE.try_with(|a| a.get()).unwrap_or(false) {
+        let _ = MINE_BYTES.try_with(|b| b.set(b.get().saturating_add(n)));
+    }
 }
 
 fn count() {
@@ -40,6 +48,7 @@ fn count() {
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         count();
+        count_bytes(layout.size());
         LIVE.fetch_add(layout.size() as isize, Ordering::SeqCst);
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
@@ -51,6 +60,7 @@ unsafe impl GlobalAlloc for Counting {
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         count();
+        count_bytes(new_size);
         LIVE.fetch_add(new_size as isize - layout.size() as isize, Ordering::SeqCst);
         // SAFETY: same contract as the caller's.
         unsafe { System.realloc(ptr, layout, new_size) }
@@ -67,6 +77,17 @@ pub fn on_this_thread(f: impl FnOnce()) -> usize {
     let before = MINE.with(Cell::get);
     f();
     let after = MINE.with(Cell::get);
+    ACTIVE.with(|a| a.set(false));
+    after - before
+}
+
+/// Bytes `f` requests from the allocator on the calling thread, summed over its allocations and
+/// reallocations (an upper bound of what it holds at any time).
+pub fn bytes_on_this_thread(f: impl FnOnce()) -> usize {
+    ACTIVE.with(|a| a.set(true));
+    let before = MINE_BYTES.with(Cell::get);
+    f();
+    let after = MINE_BYTES.with(Cell::get);
     ACTIVE.with(|a| a.set(false));
     after - before
 }

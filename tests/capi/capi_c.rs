@@ -7,6 +7,9 @@
 //! exists it is built with `cargo build --lib` (same profile) into a private target directory, so
 //! that this test never waits on the lock of the cargo that runs it. The compilers are `$CC` / `$CXX`,
 //! else `cc` / `c++`.
+//!
+//! `.ci/sanitize` reuses these tests: `DSNET_C_EXTRA_FLAGS` adds compiler flags (the sanitizers)
+//! and `DSNET_C_RUNNER` runs each program under a command (valgrind), both split on whitespace.
 #![cfg(target_os = "linux")]
 
 use crate::dyn_support;
@@ -141,8 +144,10 @@ fn compile(compiler_var: &str, default: &str, source: &str, flags: &[&str], exe:
     let dir = workdir();
     let compiler = std::env::var(compiler_var).unwrap_or_else(|_| default.into());
     let out = dir.join(exe);
+    let extra = std::env::var("DSNET_C_EXTRA_FLAGS").unwrap_or_default();
     let output = Command::new(&compiler)
         .args(flags)
+        .args(extra.split_whitespace())
         .arg("-I")
         .arg(root().join("include"))
         .arg(root().join(source))
@@ -171,7 +176,17 @@ fn compile(compiler_var: &str, default: &str, source: &str, flags: &[&str], exe:
 /// outranks the programs' RUNPATH, so a program would load a stale library instead of the
 /// workdir's copy of the one under test.
 fn run(exe: &Path, args: &[&Path]) -> String {
-    let output = Command::new(exe).args(args).env_remove("LD_LIBRARY_PATH").output().unwrap();
+    let runner = std::env::var("DSNET_C_RUNNER").unwrap_or_default();
+    let mut words = runner.split_whitespace();
+    let mut cmd = match words.next() {
+        Some(program) => {
+            let mut c = Command::new(program);
+            c.args(words).arg(exe);
+            c
+        }
+        None => Command::new(exe),
+    };
+    let output = cmd.args(args).env_remove("LD_LIBRARY_PATH").output().unwrap();
     let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
     let stderr = String::from_utf8_lossy(&output.stderr);
     println!("{stdout}{stderr}");

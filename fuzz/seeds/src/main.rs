@@ -45,6 +45,8 @@ fn main() {
         .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../corpus")));
 
     // body_loader: raw body files (no mode byte).
+    capi_sequence_seeds(&root);
+
     let dir = root.join("body_loader");
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("body_small"), fixture("body_small.body.safetensors")).unwrap();
@@ -88,4 +90,37 @@ fn main() {
         write(&dir, &format!("edit_{at}"), 2, &edit);
         write(&dir, &format!("edit_{at}_unsigned"), 3, &edit);
     }
+}
+
+/// capi_sequence: call sequences (opcode byte + argument bytes, see
+/// fuzz_targets/capi_sequence.rs): each call alone, and a game loop mixing them.
+fn capi_sequence_seeds(root: &Path) {
+    let dir = root.join("capi_sequence");
+    std::fs::create_dir_all(&dir).unwrap();
+    // (name, bytes): step, advance, set_betas, save, restore, clone, teleport, gain, decode
+    // interval, dynamics off, vertex weights, reset, batch step, batch advance.
+    let calls: [(&str, &[u8]); 14] = [
+        ("step", &[0x00, 5, 50, 100, 0]),
+        ("advance", &[0x02, 7, 80, 100, 6]),
+        ("set_betas", &[0x05, 10, 140]),
+        ("save", &[0x06]),
+        ("restore_flip", &[0x06, 0x07, 2, 9]),
+        ("clone", &[0x08]),
+        ("teleport", &[0x09, 3, 60, 120]),
+        ("gain", &[0x0a, 50]),
+        ("decode_interval", &[0x0b, 4]),
+        ("dynamics_off", &[0x0c, 128]),
+        ("vertex_weights", &[0x0d, 4]),
+        ("reset", &[0x0e]),
+        ("batch_step", &[0x0f, 0x0b, 1, 30, 2, 40, 3, 50]),
+        ("batch_advance", &[0x0f, 0x8b, 1, 30, 2, 40, 3, 50, 7]),
+    ];
+    let mut game_loop = Vec::new();
+    for (name, bytes) in calls {
+        std::fs::write(dir.join(name), bytes).unwrap();
+        game_loop.extend_from_slice(&[0x02, game_loop.len() as u8, 60, 100, 6]);
+        game_loop.extend_from_slice(bytes);
+    }
+    std::fs::write(dir.join("game_loop"), &game_loop).unwrap();
+    println!("capi_sequence: {} seeds", calls.len() + 1);
 }
