@@ -27,6 +27,7 @@ import copyreg
 import importlib
 import io
 import pickle
+import pickletools
 from typing import Any, Dict, Tuple
 
 import numpy as np
@@ -160,6 +161,95 @@ _NUMPY_NAMES = {"_reconstruct", "scalar", "_frombuffer"}
 _BUILTIN_NAMES = {"set", "frozenset", "object", "list", "dict", "tuple", "slice", "complex", "bytearray", "bytes", "int", "float", "str", "bool", "range"}
 
 
+# Resource bounds of the restricted unpickler (a model pickle comes from other people): the
+# largest element count a numpy reconstruction or a `bytes`/`bytearray`/`range` call may ask for,
+# the deepest nesting of the loaded containers, and the deepest unpickler stack.
+MAX_ELEMENTS = 1 << 28
+MAX_NESTING = 64
+MAX_STACK = 100_000
+
+
+def _size_guarded(fn, what: str):
+    """``fn`` (a builtin taking sizes) refusing integer sizes or ranges above :data:`MAX_ELEMENTS`."""
+
+    def guarded(*args):
+        for a in args:
+            if isinstance(a, int) and not isinstance(a, bool) and abs(a) > MAX_ELEMENTS:
+                raise DsnetError(f"pickle asks {what} for {a} elements (limit {MAX_ELEMENTS})")
+            if isinstance(a, range) and len(a) > MAX_ELEMENTS:
+                raise DsnetError(f"pickle asks {what} for a range of {len(a)} elements (limit {MAX_ELEMENTS})")
+        return fn(*args)
+
+    return guarded
+
+
+def _reconstruct_guarded(reconstruct):
+    """numpy's ``_reconstruct`` refusing shapes of more than :data:`MAX_ELEMENTS` elements."""
+
+    def guarded(subtype, shape, dtype):
+        n = 1
+        for d in shape if isinstance(shape, tuple) else (shape,):
+            if not isinstance(d, int) or d < 0:
+                raise DsnetError(f"pickle asks numpy for an array of shape {shape!r}")
+            n *= d
+        if n > MAX_ELEMENTS:
+            raise DsnetError(f"pickle asks numpy for an array of {n} elements (limit {MAX_ELEMENTS})")
+        return reconstruct(subtype, shape, dtype)
+
+    return guarded
+
+
+def _prescan(data: bytes) -> None:
+    """Walks the opcodes without running them: a truncated argument or a declared length beyond
+    the data (``BINBYTES8`` claiming 2**62 bytes) fails here, before the unpickler would allocate
+    it, and so does a stack deeper than :data:`MAX_STACK`."""
+    depth, marks = 0, []
+    try:
+        for op, _arg, _pos in pickletools.genops(data):
+            before = op.stack_before
+            if pickletools.markobject in before:
+                depth = marks.pop() if marks else 0
+            else:
+                depth -= len(before)
+            if op.name == "MARK":
+                marks.append(depth)
+            else:
+                depth += len(op.stack_after)
+            if depth > MAX_STACK or len(marks) > MAX_STACK:
+                raise DsnetError(f"pickle nests deeper than {MAX_STACK} stack entries")
+    except DsnetError:
+        raise
+    except Exception as e:  # genops: ValueError on a truncated or unknown opcode
+        raise DsnetError(f"not a readable model pickle ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else 'no detail'})") from None
+
+
+def _check_graph(obj: Any) -> None:
+    """Refuses containers nested deeper than :data:`MAX_NESTING` or containing themselves (memo
+    tricks), without recursion."""
+    seen_on_path = set()
+    stack = [(obj, 0, False)]
+    while stack:
+        o, depth, leaving = stack.pop()
+        if leaving:
+            seen_on_path.discard(id(o))
+            continue
+        if isinstance(o, (ChumpyStandIn, SparseStandIn)):
+            children = list(o.state.values())
+        elif isinstance(o, dict):
+            children = list(o.keys()) + list(o.values())
+        elif isinstance(o, (list, tuple, set, frozenset)):
+            children = list(o)
+        else:
+            continue
+        if id(o) in seen_on_path:
+            raise DsnetError("pickle holds a container that contains itself")
+        if depth > MAX_NESTING:
+            raise DsnetError(f"pickle nests containers deeper than {MAX_NESTING} levels")
+        seen_on_path.add(id(o))
+        stack.append((o, depth, True))
+        stack.extend((c, depth + 1, False) for c in children)
+
+
 class _OfficialUnpickler(pickle.Unpickler):
     """Restricted unpickler for official SMPL-family files (see the module docstring)."""
 
@@ -174,10 +264,14 @@ class _OfficialUnpickler(pickle.Unpickler):
         if module in ("numpy", "numpy.core.multiarray", "numpy._core.multiarray") and name == "dtype":
             return np.dtype
         if module in _NUMPY_MODULES and name in _NUMPY_NAMES:
+            if name == "_reconstruct":
+                return _reconstruct_guarded(_numpy_global(name))
             return _numpy_global(name)
         if module in ("numpy.dtypes",) and name.endswith("DType"):
             return getattr(importlib.import_module(module), name)
         if module in ("__builtin__", "builtins") and name in _BUILTIN_NAMES:
+            if name in ("bytes", "bytearray", "range"):
+                return _size_guarded(getattr(builtins, name), f"{module}.{name}")
             return getattr(builtins, name)
         if module in ("copy_reg", "copyreg") and name in ("_reconstructor", "__newobj__"):
             return getattr(copyreg, name)
@@ -196,10 +290,12 @@ def load_pickle(data: bytes, label: str = "file") -> Dict[str, Any]:
     Raises :class:`DsnetError` if the bytes are not such a pickle.
     """
     try:
+        _prescan(data)
         obj = _OfficialUnpickler(io.BytesIO(data), encoding="latin1").load()
+        _check_graph(obj)
     except DsnetError as e:
         raise DsnetError(f"{label}: {e}") from None
-    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, IndexError, KeyError, OverflowError, UnicodeDecodeError, MemoryError, ImportError) as e:
+    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, IndexError, KeyError, OverflowError, UnicodeDecodeError, MemoryError, ImportError, RecursionError) as e:
         raise DsnetError(f"{label}: not a readable model pickle ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else 'no detail'})") from None
     if not isinstance(obj, dict):
         raise DsnetError(f"{label}: the pickle holds a {type(obj).__name__}, not a dict of model arrays")
