@@ -28,6 +28,7 @@ import importlib
 import io
 import pickle
 import pickletools
+import warnings
 from typing import Any, Dict, Tuple
 
 import numpy as np
@@ -205,7 +206,10 @@ def _prescan(data: bytes) -> None:
     it, and so does a stack deeper than :data:`MAX_STACK`."""
     depth, marks = 0, []
     try:
-        for op, _arg, _pos in pickletools.genops(data):
+        with warnings.catch_warnings():  # genops decodes STRING escapes: a bad one warns
+            warnings.simplefilter("ignore")
+            ops = list(_opcodes(data))
+        for op in ops:
             before = op.stack_before
             if pickletools.markobject in before:
                 depth = marks.pop() if marks else 0
@@ -221,6 +225,12 @@ def _prescan(data: bytes) -> None:
         raise
     except Exception as e:  # genops: ValueError on a truncated or unknown opcode
         raise DsnetError(f"not a readable model pickle ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else 'no detail'})") from None
+
+
+def _opcodes(data: bytes):
+    """The opcodes of ``data`` (their arguments are read and dropped)."""
+    for op, _arg, _pos in pickletools.genops(data):
+        yield op
 
 
 def _check_graph(obj: Any) -> None:
