@@ -12,14 +12,17 @@ import os
 import pickle
 import random
 import struct
+import sys
 from pathlib import Path
 
 import pytest
 
-from dsnet._format import DsnetError
-from dsnet._pickle import MAX_ELEMENTS, MAX_NESTING, load_pickle
+PYTHON_DIR = Path(__file__).resolve().parents[1]  # bindings/python
+FIXTURES = PYTHON_DIR.parents[1] / "tests" / "fixtures"
+sys.path.insert(0, str(PYTHON_DIR))
 
-FIXTURES = Path(__file__).resolve().parents[3] / "tests" / "fixtures"
+from dsnet._format import DsnetError  # noqa: E402
+from dsnet._pickle import MAX_ELEMENTS, MAX_NESTING, load_pickle  # noqa: E402
 
 
 def proto2(*ops: bytes) -> bytes:
