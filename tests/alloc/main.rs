@@ -19,6 +19,7 @@ mod character_noalloc;
 mod demo_release;
 mod dynamics_noalloc;
 mod engine_mesh_noalloc;
+mod hostile_alloc;
 
 /// Every test of this binary, by harness name.
 const TESTS: &[(&str, fn())] = &[
@@ -63,6 +64,10 @@ const TESTS: &[(&str, fn())] = &[
     (
         "engine_mesh_noalloc::engine_mesh_writes_allocate_nothing",
         engine_mesh_noalloc::engine_mesh_writes_allocate_nothing,
+    ),
+    (
+        "hostile_alloc::hostile_headers_are_refused_before_allocating",
+        hostile_alloc::hostile_headers_are_refused_before_allocating,
     ),
 ];
 
