@@ -329,7 +329,7 @@ fn header_fields_are_checked() {
             })
             .map(|r| (r.1, r.2))
             .collect();
-        ranges.sort_by(|a, b| b.0.cmp(&a.0));
+        ranges.sort_by_key(|r| std::cmp::Reverse(r.0));
         // One value more (inserted at each region's end), one less (removed), none at all.
         let mut more = blob.clone();
         for &(start, len) in &ranges {
