@@ -231,7 +231,12 @@ pub(crate) struct AdvancePlan {
 impl AdvancePlan {
     /// Model frames to run.
     pub fn frames(&self) -> u64 {
-        (self.last + 1).saturating_sub(self.first)
+        // `last` may be u64::MAX (a huge `dt` saturates the frame count): no `last + 1`.
+        if self.first > self.last {
+            0
+        } else {
+            self.last - self.first + 1
+        }
     }
 
     /// Where model frame `k` (`first..=last`) lies between the previous call's pose (0) and this

@@ -15,6 +15,7 @@ mod capi_dynamics;
 mod capi_handles;
 mod capi_messages;
 mod capi_params;
+mod capi_regressions;
 mod capi_status;
 mod capi_threads;
 mod header;
