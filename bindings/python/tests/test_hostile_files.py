@@ -110,7 +110,7 @@ def resign(blob: bytearray) -> None:
 
 @pytest.mark.parametrize("version", [1, 2])
 def test_hostile_state_blobs(version):
-    m = dsnet.Model(dynamics="demo")
+    m = dsnet.Model(dynamics="demo-z8")  # the generated weights: the v1 fixture was saved on them
     j = len(m.parents)
     c = m.character()
     if version == 1:
