@@ -34,7 +34,7 @@ use crate::character::Character;
 use crate::decoder::DecoderScratch;
 use crate::error::{Error, Result};
 use crate::model::Model;
-use std::marker::PhantomData;
+use crate::pool::Parts;
 use std::sync::Arc;
 
 /// Columns of the pose blend-shape product per parallel piece (fixed: the pieces never depend on
@@ -44,39 +44,6 @@ pub const BLEND_COLUMNS: usize = 512;
 /// Fewest frames whose pose blend shapes run as one product (fewer: one product per frame; both
 /// give the same bits).
 pub const BLEND_MIN_FRAMES: usize = 4;
-
-/// A slice handed out in disjoint fixed-size parts to the participants of a pool run (the same
-/// contract as the batch's).
-struct Parts<'a, T> {
-    ptr: *mut T,
-    len: usize,
-    part: usize,
-    _borrow: PhantomData<&'a mut [T]>,
-}
-
-// SAFETY: `Parts` gives threads `&mut` access to disjoint parts of a slice it borrows mutably
-// (see `Parts::get`), which is what sending `&mut [T]` to other threads requires: `T: Send`.
-unsafe impl<T: Send> Sync for Parts<'_, T> {}
-
-impl<'a, T> Parts<'a, T> {
-    fn new(slice: &'a mut [T], part: usize) -> Self {
-        Parts { ptr: slice.as_mut_ptr(), len: slice.len(), part, _borrow: PhantomData }
-    }
-
-    /// Part `i`: `part` elements from `i * part` (fewer at the end, none past it).
-    ///
-    /// # Safety
-    /// While the result lives, no other call may obtain part `i`. A pool run gives each chunk
-    /// index to exactly one call and each participant id to one thread.
-    #[allow(clippy::mut_from_ref)]
-    unsafe fn get(&self, i: usize) -> &mut [T] {
-        let a = i.saturating_mul(self.part).min(self.len);
-        let b = a.saturating_add(self.part).min(self.len);
-        // SAFETY: `a..b` lies inside the mutably borrowed slice; exclusive access to the part
-        // is the caller's contract.
-        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(a), b - a) }
-    }
-}
 
 /// One thread's buffers for stage 2 of a chunk.
 #[derive(Debug)]

@@ -7,6 +7,7 @@
 //! callers that cut their work into fixed chunks get bit-identical results on any thread count.
 //! Nothing is allocated per job.
 
+use std::marker::PhantomData;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
@@ -216,6 +217,39 @@ fn worker(shared: &Shared, id: usize) {
         if st.running == 0 {
             shared.done.notify_all();
         }
+    }
+}
+
+/// A slice handed out in disjoint fixed-size parts to the participants of a pool run (the batch
+/// and the bake split their buffers with it).
+pub(crate) struct Parts<'a, T> {
+    ptr: *mut T,
+    len: usize,
+    part: usize,
+    _borrow: PhantomData<&'a mut [T]>,
+}
+
+// SAFETY: `Parts` gives threads `&mut` access to disjoint parts of a slice it borrows mutably
+// (see `Parts::get`), which is what sending `&mut [T]` to other threads requires: `T: Send`.
+unsafe impl<T: Send> Sync for Parts<'_, T> {}
+
+impl<'a, T> Parts<'a, T> {
+    pub(crate) fn new(slice: &'a mut [T], part: usize) -> Self {
+        Parts { ptr: slice.as_mut_ptr(), len: slice.len(), part, _borrow: PhantomData }
+    }
+
+    /// Part `i`: `part` elements from `i * part` (fewer at the end, none past it).
+    ///
+    /// # Safety
+    /// While the result lives, no other call may obtain part `i`. A pool run gives each chunk
+    /// index to exactly one call and each participant id to one thread.
+    #[allow(clippy::mut_from_ref)]
+    pub(crate) unsafe fn get(&self, i: usize) -> &mut [T] {
+        let a = i.saturating_mul(self.part).min(self.len);
+        let b = a.saturating_add(self.part).min(self.len);
+        // SAFETY: `a..b` lies inside the mutably borrowed slice; exclusive access to the part
+        // is the caller's contract.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(a), b - a) }
     }
 }
 
