@@ -6,7 +6,7 @@
 #   fuzz/run.sh [-t SECONDS | -n EXECUTIONS] [-j PARALLEL] [target ...]
 #
 # Defaults: -t 60, -j 1 (targets one after another: the machine may be shared), every target.
-# Needs the nightly toolchain and cargo-fuzz (`cargo install cargo-fuzz`). Crashes, leaks and
+# Needs the nightly toolchain (not cargo-fuzz: the script passes cargo-fuzz's build flags itself). Crashes, leaks and
 # timeouts go to fuzz/artifacts/<target>/; replay one with
 #   fuzz/target/x86_64-unknown-linux-gnu/release/<target> fuzz/artifacts/<target>/crash-...
 # and add it to the stable replay tests (tests/formats). Exit status: 1 if any target crashed.
@@ -32,9 +32,22 @@ fi
 export CARGO_INCREMENTAL=0
 echo "==> seeds (fuzz/corpus/<target>/, stable Rust)"
 cargo run -q --release -p dsnet-fuzz-seeds -- "$PWD/corpus" >/dev/null
-echo "==> cargo +nightly fuzz build ${targets[*]}"
-for t in "${targets[@]}"; do cargo +nightly fuzz build "$t" 2>&1 | grep -v '^\s*Compiling' || true; done
-bin=target/x86_64-unknown-linux-gnu/release
+# The flags `cargo fuzz build` passes (cargo-fuzz 0.13: coverage counters for libFuzzer,
+# AddressSanitizer, debug assertions and overflow checks, `--cfg fuzzing`), given directly so
+# that no `cargo install cargo-fuzz` (about 17 minutes on this 2-core machine) is needed; the
+# binaries land where cargo-fuzz puts them.
+triple=$(rustc +nightly -vV | sed -n 's/^host: //p')
+export RUSTFLAGS="-Cpasses=sancov-module -Cllvm-args=-sanitizer-coverage-level=4 \
+-Cllvm-args=-sanitizer-coverage-inline-8bit-counters -Cllvm-args=-sanitizer-coverage-pc-table \
+-Cllvm-args=-sanitizer-coverage-trace-compares --cfg fuzzing \
+-Cllvm-args=-simplifycfg-branch-fold-threshold=0 -Zsanitizer=address -Cdebug-assertions \
+-Coverflow-checks -Cforce-frame-pointers"
+echo "==> cargo +nightly build --release --target $triple (libFuzzer + ASan) ${targets[*]}"
+bins=()
+for t in "${targets[@]}"; do bins+=(--bin "$t"); done
+cargo +nightly build -q --release --target "$triple" "${bins[@]}"
+unset RUSTFLAGS
+bin=target/$triple/release
 
 run_one() {
     local t=$1 log=logs/$1.log
