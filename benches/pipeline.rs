@@ -66,12 +66,16 @@ struct Precision {
     dense_weights: WeightStorage,
     decoder_compute: DecoderCompute,
     stages: &'static [&'static str],
+    /// One character on two threads (`threads: 2`, `parallel_step`).
+    parallel: bool,
 }
 
 /// Stages that read the pose blend shapes: SMPL with offsets, the full step and SMPL alone.
 const PBS_STAGES: &[&str] = &["body_with_offsets", "step", "smpl"];
 /// Stages that run the Chebyshev convolutions: the decoder and the full step.
 const DECODER_STAGES: &[&str] = &["decoder", "step"];
+/// Stages a parallel frame changes: the full step and SMPL alone.
+const PARALLEL_STAGES: &[&str] = &["step", "smpl"];
 /// Both (SMPL alone with 16-bit pose blend shapes is the `-f16pbs` row).
 const FAST_STAGES: &[&str] = &["decoder", "body_with_offsets", "step"];
 
@@ -86,6 +90,7 @@ const PRECISIONS: &[Precision] = &[
         dense_weights: WeightStorage::AsStored,
         decoder_compute: DecoderCompute::F32,
         stages: PBS_STAGES,
+        parallel: false,
     },
     Precision {
         suffix: "-bf16pbs",
@@ -93,6 +98,7 @@ const PRECISIONS: &[Precision] = &[
         dense_weights: WeightStorage::AsStored,
         decoder_compute: DecoderCompute::F32,
         stages: PBS_STAGES,
+        parallel: false,
     },
     Precision {
         suffix: "-int8pbs",
@@ -100,6 +106,7 @@ const PRECISIONS: &[Precision] = &[
         dense_weights: WeightStorage::AsStored,
         decoder_compute: DecoderCompute::F32,
         stages: PBS_STAGES,
+        parallel: false,
     },
     Precision {
         suffix: "-bf16dec",
@@ -107,6 +114,7 @@ const PRECISIONS: &[Precision] = &[
         dense_weights: WeightStorage::AsStored,
         decoder_compute: DecoderCompute::Bf16,
         stages: DECODER_STAGES,
+        parallel: false,
     },
     // The fast mode of issue 4: 16-bit pose blend shapes and the bf16 decoder compute.
     Precision {
@@ -115,11 +123,38 @@ const PRECISIONS: &[Precision] = &[
         dense_weights: WeightStorage::AsStored,
         decoder_compute: DecoderCompute::Bf16,
         stages: FAST_STAGES,
+        parallel: false,
+    },
+    // One character on the machine's two cores (issue 14, section 3): f32, f16 and int8 pose
+    // blend shapes with the f32 decoder.
+    Precision {
+        suffix: "-2t",
+        pose_blend_shapes: WeightStorage::AsStored,
+        dense_weights: WeightStorage::AsStored,
+        decoder_compute: DecoderCompute::F32,
+        stages: PARALLEL_STAGES,
+        parallel: true,
+    },
+    Precision {
+        suffix: "-f16pbs-2t",
+        pose_blend_shapes: WeightStorage::F16,
+        dense_weights: WeightStorage::AsStored,
+        decoder_compute: DecoderCompute::F32,
+        stages: PARALLEL_STAGES,
+        parallel: true,
+    },
+    Precision {
+        suffix: "-int8pbs-2t",
+        pose_blend_shapes: WeightStorage::Int8,
+        dense_weights: WeightStorage::AsStored,
+        decoder_compute: DecoderCompute::F32,
+        stages: PARALLEL_STAGES,
+        parallel: true,
     },
 ];
 
 /// Every kernel level this host supports (scalar always, `Isa::ALL` order) in f32, then every
-/// mode of [`PRECISIONS`] at the best level; one thread.
+/// mode of [`PRECISIONS`] at the best level; one thread (two for the `-2t` modes).
 fn variants() -> Vec<Variant> {
     let f32_levels = Isa::ALL.into_iter().filter(|isa| isa.is_available()).map(|isa| Variant {
         label: isa.name().to_string(),
@@ -135,6 +170,8 @@ fn variants() -> Vec<Variant> {
             pose_blend_shapes: p.pose_blend_shapes,
             dense_weights: p.dense_weights,
             decoder_compute: p.decoder_compute,
+            threads: if p.parallel { 2 } else { 1 },
+            parallel_step: p.parallel,
             ..Default::default()
         },
         stages: Some(p.stages),

@@ -414,6 +414,16 @@ typedef struct {
      * The number of values at `vertex_weights` (0 by default). [struct v3]
      */
     size_t vertex_weights_len;
+    /**
+     * 1: a single character's frame uses the `threads` workers too (latency for a hero
+     * character: the decode runs beside the pose blend shapes, which are split over the
+     * threads); bit-identical results. 0 (the default) or 1; needs `threads` > 1. [struct v4]
+     */
+    uint32_t parallel_step;
+    /**
+     * Ignored: keeps the struct free of implicit padding. Set to 0. [struct v4]
+     */
+    uint32_t reserved1;
 } dsnet_model_params;
 
 /**

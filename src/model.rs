@@ -41,6 +41,13 @@ pub struct ModelParams {
     /// started once, at load (they end when the model drops). Results do not depend on it. At
     /// most [`MAX_THREADS`]; more is an [`Error::InvalidArgument`] before any thread starts.
     pub threads: usize,
+    /// A single character's frame uses the worker threads too (a hero character that wants
+    /// latency, not throughput): the last model frame's decode runs beside the pose blend
+    /// shapes, which are split in column blocks over every thread. The results are
+    /// bit-identical to the one-thread frame (each column's products keep their order). Needs
+    /// `threads > 1`; off by default. While another call holds the workers (a batch, or another
+    /// character's frame), a frame runs on its own thread alone.
+    pub parallel_step: bool,
     /// How characters behave in an engine's game loop: [`crate::character::Character::advance`],
     /// the start-up ramp, teleports, transitions and the vertex weight map.
     pub playback: PlaybackParams,
@@ -165,6 +172,8 @@ pub struct Model {
     dynamics: Option<Arc<DynamicsModel>>,
     kernels: Kernels,
     identity: u64,
+    /// [`ModelParams::parallel_step`], with more than one thread.
+    parallel_step: bool,
     /// Worker threads of batch steps (none unless `ModelParams::threads > 1`).
     workers: crate::pool::Pool,
     /// The game-loop behaviour of its characters.
@@ -320,6 +329,7 @@ impl Model {
             kernels,
             identity,
             workers,
+            parallel_step: params.parallel_step,
             playback: params.playback.clone(),
             #[cfg(feature = "demo")]
             _demo: None,
@@ -356,7 +366,9 @@ impl Model {
         let kernels = Kernels::select(None).unwrap_or_else(|_| Kernels::detect());
         let workers = crate::pool::Pool::new(1).expect("a pool of one thread starts none");
         let playback = PlaybackParams::default();
-        Model { body, dynamics: None, kernels, identity, workers, playback, _demo: Some(lease) }
+        let parallel_step = false;
+        let _demo = Some(lease);
+        Model { body, dynamics: None, kernels, identity, workers, parallel_step, playback, _demo }
     }
 
     /// The embedded demo body with the embedded demo dynamics
@@ -478,6 +490,11 @@ impl Model {
     /// workers; [`ModelParams::threads`], at least 1).
     pub fn threads(&self) -> usize {
         self.workers.threads()
+    }
+    /// True when a single character's frame uses the worker threads
+    /// ([`ModelParams::parallel_step`] with [`Model::threads`] above 1).
+    pub fn parallel_step(&self) -> bool {
+        self.parallel_step && self.workers.threads() > 1
     }
     /// The game-loop behaviour of this model's characters (its load parameters').
     pub fn playback(&self) -> &PlaybackParams {

@@ -30,6 +30,11 @@ pub fn walk_cycle(num_joints: usize) -> Vec<Vec<f32>> {
 /// Panics unless `model` holds its pose blend shapes and computes its decoder as `params` asks
 /// (a mode the loader ignored must not be timed as f32 under another name).
 pub fn check_precision(model: &Model, params: &ModelParams) {
+    assert_eq!(
+        model.parallel_step(),
+        params.parallel_step,
+        "parallel_step was not applied at load"
+    );
     if params.decoder_compute == DecoderCompute::Bf16 {
         let decoder = model.dynamics().and_then(|d| d.decoder()).expect("a decoder");
         let bf16 = decoder

@@ -156,6 +156,12 @@ impl PosedBody {
         );
     }
 
+    /// The pose feature `[9 (J - 1)]` and the rest offsets `[V, 3]` at once, for a caller that
+    /// computes the pose correctives in parts (a parallel single-character frame).
+    pub fn correctives_parts_mut(&mut self) -> (&[f32], &mut [f32]) {
+        (&self.pose_feature, &mut self.rest_offsets)
+    }
+
     /// The rest offsets `[V, 3]`, for a batch to write the pose correctives into (stage 2).
     pub fn rest_offsets_mut(&mut self) -> &mut [f32] {
         &mut self.rest_offsets

@@ -147,6 +147,12 @@ pub struct dsnet_model_params {
     pub vertex_weights: *const f32,
     /// The number of values at `vertex_weights` (0 by default). [struct v3]
     pub vertex_weights_len: usize,
+    /// 1: a single character's frame uses the `threads` workers too (latency for a hero
+    /// character: the decode runs beside the pose blend shapes, which are split over the
+    /// threads); bit-identical results. 0 (the default) or 1; needs `threads` > 1. [struct v4]
+    pub parallel_step: u32,
+    /// Ignored: keeps the struct free of implicit padding. Set to 0. [struct v4]
+    pub reserved1: u32,
 }
 
 /// The first published `dsnet_model_params` (`struct_size`, `isa`), whose size is the smallest
@@ -187,7 +193,7 @@ macro_rules! params_field {
 /// Every field of `dsnet_model_params` after `struct_size`, in order: the one table the params
 /// reader (which refuses a `struct_size` ending inside a field) and `dsnet_model_get_params()`
 /// (which writes whole fields only) use. A unit test checks it covers the struct.
-const PARAMS_FIELDS: [ParamsField; 12] = [
+const PARAMS_FIELDS: [ParamsField; 14] = [
     params_field!(isa),
     params_field!(reserved0),
     params_field!(pose_blend_shapes),
@@ -200,6 +206,8 @@ const PARAMS_FIELDS: [ParamsField; 12] = [
     params_field!(transition_seconds),
     params_field!(vertex_weights),
     params_field!(vertex_weights_len),
+    params_field!(parallel_step),
+    params_field!(reserved1),
 ];
 
 /// The largest `struct_size` considered at all (a larger one is surely not a size).
@@ -222,6 +230,8 @@ pub extern "C" fn dsnet_model_default_params() -> dsnet_model_params {
         transition_seconds: crate::model::DEFAULT_TRANSITION_SECONDS,
         vertex_weights: std::ptr::null(),
         vertex_weights_len: 0,
+        parallel_step: 0,
+        reserved1: 0,
     };
     guard_value(defaults, || defaults)
 }
@@ -312,6 +322,7 @@ pub(crate) fn c_params(params: &ModelParams) -> dsnet_model_params {
         startup_ramp_seconds: params.playback.startup_ramp_seconds,
         teleport_distance: params.playback.teleport_distance,
         transition_seconds: params.playback.transition_seconds,
+        parallel_step: u32::from(params.parallel_step),
         ..dsnet_model_default_params()
     }
 }
@@ -379,6 +390,11 @@ pub(crate) unsafe fn model_params(params: *const dsnet_model_params) -> CResult<
     let dense_weights = storage_from_code("dense_weights", p.dense_weights)?;
     let decoder_compute = compute_from_code(p.decoder_compute)?;
     let threads = p.threads as usize;
+    let parallel_step = match p.parallel_step {
+        0 => false,
+        1 => true,
+        n => return Err(Failure::invalid(format!("params.parallel_step is {n}: expected 0 or 1"))),
+    };
     let vertex_weights = if p.vertex_weights.is_null() && p.vertex_weights_len == 0 {
         None
     } else {
@@ -406,6 +422,7 @@ pub(crate) unsafe fn model_params(params: *const dsnet_model_params) -> CResult<
         dense_weights,
         decoder_compute,
         threads,
+        parallel_step,
         playback,
         ..Default::default()
     })

@@ -29,8 +29,9 @@ use crate::decoder::DecoderScratch;
 use crate::dynamics::{DynamicsModel, DynamicsState};
 use crate::error::{check_finite, check_input, Error, Result};
 use crate::model::Model;
+use crate::pool::Parts;
 use playback::Playback;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, PoisonError};
 
 pub(crate) use playback::{check_dt, AdvancePlan};
 pub use playback::{MAX_DECODE_INTERVAL, MAX_GAIN};
@@ -141,9 +142,53 @@ impl Character {
             let (d, state) = dynamics_parts_mut(&model, &mut self.dynamics)?;
             d.network_forward(model.kernels(), state, &mut self.playback.frame);
         }
-        self.body.pose_correctives(model.kernels(), model.body());
-        self.finish_frame(ran, None);
+        self.decode_and_correct(Some(ran));
+        let frame_rate = model.dynamics().map_or(1.0, DynamicsModel::frame_rate);
+        self.finish_output(&AdvancePlan { frame_rate, ..Default::default() });
         Ok(self.body.vertices())
+    }
+
+    /// Stages 3 and 2 of a call's last frame, which do not depend on each other: the decode of
+    /// a model frame (`Some(ran)`, see [`Character::finish_model_frame`]; `None`: the call ran
+    /// no model frame) and the output's pose correctives. One after the other; with
+    /// [`Model::parallel_step`], at the same time on the model's workers: whichever thread
+    /// takes the decode runs it while the others compute column blocks of the pose blend
+    /// shapes ([`PBS_COLUMNS`] each), and join them when done. Every column block is the same
+    /// chain of products as in the whole product, so the result is the same bits.
+    fn decode_and_correct(&mut self, model_frame: Option<bool>) {
+        let model = Arc::clone(&self.model);
+        let (kernels, body) = (model.kernels(), model.body());
+        if !model.parallel_step() {
+            if let Some(ran) = model_frame {
+                self.finish_model_frame(ran, None);
+            }
+            self.body.pose_correctives(kernels, body);
+            return;
+        }
+        let Character { dynamics, playback, latent, body: posed, .. } = self;
+        let decode = model_frame.map(|ran| Mutex::new((ran, dynamics, playback, latent)));
+        let first = usize::from(decode.is_some());
+        let (feature, rest) = posed.correctives_parts_mut();
+        let cols = rest.len();
+        let parts = Parts::new(rest, PBS_COLUMNS);
+        model.workers().run(first + cols.div_ceil(PBS_COLUMNS), &|_, i| {
+            if let Some(decode) = decode.as_ref().filter(|_| i == 0) {
+                // Taken once (index 0 runs once): the lock never waits.
+                let mut g = decode.lock().unwrap_or_else(PoisonError::into_inner);
+                let (ran, dynamics, playback, latent) = &mut *g;
+                decode_model_frame(&model, dynamics, playback, latent, *ran, None);
+                return;
+            }
+            let c = i - first;
+            // SAFETY: the pool runs each index once, so each column block is taken once.
+            let y = unsafe { parts.get(c) };
+            y.fill(0.0);
+            let rows = feature.len();
+            kernels.vecmat_acc_columns(&body.pose_dirs, rows, cols, c * PBS_COLUMNS, feature, y);
+        });
+        if model_frame.is_some() {
+            self.frames = self.frames.saturating_add(1);
+        }
     }
 
     /// Checks a frame's pose (3 J values) and translation (3 values): lengths, finiteness and
@@ -234,13 +279,9 @@ impl Character {
         decoder_scratch: Option<&mut DecoderScratch>,
     ) {
         let model = Arc::clone(&self.model);
-        if let (Some(state), Some(d)) = (&mut self.dynamics, model.dynamics()) {
-            let (k, params) = (model.kernels(), model.playback());
-            self.playback.finish_model_frame(k, d, state, ran, decoder_scratch, params);
-            if ran {
-                self.latent.copy_from_slice(state.latent());
-            }
-        }
+        let (dynamics, playback, latent) =
+            (&mut self.dynamics, &mut self.playback, &mut self.latent);
+        decode_model_frame(&model, dynamics, playback, latent, ran, decoder_scratch);
         self.frames = self.frames.saturating_add(1);
     }
 
@@ -438,6 +479,30 @@ impl Character {
 
 fn no_dynamics() -> Error {
     Error::InvalidArgument("the character's model has no dynamics".into())
+}
+
+/// Columns of the pose blend shapes per block of a parallel frame
+/// ([`Character::decode_and_correct`]): whole cache lines of the output, about 850 KB of f32
+/// weights (207 rows), about 20 blocks for the SMPL mesh.
+const PBS_COLUMNS: usize = 1024;
+
+/// The decode of a model frame on a character's parts ([`Character::finish_model_frame`]
+/// without the frame count): the dynamic offsets with the controls applied, and the latent.
+fn decode_model_frame(
+    model: &Model,
+    dynamics: &mut Option<DynamicsState>,
+    playback: &mut Playback,
+    latent: &mut [f32],
+    ran: bool,
+    decoder_scratch: Option<&mut DecoderScratch>,
+) {
+    if let (Some(state), Some(d)) = (dynamics, model.dynamics()) {
+        let (k, params) = (model.kernels(), model.playback());
+        playback.finish_model_frame(k, d, state, ran, decoder_scratch, params);
+        if ran {
+            latent.copy_from_slice(state.latent());
+        }
+    }
 }
 
 fn dynamics_parts_mut<'a>(

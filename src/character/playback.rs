@@ -282,16 +282,23 @@ impl Character {
     pub fn advance(&mut self, pose: &[f32], transl: &[f32], dt: f64) -> Result<&[f32]> {
         let plan = self.plan_advance(pose, transl, dt)?;
         let model = Arc::clone(&self.model);
+        // The last model frame's decode waits for the output's pose, so that it can run beside
+        // the pose correctives (`decode_and_correct`); it depends on neither.
+        let mut last = None;
         for k in plan.first..=plan.last {
             let ran = self.begin_planned_frame(&plan, k, pose, transl)?;
             if ran {
                 let (d, state) = super::dynamics_parts_mut(&model, &mut self.dynamics)?;
                 d.network_forward(model.kernels(), state, &mut self.playback.frame);
             }
-            self.finish_model_frame(ran, None);
+            if k < plan.last {
+                self.finish_model_frame(ran, None);
+            } else {
+                last = Some(ran);
+            }
         }
         self.begin_output(pose, transl);
-        self.body.pose_correctives(model.kernels(), model.body());
+        self.decode_and_correct(last);
         self.finish_output(&plan);
         Ok(self.body.vertices())
     }
@@ -309,9 +316,8 @@ impl Character {
             let (d, state) = super::dynamics_parts_mut(&model, &mut self.dynamics)?;
             d.network_forward(model.kernels(), state, &mut self.playback.frame);
         }
-        self.finish_model_frame(ran, None);
         self.begin_output(pose, transl);
-        self.body.pose_correctives(model.kernels(), model.body());
+        self.decode_and_correct(Some(ran));
         self.finish_output(&plan);
         Ok(self.body.vertices())
     }

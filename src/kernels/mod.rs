@@ -432,7 +432,27 @@ impl Kernels {
     /// If a length does not match the shape.
     #[inline]
     pub fn vecmat_acc(&self, w: &Weights, rows: usize, cols: usize, x: &[f32], y: &mut [f32]) {
-        dispatch!(self, vecmat_acc(w, rows, cols, x, y))
+        dispatch!(self, vecmat_acc(w, rows, cols, 0, x, y))
+    }
+
+    /// [`Kernels::vecmat_acc`] for the columns `c0..c0 + y.len()` of `W` only: each column is
+    /// the same chain of products in row order as in the whole product, so any split of the
+    /// columns gives the bits of [`Kernels::vecmat_acc`] (a single character's pose blend
+    /// shapes split over threads, [`crate::model::ModelParams::parallel_step`]).
+    ///
+    /// # Panics
+    /// If a length does not match the shape or the columns pass `cols`.
+    #[inline]
+    pub fn vecmat_acc_columns(
+        &self,
+        w: &Weights,
+        rows: usize,
+        cols: usize,
+        c0: usize,
+        x: &[f32],
+        y: &mut [f32],
+    ) {
+        dispatch!(self, vecmat_acc(w, rows, cols, c0, x, y))
     }
 
     /// `Y = S X` for a sparse `S` `[rows, cols]` and a row-major `X` `[cols, channels]`.

@@ -25,29 +25,30 @@ pub fn gemv(w: &Weights, rows: usize, cols: usize, x: &[f32], y: &mut [f32]) {
     }
 }
 
-/// `y += x W`, `W` row-major `[rows, cols]`.
-pub fn vecmat_acc(w: &Weights, rows: usize, cols: usize, x: &[f32], y: &mut [f32]) {
-    assert!(w.len() == rows * cols && x.len() == rows && y.len() == cols);
+/// `y += x W[:, c0..c0 + y.len()]`, `W` row-major `[rows, cols]`.
+pub fn vecmat_acc(w: &Weights, rows: usize, cols: usize, c0: usize, x: &[f32], y: &mut [f32]) {
+    assert!(w.len() == rows * cols && x.len() == rows && c0 + y.len() <= cols);
+    let (a, b) = (c0, c0 + y.len());
     for (r, &xr) in x.iter().enumerate() {
         if xr == 0.0 {
             continue;
         }
         match w {
             Weights::F32(w) => {
-                for (yc, wc) in y.iter_mut().zip(&w[r * cols..(r + 1) * cols]) {
+                for (yc, wc) in y.iter_mut().zip(&w[r * cols + a..r * cols + b]) {
                     *yc += xr * wc;
                 }
             }
             Weights::I8(q) => {
                 assert!(q.cols() == cols, "vecmat_acc: int8 scales for {} columns", q.cols());
-                let row = &q.values()[r * cols..(r + 1) * cols];
-                for ((yc, &qc), &sc) in y.iter_mut().zip(row).zip(q.scales()) {
+                let row = &q.values()[r * cols + a..r * cols + b];
+                for ((yc, &qc), &sc) in y.iter_mut().zip(row).zip(&q.scales()[a..b]) {
                     *yc += xr * (f32::from(qc) * sc);
                 }
             }
             _ => {
                 for (c, yc) in y.iter_mut().enumerate() {
-                    *yc += xr * w.get(r * cols + c);
+                    *yc += xr * w.get(r * cols + a + c);
                 }
             }
         }

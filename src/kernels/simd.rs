@@ -197,18 +197,28 @@ macro_rules! simd_kernels {
             }
         }
 
-        /// `y += x W`, `W` row-major `[rows, cols]`; rows with `x[r] == 0` are skipped.
+        /// `y += x W[:, c0..c0 + y.len()]`, `W` row-major `[rows, cols]`; rows with
+        /// `x[r] == 0` are skipped. Each column is one FMA chain over the rows in order, the
+        /// same wherever the column range starts.
         #[target_feature(enable = $feat)]
-        pub unsafe fn vecmat_acc(w: &Weights, rows: usize, cols: usize, x: &[f32], y: &mut [f32]) {
+        pub unsafe fn vecmat_acc(
+            w: &Weights,
+            rows: usize,
+            cols: usize,
+            c0: usize,
+            x: &[f32],
+            y: &mut [f32],
+        ) {
             check_dims("vecmat_acc weights", w.len(), rows, cols);
-            assert!(x.len() == rows && y.len() == cols, "vecmat_acc: x or y length");
+            assert!(x.len() == rows, "vecmat_acc: x length");
+            assert!(c0.checked_add(y.len()).is_some_and(|e| e <= cols), "vecmat_acc: columns");
             match w {
-                Weights::F32(w) => vecmat_t(w, cols, x, y),
-                Weights::F16(w) => vecmat_t(w, cols, x, y),
-                Weights::Bf16(w) => vecmat_t(w, cols, x, y),
+                Weights::F32(w) => vecmat_t(w, cols, c0, x, y),
+                Weights::F16(w) => vecmat_t(w, cols, c0, x, y),
+                Weights::Bf16(w) => vecmat_t(w, cols, c0, x, y),
                 Weights::I8(q) => {
                     assert!(q.cols() == cols, "vecmat_acc: int8 scales for {} columns", q.cols());
-                    vecmat_i8(q.values(), q.scales(), cols, x, y)
+                    vecmat_i8(q.values(), &q.scales()[c0..], cols, c0, x, y)
                 }
             }
         }
@@ -218,7 +228,14 @@ macro_rules! simd_kernels {
         /// like the f32 kernel, rows in order, so the result has the bits of `vecmat_acc` over
         /// the dequantized f32 matrix.
         #[target_feature(enable = $feat)]
-        unsafe fn vecmat_i8(q: &[i8], scales: &[f32], cols: usize, x: &[f32], y: &mut [f32]) {
+        unsafe fn vecmat_i8(
+            q: &[i8],
+            scales: &[f32],
+            cols: usize,
+            c0: usize,
+            x: &[f32],
+            y: &mut [f32],
+        ) {
             let mut idx = [0usize; VECMAT_ROWS];
             let mut cnt = 0;
             for (r, &xr) in x.iter().enumerate() {
@@ -226,7 +243,7 @@ macro_rules! simd_kernels {
                     idx[cnt] = r;
                     cnt += 1;
                     if cnt == VECMAT_ROWS {
-                        vecmat_rows_i8::<VECMAT_ROWS>(q, scales, cols, x, &idx, y);
+                        vecmat_rows_i8::<VECMAT_ROWS>(q, scales, cols, c0, x, &idx, y);
                         cnt = 0;
                     }
                 }
@@ -234,11 +251,11 @@ macro_rules! simd_kernels {
             let mut i = 0;
             while i + 4 <= cnt {
                 let four = [idx[i], idx[i + 1], idx[i + 2], idx[i + 3]];
-                vecmat_rows_i8::<4>(q, scales, cols, x, &four, y);
+                vecmat_rows_i8::<4>(q, scales, cols, c0, x, &four, y);
                 i += 4;
             }
             while i < cnt {
-                vecmat_rows_i8::<1>(q, scales, cols, x, &[idx[i]], y);
+                vecmat_rows_i8::<1>(q, scales, cols, c0, x, &[idx[i]], y);
                 i += 1;
             }
         }
@@ -250,6 +267,7 @@ macro_rules! simd_kernels {
             q: &[i8],
             scales: &[f32],
             cols: usize,
+            c0: usize,
             x: &[f32],
             idx: &[usize; R],
             y: &mut [f32],
@@ -257,12 +275,13 @@ macro_rules! simd_kernels {
             let mut rows = [q.as_ptr(); R];
             let mut coefs = [zero(); R];
             for i in 0..R {
-                rows[i] = q.as_ptr().add(idx[i] * cols);
+                rows[i] = q.as_ptr().add(idx[i] * cols + c0);
                 coefs[i] = splat(x[idx[i]]);
             }
             let (yp, sp) = (y.as_mut_ptr(), scales.as_ptr());
+            let width = y.len();
             let mut c = 0;
-            while c + L <= cols {
+            while c + L <= width {
                 let s = load(sp.add(c));
                 let mut acc = load(yp.add(c));
                 for i in 0..R {
@@ -271,8 +290,8 @@ macro_rules! simd_kernels {
                 store(yp.add(c), acc);
                 c += L;
             }
-            if c < cols {
-                let n = cols - c;
+            if c < width {
+                let n = width - c;
                 let s = load_part(sp.add(c), n);
                 let mut acc = load_part(yp.add(c), n);
                 for i in 0..R {
@@ -286,7 +305,7 @@ macro_rules! simd_kernels {
         const VECMAT_ROWS: usize = 8;
 
         #[target_feature(enable = $feat)]
-        unsafe fn vecmat_t<T: Elem>(w: &[T], cols: usize, x: &[f32], y: &mut [f32]) {
+        unsafe fn vecmat_t<T: Elem>(w: &[T], cols: usize, c0: usize, x: &[f32], y: &mut [f32]) {
             let mut idx = [0usize; VECMAT_ROWS];
             let mut cnt = 0;
             for (r, &xr) in x.iter().enumerate() {
@@ -294,18 +313,19 @@ macro_rules! simd_kernels {
                     idx[cnt] = r;
                     cnt += 1;
                     if cnt == VECMAT_ROWS {
-                        vecmat_rows::<T, VECMAT_ROWS>(w, cols, x, &idx, y);
+                        vecmat_rows::<T, VECMAT_ROWS>(w, cols, c0, x, &idx, y);
                         cnt = 0;
                     }
                 }
             }
             let mut i = 0;
             while i + 4 <= cnt {
-                vecmat_rows::<T, 4>(w, cols, x, &[idx[i], idx[i + 1], idx[i + 2], idx[i + 3]], y);
+                let four = [idx[i], idx[i + 1], idx[i + 2], idx[i + 3]];
+                vecmat_rows::<T, 4>(w, cols, c0, x, &four, y);
                 i += 4;
             }
             while i < cnt {
-                vecmat_rows::<T, 1>(w, cols, x, &[idx[i]], y);
+                vecmat_rows::<T, 1>(w, cols, c0, x, &[idx[i]], y);
                 i += 1;
             }
         }
@@ -316,6 +336,7 @@ macro_rules! simd_kernels {
         unsafe fn vecmat_rows<T: Elem, const R: usize>(
             w: &[T],
             cols: usize,
+            c0: usize,
             x: &[f32],
             idx: &[usize; R],
             y: &mut [f32],
@@ -323,12 +344,13 @@ macro_rules! simd_kernels {
             let mut rows = [w.as_ptr(); R];
             let mut coefs = [zero(); R];
             for i in 0..R {
-                rows[i] = w.as_ptr().add(idx[i] * cols);
+                rows[i] = w.as_ptr().add(idx[i] * cols + c0);
                 coefs[i] = splat(x[idx[i]]);
             }
             let yp = y.as_mut_ptr();
+            let width = y.len();
             let mut c = 0;
-            while c + L <= cols {
+            while c + L <= width {
                 let mut acc = load(yp.add(c));
                 for i in 0..R {
                     acc = fma(coefs[i], T::loadw(rows[i].add(c)), acc);
@@ -336,8 +358,8 @@ macro_rules! simd_kernels {
                 store(yp.add(c), acc);
                 c += L;
             }
-            if c < cols {
-                let n = cols - c;
+            if c < width {
+                let n = width - c;
                 let mut acc = load_part(yp.add(c), n);
                 for i in 0..R {
                     acc = fma(coefs[i], T::loadw_part(rows[i].add(c), n), acc);

@@ -122,7 +122,11 @@ static void test_params(void) {
     CHECK(m == NULL);
     p = dsnet_model_default_params();
     p.struct_size = sizeof(dsnet_model_params) - 2; /* cuts the last field */
-    CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "ends inside field vertex_weights_len");
+    CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "ends inside field reserved1");
+    p = dsnet_model_default_params();
+    p.parallel_step = 2;
+    CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "parallel_step is 2");
+    CHECK(m == NULL);
     p = dsnet_model_default_params();
     p.isa = 99;
     CHECK_STATUS(dsnet_model_load(NULL, &p, &m), DSNET_STATUS_INVALID_ARGUMENT, "isa");

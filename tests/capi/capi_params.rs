@@ -107,6 +107,8 @@ fn params_layout_has_no_implicit_padding() {
         (offset_of!(dsnet_model_params, transition_seconds), 4),
         (offset_of!(dsnet_model_params, vertex_weights), size_of::<*const f32>()),
         (offset_of!(dsnet_model_params, vertex_weights_len), size_of::<usize>()),
+        (offset_of!(dsnet_model_params, parallel_step), 4),
+        (offset_of!(dsnet_model_params, reserved1), 4),
     ];
     let mut end = 0;
     for (offset, size) in fields {
@@ -126,6 +128,7 @@ fn defaults_are_the_rust_defaults() {
     assert_eq!(d.dense_weights, dsnet_weight_storage::AsStored as c_int);
     assert_eq!(d.decoder_compute, dsnet_decoder_compute::F32 as c_int);
     assert_eq!(d.threads, 0);
+    assert_eq!((d.parallel_step, d.reserved1), (0, 0));
     // Stable values: C code compiled against any header keeps meaning the same thing.
     assert_eq!(
         [

@@ -17,4 +17,5 @@ mod dynamics_load;
 mod dynamics_parity;
 mod features_golden;
 mod network_golden;
+mod parallel_step;
 mod precision;

@@ -84,7 +84,7 @@ fn int8_vecmat_acc_matches_scalar_and_the_dequantized_f32_kernel() {
             }
         }
         let mut want = y0.clone();
-        scalar::vecmat_acc(&w, rows, cols, &x, &mut want);
+        scalar::vecmat_acc(&w, rows, cols, 0, &x, &mut want);
         for k in &levels {
             let what = format!("int8 vecmat_acc {} [{rows}, {cols}]", k.isa());
             let (mut got, mut got_f32) = (y0.clone(), y0.clone());

@@ -125,12 +125,51 @@ fn vecmat_acc_matches_scalar() {
                 }
             }
             let mut want = y0.clone();
-            scalar::vecmat_acc(&w, rows, cols, &x, &mut want);
+            scalar::vecmat_acc(&w, rows, cols, 0, &x, &mut want);
             for k in &levels {
                 let mut got = y0.clone();
                 k.vecmat_acc(&w, rows, cols, &x, &mut got);
                 let what = format!("vecmat_acc {} {} [{rows}, {cols}]", k.isa(), w.dtype_name());
                 assert_close(&what, &got, &want, rows + 1, &scale);
+            }
+        }
+    }
+}
+
+/// A column range of the product (a single character's pose blend shapes split over threads)
+/// has the bits of the whole product's columns, on every level and storage, for ranges that
+/// start and end anywhere (unaligned starts, widths shorter than a vector, tails).
+#[test]
+fn vecmat_acc_columns_equal_the_whole_product_bit_for_bit() {
+    let mut levels = simd_levels();
+    levels.push(Kernels::scalar());
+    let (rows, cols) = (23, 301);
+    let w32 = pseudo(5, rows * cols, 0.05);
+    let mut x = pseudo(55, rows, 1.0);
+    x[4] = 0.0;
+    let y0 = pseudo(555, cols, 1.0);
+    let mut storages: Vec<Weights> = all_dtypes(&w32).into();
+    let int8 = Weights::F32(w32.clone()).to_storage_2d(dsnet::kernels::WeightStorage::Int8, cols);
+    storages.push(int8.unwrap());
+    for w in &storages {
+        for k in &levels {
+            let mut whole = y0.clone();
+            k.vecmat_acc(w, rows, cols, &x, &mut whole);
+            for cuts in [
+                &[0usize, 301][..],
+                &[0, 1, 2, 3, 301],
+                &[0, 16, 17, 100, 257, 301],
+                &[0, 7, 300, 301],
+            ] {
+                let mut parts = y0.clone();
+                for c in cuts.windows(2) {
+                    k.vecmat_acc_columns(w, rows, cols, c[0], &x, &mut parts[c[0]..c[1]]);
+                }
+                let what = format!("{} {} cuts {cuts:?}", k.isa(), w.dtype_name());
+                assert!(
+                    parts.iter().zip(&whole).all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{what}"
+                );
             }
         }
     }

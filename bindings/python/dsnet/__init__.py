@@ -133,6 +133,7 @@ def _params(
     decoder_compute: str = "f32",
     threads: int = 0,
     playback=None,
+    parallel_step: bool = False,
 ):
     from . import _library
 
@@ -158,6 +159,9 @@ def _params(
     if isinstance(threads, bool) or not isinstance(threads, int) or not 0 <= threads < 2**32:
         raise ValueError(f"threads must be an int from 0 to 2**32 - 1, not {threads!r}")
     params.threads = threads
+    if not isinstance(parallel_step, bool):
+        raise ValueError(f"parallel_step must be a bool, not {parallel_step!r}")
+    params.parallel_step = int(parallel_step)
     return params
 
 
@@ -219,6 +223,8 @@ class Model(_Closing):
         decoder_compute: arithmetic of the decoder's Chebyshev convolutions, ``"f32"`` (default)
             or ``"bf16"`` (bf16 activations and weights, f32 accumulation; faster, less precise).
         threads: worker threads for :meth:`step_batch` (0 or 1: the calling thread; default 0).
+        parallel_step: with ``threads`` > 1, a single character's frame uses the workers too (a
+            hero character's latency; bit-identical results; default False).
         max_steps_per_advance: most model frames one :meth:`Character.advance` runs (default 4).
         startup_ramp_seconds: blend the dynamic offsets in over this many seconds after a start,
             reset or teleport (default 0: the exact model).
@@ -241,6 +247,7 @@ class Model(_Closing):
         dense_weights: str = "as_stored",
         decoder_compute: str = "f32",
         threads: int = 0,
+        parallel_step: bool = False,
         max_steps_per_advance=None,
         startup_ramp_seconds=None,
         teleport_distance=None,
@@ -261,7 +268,9 @@ class Model(_Closing):
             "transition_seconds": transition_seconds,
             "vertex_weights": vertex_weights,
         }
-        params = _params(lib, isa, pose_blend_shapes, dense_weights, decoder_compute, threads, playback)
+        params = _params(
+            lib, isa, pose_blend_shapes, dense_weights, decoder_compute, threads, playback, parallel_step
+        )
         handle = ctypes.c_void_p()
         if isinstance(dynamics, str) and dynamics in DEMO_DYNAMICS:
             if body is not None:
@@ -339,8 +348,8 @@ class Model(_Closing):
     @property
     def params(self) -> dict:
         """The options the model was loaded with: ``isa`` (the level in use, never ``"auto"``),
-        ``pose_blend_shapes``, ``dense_weights``, ``decoder_compute`` (as requested) and
-        ``threads``."""
+        ``pose_blend_shapes``, ``dense_weights``, ``decoder_compute`` (as requested), ``threads``
+        and ``parallel_step``."""
         from . import _library
 
         p = self._lib.dsnet_model_default_params()
@@ -351,6 +360,7 @@ class Model(_Closing):
             "dense_weights": _name_of(_library.WEIGHT_STORAGE, p.dense_weights),
             "decoder_compute": _name_of(_library.DECODER_COMPUTE, p.decoder_compute),
             "threads": p.threads,
+            "parallel_step": bool(p.parallel_step),
         }
 
     @property

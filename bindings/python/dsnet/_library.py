@@ -117,6 +117,8 @@ class ModelParams(ctypes.Structure):
         ("transition_seconds", c_float),
         ("vertex_weights", POINTER(c_float)),
         ("vertex_weights_len", c_size_t),
+        ("parallel_step", c_uint32),
+        ("reserved1", c_uint32),
     ]
 
 

@@ -140,3 +140,22 @@ def test_interpolate_pose_is_a_slerp():
     np.testing.assert_allclose(mid[3:], [0.0, 1.25, 0.0], atol=1e-6)
     with pytest.raises(dsnet.Error, match="multiple of 3"):
         dsnet.interpolate_pose(a[:4], b[:4], 0.5)
+
+
+def test_parallel_step_is_bit_identical_to_one_thread():
+    # A hero character on two threads (parallel_step): the same bits as the one-thread model,
+    # for steps and for advance calls at 144 Hz (most of them run no model frame).
+    one = dsnet.Model(dynamics="demo")
+    two = dsnet.Model(dynamics="demo", threads=2, parallel_step=True)
+    assert two.params["parallel_step"] and two.params["threads"] == 2
+    a, b = one.character(), two.character()
+    for f in range(40):
+        p, t = walk(f / 60)
+        if f < 20:
+            va, vb = a.step(p, t), b.step(p, t)
+        else:
+            va, vb = a.advance(p, t, dt=1 / 144), b.advance(p, t, dt=1 / 144)
+        assert np.array_equal(va, vb), f
+        assert np.array_equal(a.dynamic_offsets, b.dynamic_offsets), f
+    assert a.save_state() == b.save_state()
+    assert np.abs(b.dynamic_offsets).max() > 1e-4

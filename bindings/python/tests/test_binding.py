@@ -502,13 +502,16 @@ def test_network_state_and_errors():
 
 @needs_library
 def test_speed_options_reach_the_model():
-    m = dsnet.Model(isa="scalar", pose_blend_shapes="f32", dense_weights="bf16", decoder_compute="bf16", threads=2)
+    m = dsnet.Model(
+        isa="scalar", pose_blend_shapes="f32", dense_weights="bf16", decoder_compute="bf16", threads=2, parallel_step=True
+    )
     assert m.params == {
         "isa": "scalar",
         "pose_blend_shapes": "f32",
         "dense_weights": "bf16",
         "decoder_compute": "bf16",
         "threads": 2,
+        "parallel_step": True,
     }
     assert m.pose_blend_shapes_storage == "f32"
     # Defaults: isa resolves to the level in use.
@@ -516,7 +519,8 @@ def test_speed_options_reach_the_model():
     assert d.params["isa"] == d.isa != "auto"
     assert (d.params["pose_blend_shapes"], d.params["decoder_compute"], d.params["threads"]) == ("as_stored", "f32", 0)
     assert d.pose_blend_shapes_storage == "f32"  # the fixture stores f32
-    for kwargs in ({"pose_blend_shapes": "f8"}, {"dense_weights": 3}, {"decoder_compute": "f16"}, {"threads": -1}, {"threads": 1.5}):
+    assert d.params["parallel_step"] is False
+    for kwargs in ({"pose_blend_shapes": "f8"}, {"dense_weights": 3}, {"decoder_compute": "f16"}, {"threads": -1}, {"threads": 1.5}, {"parallel_step": 1}):
         with pytest.raises(ValueError, match=next(iter(kwargs))):
             dsnet.Model(**kwargs)
 
