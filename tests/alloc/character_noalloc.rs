@@ -109,3 +109,42 @@ pub fn advance_and_controls_allocate_nothing() {
     });
     assert_eq!(n, 0, "allocations during advance and the game-loop controls");
 }
+
+/// One character's frame on two threads (`ModelParams::parallel_step`) allocates nothing on any
+/// thread (the model's worker included): steps, advance calls at 144 Hz and 24 Hz, with f32 and
+/// int8 pose blend shapes, on the demo dynamics.
+pub fn parallel_frames_allocate_nothing() {
+    use dsnet::demo::dynamics::DemoLatent;
+    use dsnet::kernels::WeightStorage;
+    for pbs in [WeightStorage::F32, WeightStorage::Int8] {
+        let params = ModelParams {
+            threads: 2,
+            parallel_step: true,
+            pose_blend_shapes: pbs,
+            ..Default::default()
+        };
+        let model = Arc::new(Model::demo_with_dynamics(DemoLatent::Z8, &params).unwrap());
+        assert!(model.parallel_step());
+        let mut ch = Character::new(Arc::clone(&model), &[0.3, -0.2]).unwrap();
+        let j = model.num_joints();
+        let poses: Vec<Vec<f32>> = (0..30)
+            .map(|t| (0..3 * j).map(|i| 0.3 * ((t * 72 + i) as f32 * 0.37).sin()).collect())
+            .collect();
+        for pose in &poses[..3] {
+            ch.step(pose, &[0.0; 3]).unwrap();
+        }
+        let n = alloc_support::on_every_thread(|| {
+            for (t, pose) in poses.iter().enumerate().skip(3) {
+                let transl = [0.0, 0.01 * t as f32, 0.0];
+                let v = match t % 3 {
+                    0 => ch.step(pose, &transl).unwrap(),
+                    1 => ch.advance(pose, &transl, 1.0 / 144.0).unwrap(),
+                    _ => ch.advance(pose, &transl, 1.0 / 24.0).unwrap(),
+                };
+                assert!(v[0].is_finite());
+            }
+            assert!(ch.dynamic_offsets().iter().any(|&d| d != 0.0));
+        });
+        assert_eq!(n, 0, "allocations during parallel frames ({pbs:?} pose blend shapes)");
+    }
+}

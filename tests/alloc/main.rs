@@ -53,6 +53,10 @@ const TESTS: &[(&str, fn())] = &[
         character_noalloc::advance_and_controls_allocate_nothing,
     ),
     (
+        "character_noalloc::parallel_frames_allocate_nothing",
+        character_noalloc::parallel_frames_allocate_nothing,
+    ),
+    (
         "character_noalloc::network_steps_allocate_nothing",
         character_noalloc::network_steps_allocate_nothing,
     ),
