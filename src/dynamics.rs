@@ -14,6 +14,18 @@ use crate::error::{check_input, Error, Result};
 use crate::features::{FeatureSet, FrameHistory, Startup};
 use crate::kernels::{Csr, Kernels, WeightStorage, Weights};
 use crate::network::{Activation, BatchNorm, Dense, Gru, Layer, LayerStack, Lstm, NetworkState};
+use crate::pool::Team;
+
+/// Where a frame's decode runs ([`DynamicsModel::finish_frame_on`]).
+pub(crate) enum DecodeOn<'a> {
+    /// On the state's own decoder buffers, on the calling thread.
+    Own,
+    /// On given buffers (a batch worker's), on the calling thread.
+    Scratch(&'a mut DecoderScratch),
+    /// On the state's own buffers, split over a team (a single character's parallel frame,
+    /// [`crate::decoder::Decoder::forward_on`]).
+    Team(&'a Team<'a>),
+}
 
 /// The body a dynamics model was trained for (the `body` metadata).
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -335,9 +347,28 @@ impl DynamicsModel {
         scratch: Option<&mut DecoderScratch>,
         out: &mut [f32],
     ) {
+        let on = scratch.map_or(DecodeOn::Own, DecodeOn::Scratch);
+        self.finish_frame_on(kernels, state, on, out);
+    }
+
+    /// [`DynamicsModel::finish_frame`] with the decode where `on` says (the same bits
+    /// everywhere).
+    pub(crate) fn finish_frame_on(
+        &self,
+        kernels: &Kernels,
+        state: &mut DynamicsState,
+        on: DecodeOn<'_>,
+        out: &mut [f32],
+    ) {
         if let Some(d) = &self.decoder {
-            let scratch = scratch.or(state.decoder.as_mut()).expect("a decoder has a scratch");
-            d.forward(kernels, scratch, &state.latent, out).expect("lengths checked at load");
+            let own = state.decoder.as_mut().expect("a decoder has a scratch");
+            let z = &state.latent;
+            match on {
+                DecodeOn::Own => d.forward(kernels, own, z, out),
+                DecodeOn::Scratch(scratch) => d.forward(kernels, scratch, z, out),
+                DecodeOn::Team(team) => d.forward_on(kernels, own, z, out, team),
+            }
+            .expect("lengths checked at load");
         }
         self.denormalize_output(out);
     }

@@ -6,12 +6,40 @@
 //! counter, so the thread count decides only WHO runs an index, never what an index computes:
 //! callers that cut their work into fixed chunks get bit-identical results on any thread count.
 //! Nothing is allocated per job.
+//!
+//! Workers and the submitter spin for up to [`SPIN`] before they sleep (a worker waiting for the
+//! next job, the submitter waiting for the workers to finish), so that a caller running many
+//! short jobs back to back (the passes of a single character's parallel decoder, tens of
+//! microseconds each) does not pay a sleep and wake-up per job.
 
 use std::marker::PhantomData;
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// How long a worker spins for the next job, and the submitter for the workers, before sleeping
+/// on a condition variable. Longer than the gaps between the passes of one parallel frame,
+/// short against a 60 fps frame (a worker spins at most this long after each job: under 1 % of
+/// a core at 60 jobs per second).
+pub(crate) const SPIN: Duration = Duration::from_micros(100);
+
+/// Spins until `done()` or [`SPIN`] has passed; returns whether `done()` held.
+fn spin_until(done: impl Fn() -> bool) -> bool {
+    let start = Instant::now();
+    let mut n = 0u32;
+    loop {
+        if done() {
+            return true;
+        }
+        std::hint::spin_loop();
+        n = n.wrapping_add(1);
+        if n.is_multiple_of(64) && start.elapsed() > SPIN {
+            return done();
+        }
+    }
+}
 
 /// The closure of a job: called with (participant id, chunk index).
 type JobFn = dyn Fn(usize, usize) + Sync;
@@ -49,6 +77,12 @@ struct Shared {
     next: AtomicUsize,
     /// Set when a worker's part of the current job panicked.
     panicked: AtomicBool,
+    /// `State::generation`, readable without the lock (written under it): what a spinning
+    /// worker watches.
+    generation: AtomicU64,
+    /// `State::running`, readable without the lock (written under it, `Release` after the
+    /// worker's part of the job): what a spinning submitter watches.
+    running: AtomicUsize,
 }
 
 impl Shared {
@@ -104,6 +138,8 @@ impl Pool {
             done: Condvar::new(),
             next: AtomicUsize::new(0),
             panicked: AtomicBool::new(false),
+            generation: AtomicU64::new(0),
+            running: AtomicUsize::new(0),
         });
         let mut pool = Pool { shared, workers: Vec::new(), busy: Mutex::new(()) };
         for id in 1..threads.max(1) {
@@ -157,6 +193,8 @@ impl Pool {
             st.job = Some(job);
             st.generation = st.generation.wrapping_add(1);
             st.running = self.workers.len();
+            self.shared.running.store(st.running, Ordering::Relaxed);
+            self.shared.generation.store(st.generation, Ordering::Release);
         }
         self.shared.wake.notify_all();
 
@@ -164,6 +202,9 @@ impl Pool {
         struct Finish<'a>(&'a Shared);
         impl Drop for Finish<'_> {
             fn drop(&mut self) {
+                // `Acquire` pairs with the workers' `Release` store of `running`: their writes
+                // are visible once it reads zero (the lock below orders them too).
+                spin_until(|| self.0.running.load(Ordering::Acquire) == 0);
                 let mut st = self.0.lock();
                 while st.running > 0 {
                     st = self.0.done.wait(st).unwrap_or_else(PoisonError::into_inner);
@@ -196,6 +237,7 @@ fn worker(shared: &Shared, id: usize) {
     shared.done.notify_all();
     let mut seen = 0u64;
     loop {
+        spin_until(|| shared.generation.load(Ordering::Acquire) != seen);
         let job = {
             let mut st = shared.lock();
             while st.generation == seen && !st.shutdown {
@@ -214,8 +256,61 @@ fn worker(shared: &Shared, id: usize) {
         }
         let mut st = shared.lock();
         st.running -= 1;
+        shared.running.store(st.running, Ordering::Release);
         if st.running == 0 {
             shared.done.notify_all();
+        }
+    }
+}
+
+/// The threads of one character's parallel frame ([`crate::model::ModelParams::parallel_step`]):
+/// the pool, and the work that runs beside the frame's serial stages (the pose blend shapes, in
+/// `side_chunks` chunks), which runs exactly once: inside [`Team::run_beside`] when a decode
+/// starts, else in [`Team::finish`].
+pub(crate) struct Team<'a> {
+    pool: &'a Pool,
+    side_chunks: usize,
+    side: &'a (dyn Fn(usize) + Sync),
+    side_done: std::cell::Cell<bool>,
+}
+
+impl<'a> Team<'a> {
+    /// A team on `pool` with `side(i)` for `i` in `0..side_chunks` to run once.
+    pub(crate) fn new(
+        pool: &'a Pool,
+        side_chunks: usize,
+        side: &'a (dyn Fn(usize) + Sync),
+    ) -> Self {
+        Team { pool, side_chunks, side, side_done: std::cell::Cell::new(false) }
+    }
+
+    /// The pool, for the passes of the parallel stages.
+    pub(crate) fn pool(&self) -> &Pool {
+        self.pool
+    }
+
+    /// Runs `first` on one thread while the others run side chunks (and that thread too, once
+    /// `first` is done); the side chunks run here only the first time.
+    pub(crate) fn run_beside(&self, first: impl FnOnce() + Send) {
+        let side = if self.side_done.replace(true) { 0 } else { self.side_chunks };
+        let first = Mutex::new(Some(first));
+        let side_fn = self.side;
+        self.pool.run(1 + side, &|_, i| {
+            if i == 0 {
+                // Index 0 runs once: the lock never waits, and `first` is there.
+                let f = first.lock().unwrap_or_else(PoisonError::into_inner).take();
+                f.expect("index 0 runs once")();
+            } else {
+                side_fn(i - 1);
+            }
+        });
+    }
+
+    /// Runs the side chunks if [`Team::run_beside`] has not.
+    pub(crate) fn finish(&self) {
+        if !self.side_done.replace(true) {
+            let side_fn = self.side;
+            self.pool.run(self.side_chunks, &|_, i| side_fn(i));
         }
     }
 }
@@ -248,6 +343,19 @@ impl<'a, T> Parts<'a, T> {
         let a = i.saturating_mul(self.part).min(self.len);
         let b = a.saturating_add(self.part).min(self.len);
         // SAFETY: `a..b` lies inside the mutably borrowed slice; exclusive access to the part
+        // is the caller's contract.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(a), b - a) }
+    }
+
+    /// Elements `range` (clamped to the slice), whatever the part size.
+    ///
+    /// # Safety
+    /// While the result lives, no other call may obtain an overlapping range or part.
+    #[allow(clippy::mut_from_ref)]
+    pub(crate) unsafe fn range(&self, range: std::ops::Range<usize>) -> &mut [T] {
+        let b = range.end.min(self.len);
+        let a = range.start.min(b);
+        // SAFETY: `a..b` lies inside the mutably borrowed slice; exclusive access to the range
         // is the caller's contract.
         unsafe { std::slice::from_raw_parts_mut(self.ptr.add(a), b - a) }
     }

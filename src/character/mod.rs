@@ -26,12 +26,12 @@ mod state;
 
 use crate::body::posing::{PosedBody, ShapedBody};
 use crate::decoder::DecoderScratch;
-use crate::dynamics::{DynamicsModel, DynamicsState};
+use crate::dynamics::{DecodeOn, DynamicsModel, DynamicsState};
 use crate::error::{check_finite, check_input, Error, Result};
 use crate::model::Model;
-use crate::pool::Parts;
+use crate::pool::{Parts, Team};
 use playback::Playback;
-use std::sync::{Arc, Mutex, PoisonError};
+use std::sync::Arc;
 
 pub(crate) use playback::{check_dt, AdvancePlan};
 pub use playback::{MAX_DECODE_INTERVAL, MAX_GAIN};
@@ -166,29 +166,23 @@ impl Character {
             return;
         }
         let Character { dynamics, playback, latent, body: posed, .. } = self;
-        let decode = model_frame.map(|ran| Mutex::new((ran, dynamics, playback, latent)));
-        let first = usize::from(decode.is_some());
         let (feature, rest) = posed.correctives_parts_mut();
         let cols = rest.len();
         let parts = Parts::new(rest, PBS_COLUMNS);
-        model.workers().run(first + cols.div_ceil(PBS_COLUMNS), &|_, i| {
-            if let Some(decode) = decode.as_ref().filter(|_| i == 0) {
-                // Taken once (index 0 runs once): the lock never waits.
-                let mut g = decode.lock().unwrap_or_else(PoisonError::into_inner);
-                let (ran, dynamics, playback, latent) = &mut *g;
-                decode_model_frame(&model, dynamics, playback, latent, *ran, None);
-                return;
-            }
-            let c = i - first;
-            // SAFETY: the pool runs each index once, so each column block is taken once.
+        let correctives = |c: usize| {
+            // SAFETY: a team runs each side chunk once, so each column block is taken once.
             let y = unsafe { parts.get(c) };
             y.fill(0.0);
             let rows = feature.len();
             kernels.vecmat_acc_columns(&body.pose_dirs, rows, cols, c * PBS_COLUMNS, feature, y);
-        });
-        if model_frame.is_some() {
+        };
+        let team = Team::new(model.workers(), cols.div_ceil(PBS_COLUMNS), &correctives);
+        if let Some(ran) = model_frame {
+            decode_model_frame(&model, dynamics, playback, latent, ran, DecodeOn::Team(&team));
             self.frames = self.frames.saturating_add(1);
         }
+        // Without a decode (a start-up frame, level of detail, dynamics off, no model frame).
+        team.finish();
     }
 
     /// Checks a frame's pose (3 J values) and translation (3 values): lengths, finiteness and
@@ -281,7 +275,8 @@ impl Character {
         let model = Arc::clone(&self.model);
         let (dynamics, playback, latent) =
             (&mut self.dynamics, &mut self.playback, &mut self.latent);
-        decode_model_frame(&model, dynamics, playback, latent, ran, decoder_scratch);
+        let on = decoder_scratch.map_or(DecodeOn::Own, DecodeOn::Scratch);
+        decode_model_frame(&model, dynamics, playback, latent, ran, on);
         self.frames = self.frames.saturating_add(1);
     }
 
@@ -487,18 +482,19 @@ fn no_dynamics() -> Error {
 const PBS_COLUMNS: usize = 1024;
 
 /// The decode of a model frame on a character's parts ([`Character::finish_model_frame`]
-/// without the frame count): the dynamic offsets with the controls applied, and the latent.
+/// without the frame count): the dynamic offsets with the controls applied, and the latent; the
+/// decode runs where `on` says.
 fn decode_model_frame(
     model: &Model,
     dynamics: &mut Option<DynamicsState>,
     playback: &mut Playback,
     latent: &mut [f32],
     ran: bool,
-    decoder_scratch: Option<&mut DecoderScratch>,
+    on: DecodeOn<'_>,
 ) {
     if let (Some(state), Some(d)) = (dynamics, model.dynamics()) {
         let (k, params) = (model.kernels(), model.playback());
-        playback.finish_model_frame(k, d, state, ran, decoder_scratch, params);
+        playback.finish_model_frame(k, d, state, ran, on, params);
         if ran {
             latent.copy_from_slice(state.latent());
         }

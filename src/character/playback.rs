@@ -9,8 +9,7 @@
 
 use super::Character;
 use crate::body::rotation::{interpolate_pose, interpolate_translation};
-use crate::decoder::DecoderScratch;
-use crate::dynamics::{DynamicsModel, DynamicsState};
+use crate::dynamics::{DecodeOn, DynamicsModel, DynamicsState};
 use crate::error::{Error, Result};
 use crate::format::state_blob::PlaybackRecord;
 use crate::kernels::Kernels;
@@ -125,7 +124,7 @@ impl Playback {
         d: &DynamicsModel,
         state: &mut DynamicsState,
         ran: bool,
-        scratch: Option<&mut DecoderScratch>,
+        on: DecodeOn<'_>,
         params: &PlaybackParams,
     ) {
         let frame_rate = d.frame_rate();
@@ -152,14 +151,14 @@ impl Playback {
         // A model without a decoder has nothing to skip: its interval is 1.
         let k = if d.decoder().is_some() { r.decode_interval } else { 1 };
         if k == 1 {
-            d.finish_frame(kernels, state, scratch, &mut self.frame);
+            d.finish_frame_on(kernels, state, on, &mut self.frame);
             r.decoded_valid = false;
             apply_scale(&mut self.frame, scale, weights);
             return;
         }
         if r.frames_since_decode == 0 || !r.decoded_valid {
             std::mem::swap(&mut self.decoded, &mut self.prev_decoded);
-            d.finish_frame(kernels, state, scratch, &mut self.decoded);
+            d.finish_frame_on(kernels, state, on, &mut self.decoded);
             if !r.decoded_valid {
                 self.prev_decoded.copy_from_slice(&self.decoded);
             }

@@ -24,9 +24,10 @@ use super::operator::{ChebOperator, UpsampleOperator};
 use super::upsample::check_csr;
 use super::upsample::Upsample;
 use crate::error::{check_finite, Error, Result};
-use crate::kernels::cheb::{self, DenseWeights, Subtract};
+use crate::kernels::cheb::{self, DenseWeights, SharedRows, Subtract};
 use crate::kernels::{Csr, DecoderCompute, Kernels};
 use crate::network::Activation;
+use crate::pool::{Parts, Pool};
 
 /// `y = act(sum_k T_k W_k + b)` on a signal `x` `[V, in]` (vertex-major), with `T_0 = x`,
 /// `T_1 = L~ x`, `T_k = 2 L~ T_{k-1} - T_{k-2}`; `L~` is the layer's own `[V, V]` operator (for the
@@ -70,7 +71,16 @@ struct Split {
     isolated: Vec<(usize, usize)>,
     /// `W_eff = W_0 - W_2 + W_4 - ...` `[in, out]`.
     w_eff: Vec<f32>,
+    /// `isolated` cut into pieces of at most [`PART_ROWS`] vertices, each from its run's start
+    /// on (so a piece's vertices go through the kernel as in the whole run): the chunks of a
+    /// parallel per-vertex map ([`ChebConv::forward_on`]).
+    pieces: Vec<(usize, usize)>,
 }
+
+/// Rows per chunk of a pass split over a team ([`ChebConv::forward_on`],
+/// [`ChebConv::forward_upsampled_on`]): a multiple of 16 (the kernels' vertex blocks), about 14
+/// chunks on the finest SMPL level.
+const PART_ROWS: usize = 512;
 
 impl Plan {
     fn new(laplacian: &Csr, inputs: usize, outputs: usize, order: usize, weight: &[f32]) -> Plan {
@@ -138,8 +148,12 @@ impl Plan {
             }
         }
         let f = fused(&operator);
+        let pieces = isolated
+            .iter()
+            .flat_map(|&(s, e)| (s..e).step_by(PART_ROWS).map(move |a| (a, (a + PART_ROWS).min(e))))
+            .collect();
         Plan {
-            split: Some(Split { active, isolated, w_eff }),
+            split: Some(Split { active, isolated, w_eff, pieces }),
             operator,
             clenshaw,
             fused: f,
@@ -330,6 +344,123 @@ impl ChebConv {
                     self.activation.apply(yr);
                 }
             }
+        }
+    }
+
+    /// True when [`ChebConv::forward_on`] splits work over a team: the layer has isolated
+    /// vertices (their per-vertex map splits by vertices).
+    pub fn has_isolated_vertices(&self) -> bool {
+        self.plan.split.is_some()
+    }
+
+    /// [`ChebConv::forward`] with the per-vertex map of the isolated vertices split over `pool`
+    /// (the recurrence on the sub-graph runs on the calling thread first); the same bits.
+    pub(crate) fn forward_on(
+        &self,
+        kernels: &Kernels,
+        x: &[f32],
+        scratch: &mut [f32],
+        y: &mut [f32],
+        pool: &Pool,
+    ) {
+        let Some(split) = &self.plan.split else {
+            return self.forward(kernels, x, scratch, y);
+        };
+        let (v, cin, cout) = (self.vertices, self.inputs, self.outputs);
+        assert!(x.len() == v * cin && y.len() == v * cout && scratch.len() >= self.scratch_len());
+        let a = split.active.len();
+        let (xs, rest) = scratch.split_at_mut(a * cin);
+        let (ys, rest) = rest.split_at_mut(a * cout);
+        for (dst, &src) in xs.chunks_exact_mut(cin).zip(&split.active) {
+            let s = src as usize * cin;
+            dst.copy_from_slice(&x[s..s + cin]);
+        }
+        if !self.series(kernels, xs, rest, ys) {
+            self.activation.apply(ys);
+        }
+        for (src, &dst) in ys.chunks_exact(cout).zip(&split.active) {
+            let d = dst as usize * cout;
+            y[d..d + cout].copy_from_slice(src);
+        }
+        let parts = Parts::new(y, cout);
+        let bias = self.bias.as_deref();
+        pool.run(split.pieces.len(), &|_, i| {
+            let (s, e) = split.pieces[i];
+            // SAFETY: the pool runs each index once and the pieces are disjoint vertex ranges
+            // of isolated vertices (the sub-graph's rows were written above, before the run).
+            let yr = unsafe { parts.range(s * cout..e * cout) };
+            let xr = &x[s * cin..e * cin];
+            cheb::vertex_map(kernels, xr, e - s, cin, &split.w_eff, cout, bias, yr);
+            self.activation.apply(yr);
+        });
+    }
+
+    /// [`ChebConv::forward_upsampled`] with each pass split over `pool`: the coarse products by
+    /// coarse rows, the fine passes by positions of the operator's row order
+    /// ([`cheb::upsampled_series_step_rows`]), [`PART_ROWS`] rows per chunk. Each row is
+    /// computed as in the one-thread pass: the same bits.
+    pub(crate) fn forward_upsampled_on(
+        &self,
+        kernels: &Kernels,
+        up: &UpsampleOperator,
+        coarse: &[f32],
+        scratch: &mut [f32],
+        y: &mut [f32],
+        pool: &Pool,
+    ) {
+        let op = self.plan.fused.as_ref().expect("forward_upsampled_on: layer has no fused kernel");
+        let (v, vc, ci, co, kk) =
+            (self.vertices, up.coarse(), self.inputs, self.outputs, self.order);
+        assert!(up.rows() == v, "forward_upsampled_on: up-sampling to {} vertices", up.rows());
+        assert!(coarse.len() == vc * ci && y.len() == v * co, "forward_upsampled_on: lengths");
+        assert!(scratch.len() >= self.upsampled_scratch_len(up), "forward_upsampled_on: scratch");
+        let (z, rest) = scratch.split_at_mut(vc * co);
+        let coarse_product = |k: usize, z: &mut [f32]| {
+            let parts = Parts::new(z, PART_ROWS * co);
+            let w = self.dense_weights(k);
+            pool.run(vc.div_ceil(PART_ROWS), &|_, c| {
+                // SAFETY: the pool runs each index once, so each part is taken once.
+                let zc = unsafe { parts.get(c) };
+                let (r0, n) = (c * PART_ROWS, zc.len() / co);
+                let xc = &coarse[r0 * ci..(r0 + n) * ci];
+                cheb::dense_product(kernels, xc, n, ci, w, co, zc);
+            });
+        };
+        let pass = |a: f32, n1: Option<&[f32]>, n2, bias, z: &[f32], out: &mut [f32], relu| {
+            let shared = SharedRows::new(out);
+            pool.run(v.div_ceil(PART_ROWS), &|_, c| {
+                let rows = c * PART_ROWS..((c + 1) * PART_ROWS).min(v);
+                // SAFETY: the pool runs each index once and the chunks' positions are
+                // disjoint, so no two calls touch the same row of `out`; `n1`, `n2` and `z`
+                // are other buffers, only read during the run (`n2` may be `out` itself in
+                // place: each call reads its own rows only).
+                unsafe {
+                    cheb::upsampled_series_step_rows(
+                        kernels, op, up, co, a, n1, n2, bias, z, co, shared, rows, relu,
+                    )
+                };
+            });
+        };
+        let n = v * co;
+        let (s0, s1) = rest[..2 * n].split_at_mut(n);
+        // b_k lives in slot k % 2 and overwrites b_{k+2} there.
+        let mut slots: [&mut [f32]; 2] = [s0, s1];
+        for k in (1..kk).rev() {
+            coarse_product(k, z);
+            let [e, o] = &mut slots;
+            let (cur, next): (&mut [f32], &[f32]) = if k % 2 == 0 { (e, o) } else { (o, e) };
+            let n1 = (k + 1 < kk).then_some(next);
+            let n2 = if k + 2 < kk { Subtract::InPlace } else { Subtract::Nothing };
+            pass(2.0, n1, n2, None, z, cur, false);
+        }
+        coarse_product(0, z);
+        let [b2, b1] = &slots;
+        let n1 = (kk > 1).then_some(&b1[..]);
+        let n2 = if kk > 2 { Subtract::Signal(b2) } else { Subtract::Nothing };
+        let relu = self.activation == Activation::Relu;
+        pass(1.0, n1, n2, self.bias.as_deref(), z, y, relu);
+        if !relu {
+            self.activation.apply(y);
         }
     }
 

@@ -19,6 +19,7 @@ use crate::error::{Error, Result};
 use crate::kernels::aligned::AlignedVec;
 use crate::kernels::{DecoderCompute, Kernels};
 use crate::network::{Activation, BatchNorm, Dense};
+use crate::pool::{Pool, Team};
 
 /// Largest number of values a decoder stage may output (1 GiB of f32), so that a hostile file
 /// cannot make the per-character buffers explode.
@@ -250,6 +251,72 @@ impl Decoder {
         z: &[f32],
         out: &mut [f32],
     ) -> Result<()> {
+        self.check_forward(scratch, z, out)?;
+        let mut cursor = Cursor::new(scratch, z);
+        for i in 0..self.stages.len() {
+            self.run_stage(kernels, i, &mut cursor, out, None);
+        }
+        if self.stages.is_empty() {
+            out.copy_from_slice(&cursor.a[..self.output_width]);
+        }
+        Ok(())
+    }
+
+    /// [`Decoder::forward`] on a team of threads (a single character's parallel frame): the
+    /// stages before the first large one ([`PARALLEL_ROWS`] or more vertices) run on one thread
+    /// beside the team's side work, the large ones in passes split over the team
+    /// ([`ChebConv::forward_upsampled_on`], [`ChebConv::forward_on`]). Every value is computed
+    /// as in [`Decoder::forward`], so the output has the same bits.
+    pub(crate) fn forward_on(
+        &self,
+        kernels: &Kernels,
+        scratch: &mut DecoderScratch,
+        z: &[f32],
+        out: &mut [f32],
+        team: &Team<'_>,
+    ) -> Result<()> {
+        self.check_forward(scratch, z, out)?;
+        let n = self.stages.len();
+        let first_large = (0..n).find(|&i| self.is_large(i)).unwrap_or(n);
+        let mut cursor = Cursor::new(scratch, z);
+        {
+            let (cursor, out) = (&mut cursor, &mut *out);
+            team.run_beside(move || {
+                for i in 0..first_large {
+                    self.run_stage(kernels, i, cursor, out, None);
+                }
+            });
+        }
+        for i in first_large..n {
+            self.run_stage(kernels, i, &mut cursor, out, Some(team.pool()));
+        }
+        if n == 0 {
+            out.copy_from_slice(&cursor.a[..self.output_width]);
+        }
+        Ok(())
+    }
+
+    /// Number of stages a decode on a team of threads splits over it (the others run on one
+    /// thread): Chebyshev convolutions of at least [`PARALLEL_ROWS`] vertices, fused with their
+    /// up-sampling or with isolated vertices.
+    pub fn parallel_stages(&self) -> usize {
+        (0..self.stages.len()).filter(|&i| self.is_large(i)).count()
+    }
+
+    /// True when stage `i` is a Chebyshev convolution with a parallel form (fused with its
+    /// up-sampling, or with isolated vertices) and at least [`PARALLEL_ROWS`] vertices.
+    fn is_large(&self, i: usize) -> bool {
+        match &self.stages[i] {
+            Stage::ChebConv(c) => {
+                c.vertices() >= PARALLEL_ROWS
+                    && (self.upsampled[i].is_some() || c.has_isolated_vertices())
+            }
+            _ => false,
+        }
+    }
+
+    /// The length checks of [`Decoder::forward`].
+    fn check_forward(&self, scratch: &DecoderScratch, z: &[f32], out: &[f32]) -> Result<()> {
         if z.len() != self.input_width {
             return Err(Error::Length {
                 what: "decoder input".into(),
@@ -270,41 +337,76 @@ impl Decoder {
         {
             return Err(Error::Mismatch("decoder scratch was made for another decoder".into()));
         }
-        let DecoderScratch { ping, pong, cheb } = scratch;
-        let (mut a, mut b) = (&mut ping[..], &mut pong[..]);
-        a[..self.input_width].copy_from_slice(z);
-        let n = self.stages.len();
-        for (i, (stage, plan)) in self.stages.iter().zip(&self.plans).enumerate() {
-            if i + 1 < n && self.upsampled[i + 1].is_some() {
-                // Up-sampling fused into the next stage: `a` keeps the coarse signal.
-                continue;
-            }
-            // The last stage writes the caller's buffer directly (no copy of the output).
-            let y: &mut [f32] = if i + 1 == n { &mut *out } else { &mut b[..plan.output] };
-            if let (Stage::ChebConv(c), Some(up)) = (stage, &self.upsampled[i]) {
-                let coarse = &a[..self.plans[i - 1].input];
-                c.forward_upsampled(kernels, up, coarse, cheb, y);
-                std::mem::swap(&mut a, &mut b);
-                continue;
-            }
-            let x = &a[..plan.input];
-            match stage {
-                Stage::Dense(d) => d.forward(kernels, x, y),
-                Stage::Activation(act) => {
-                    y.copy_from_slice(x);
-                    act.apply(y);
-                }
-                Stage::BatchNorm(bn) => bn.forward(x, y),
-                Stage::Reshape { .. } => y.copy_from_slice(x),
-                Stage::Upsample(u) => u.forward(kernels, x, plan.channels, y),
-                Stage::ChebConv(c) => c.forward(kernels, x, cheb, y),
-            }
-            std::mem::swap(&mut a, &mut b);
-        }
-        if n == 0 {
-            out.copy_from_slice(&a[..self.output_width]);
-        }
         Ok(())
+    }
+
+    /// Runs stage `i` from `cursor.a` into `cursor.b` (the last stage into `out`) and swaps
+    /// them; an up-sampling fused into the next stage is skipped (`a` keeps the coarse signal).
+    /// With `pool`, a large Chebyshev convolution runs its passes split over it.
+    fn run_stage(
+        &self,
+        kernels: &Kernels,
+        i: usize,
+        cursor: &mut Cursor<'_>,
+        out: &mut [f32],
+        pool: Option<&Pool>,
+    ) {
+        let n = self.stages.len();
+        if i + 1 < n && self.upsampled[i + 1].is_some() {
+            return;
+        }
+        let pool = pool.filter(|_| self.is_large(i));
+        let (stage, plan) = (&self.stages[i], &self.plans[i]);
+        let Cursor { a, b, cheb } = cursor;
+        // The last stage writes the caller's buffer directly (no copy of the output).
+        let y: &mut [f32] = if i + 1 == n { out } else { &mut b[..plan.output] };
+        match (stage, &self.upsampled[i], pool) {
+            (Stage::ChebConv(c), Some(up), None) => {
+                c.forward_upsampled(kernels, up, &a[..self.plans[i - 1].input], cheb, y)
+            }
+            (Stage::ChebConv(c), Some(up), Some(pool)) => {
+                c.forward_upsampled_on(kernels, up, &a[..self.plans[i - 1].input], cheb, y, pool)
+            }
+            (Stage::ChebConv(c), None, Some(pool)) => {
+                c.forward_on(kernels, &a[..plan.input], cheb, y, pool)
+            }
+            (stage, _, _) => {
+                let x = &a[..plan.input];
+                match stage {
+                    Stage::Dense(d) => d.forward(kernels, x, y),
+                    Stage::Activation(act) => {
+                        y.copy_from_slice(x);
+                        act.apply(y);
+                    }
+                    Stage::BatchNorm(bn) => bn.forward(x, y),
+                    Stage::Reshape { .. } => y.copy_from_slice(x),
+                    Stage::Upsample(u) => u.forward(kernels, x, plan.channels, y),
+                    Stage::ChebConv(c) => c.forward(kernels, x, cheb, y),
+                }
+            }
+        }
+        std::mem::swap(a, b);
+    }
+}
+
+/// Vertices from which a Chebyshev convolution of a parallel decode runs split over the team
+/// ([`Decoder::forward_on`]): below it, a pass is too short for the split to pay.
+pub const PARALLEL_ROWS: usize = 1024;
+
+/// Where a decode stands: the signal `a` of the last stage, the buffer `b` the next writes, and
+/// the Chebyshev buffers.
+struct Cursor<'s> {
+    a: &'s mut [f32],
+    b: &'s mut [f32],
+    cheb: &'s mut [f32],
+}
+
+impl<'s> Cursor<'s> {
+    /// A decode of `z` on `scratch` (lengths checked by [`Decoder::check_forward`]).
+    fn new(scratch: &'s mut DecoderScratch, z: &[f32]) -> Cursor<'s> {
+        let DecoderScratch { ping, pong, cheb } = scratch;
+        ping[..z.len()].copy_from_slice(z);
+        Cursor { a: &mut ping[..], b: &mut pong[..], cheb: &mut cheb[..] }
     }
 }
 

@@ -108,6 +108,10 @@ fn a_parallel_frame_is_bit_identical_to_the_one_thread_frame() {
             let serial = model(isa, pbs, 1, false);
             let parallel = model(isa, pbs, 2, true);
             assert!(!serial.parallel_step() && parallel.parallel_step());
+            // The two finest Chebyshev convolutions (1723 vertices fused with its up-sampling,
+            // 6890 fused, 6890 with isolated vertices) split over the threads.
+            let decoder = parallel.dynamics().and_then(|d| d.decoder()).unwrap();
+            assert_eq!(decoder.parallel_stages(), 3, "{isa} {pbs:?}");
             let mut a = Character::new(Arc::clone(&serial), &betas).unwrap();
             let mut b = Character::new(Arc::clone(&parallel), &betas).unwrap();
             let (sa, sb) = (drive(&mut a), drive(&mut b));

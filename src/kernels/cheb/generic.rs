@@ -581,8 +581,8 @@ macro_rules! cheb_level {
         /// See `super::upsampled_series_step`: `ROWS` rows per step (then one at a time).
         #[target_feature(enable = $feat)]
         pub(super) unsafe fn upsampled_series<const CO: usize>(args: UpArgs<'_, '_>) {
-            let UpArgs { op, up, a, n1, n2, bias, z, z_stride, out, relu } = args;
-            let (zp, op_out) = (z.as_ptr(), out.as_mut_ptr());
+            let UpArgs { op, up, a, n1, n2, bias, z, z_stride, out, rows, relu, .. } = args;
+            let (zp, op_out) = (z.as_ptr(), out);
             let n1 = n1.map(|p| p.as_ptr());
             // In place, each row's previous value is read before the row is stored.
             let n2 = match n2 {
@@ -601,10 +601,14 @@ macro_rules! cheb_level {
             }
             for g in op.groups {
                 let d = g.degree;
-                let mut pos = g.start;
+                // The group's positions within this call's `rows`.
+                let (mut pos, end) = (g.start.max(rows.start), g.end.min(rows.end));
+                if pos >= end {
+                    continue;
+                }
                 macro_rules! blocks {
                     ($r:expr, $d:expr, $du:expr, $zs:expr) => {
-                        while g.end - pos >= $r {
+                        while end - pos >= $r {
                             let e = g.first + (pos - g.start) * d;
                             up_block::<CO, { $r }, { $d }, { $du }, { $zs }>(
                                 order.add(pos),

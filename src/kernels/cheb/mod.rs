@@ -39,6 +39,7 @@ use super::{Isa, Kernels};
 use crate::error::{Error, Result};
 use half::bf16;
 use scalar::{scalar_dense_rows, scalar_recurrence, scalar_series, scalar_upsampled_series};
+use std::marker::PhantomData;
 
 #[macro_use]
 mod generic;
@@ -470,7 +471,13 @@ pub fn upsampled_series_step<'a>(
         assert!(p.len() == v * outputs, "fused cheb: n2 length");
     }
     assert!(bias.is_none_or(|b| b.len() == outputs), "fused cheb: bias length");
-    let args = UpArgs { op, up, a, n1, n2, bias, z, z_stride, out, relu };
+    let (rows, out) = (0..v, out.as_mut_ptr());
+    let args = UpArgs { op, up, a, n1, n2, bias, z, z_stride, out, rows, relu, _out: PhantomData };
+    upsampled_series_dispatch(kernels, outputs, args)
+}
+
+/// Runs checked [`UpArgs`] on the kernels' level.
+fn upsampled_series_dispatch(kernels: &Kernels, outputs: usize, args: UpArgs<'_, '_>) {
     macro_rules! go {
         ($m:ident) => {
             match outputs {
@@ -482,7 +489,76 @@ pub fn upsampled_series_step<'a>(
     by_level!(kernels, false, go, scalar_upsampled_series(args, outputs))
 }
 
-/// Arguments of [`upsampled_series_step`] after the checks.
+/// A `[V, out]` output signal whose rows several threads write at once, each its own rows (the
+/// passes of [`upsampled_series_step_rows`]); made from the mutable borrow it holds.
+#[derive(Clone, Copy, Debug)]
+pub struct SharedRows<'a> {
+    ptr: *mut f32,
+    len: usize,
+    _borrow: PhantomData<&'a mut [f32]>,
+}
+
+// SAFETY: a `SharedRows` is only written through `upsampled_series_step_rows`, whose contract
+// makes the threads' rows disjoint; the values are plain `f32`.
+unsafe impl Send for SharedRows<'_> {}
+// SAFETY: as above.
+unsafe impl Sync for SharedRows<'_> {}
+
+impl<'a> SharedRows<'a> {
+    /// Shares `out` for the duration of the borrow.
+    pub fn new(out: &'a mut [f32]) -> SharedRows<'a> {
+        SharedRows { ptr: out.as_mut_ptr(), len: out.len(), _borrow: PhantomData }
+    }
+}
+
+/// [`upsampled_series_step`] for the rows at positions `rows` of the operator's row order only
+/// (one part of a pass split over threads; positions, not row ids: `op`'s grouping order). Each
+/// row is computed exactly as in the whole pass, so any split gives the same bits.
+///
+/// # Safety
+/// While this runs, no other thread reads or writes `out`'s rows at these positions (other
+/// calls may write rows at other positions), and nobody writes `n1`, `n2` or `z`.
+///
+/// # Panics
+/// As [`upsampled_series_step`], and if `rows` is not within `0..=V`.
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn upsampled_series_step_rows<'a>(
+    kernels: &Kernels,
+    op: impl Into<ChebRows<'a>>,
+    up: impl Into<UpRows<'a>>,
+    outputs: usize,
+    a: f32,
+    n1: Option<&[f32]>,
+    n2: Subtract<'_>,
+    bias: Option<&[f32]>,
+    z: &[f32],
+    z_stride: usize,
+    out: SharedRows<'_>,
+    rows: std::ops::Range<usize>,
+    relu: bool,
+) {
+    let (op, up) = (op.into(), up.into());
+    let v = op.rows;
+    assert!(matches!(outputs, 16 | 32), "fused cheb: no up-sampled kernel for {outputs} outputs");
+    assert!(up.rows == v, "fused cheb: up-sampling rows");
+    assert!(z_stride >= outputs && out.len == v * outputs, "fused cheb: z stride or out");
+    assert!(
+        up.coarse == 0 || z.len() >= (up.coarse - 1) * z_stride + outputs,
+        "fused cheb: z length"
+    );
+    assert!(n1.is_none_or(|p| p.len() == v * outputs), "fused cheb: n1 length");
+    if let Subtract::Signal(p) = n2 {
+        assert!(p.len() == v * outputs, "fused cheb: n2 length");
+    }
+    assert!(bias.is_none_or(|b| b.len() == outputs), "fused cheb: bias length");
+    assert!(rows.start <= rows.end && rows.end <= v, "fused cheb: row positions");
+    let out = out.ptr;
+    let args = UpArgs { op, up, a, n1, n2, bias, z, z_stride, out, rows, relu, _out: PhantomData };
+    upsampled_series_dispatch(kernels, outputs, args)
+}
+
+/// Arguments of [`upsampled_series_step`] after the checks: `out` holds `[V, out]` values that
+/// this call may write at the rows of the positions `rows` (all of them for a whole pass).
 struct UpArgs<'a, 'b> {
     op: ChebRows<'a>,
     up: UpRows<'a>,
@@ -492,8 +568,10 @@ struct UpArgs<'a, 'b> {
     bias: Option<&'a [f32]>,
     z: &'a [f32],
     z_stride: usize,
-    out: &'b mut [f32],
+    out: *mut f32,
+    rows: std::ops::Range<usize>,
     relu: bool,
+    _out: PhantomData<&'b mut [f32]>,
 }
 
 /// `y = x W` for `x` `[n, in]`, `W` `[in, out]`, `y` `[n, out]` (overwritten): the dense

@@ -123,11 +123,15 @@ pub(super) fn scalar_series(args: SerArgs<'_, '_>, ci: usize, co: usize) {
 }
 
 pub(super) fn scalar_upsampled_series(args: UpArgs<'_, '_>, co: usize) {
-    let UpArgs { op, up, a, n1, n2, bias, z, z_stride, out, relu } = args;
+    let UpArgs { op, up, a, n1, n2, bias, z, z_stride, out, rows, relu, .. } = args;
     let (mut acc, mut lifted) = ([0.0f32; MAX_CH], [0.0f32; MAX_CH]);
     for g in op.groups {
-        for (i, &r) in op.order[g.start..g.end].iter().enumerate() {
-            let (r, pos) = (r as usize, g.start + i);
+        let (start, end) = (g.start.max(rows.start), g.end.min(rows.end));
+        for pos in start..end {
+            let (r, i) = (op.order[pos] as usize, pos - g.start);
+            // SAFETY: `r < V` (a `ChebRows` order is a permutation of `0..V`) and `out` holds
+            // `V * co` values; this call alone touches row `r` (the `UpArgs` contract).
+            let out_row = unsafe { std::slice::from_raw_parts_mut(out.add(r * co), co) };
             match n1 {
                 Some(n1) => {
                     scalar_sparse(op, g.first + i * g.degree, g.degree, n1, co, &mut acc);
@@ -138,7 +142,7 @@ pub(super) fn scalar_upsampled_series(args: UpArgs<'_, '_>, co: usize) {
             let n2row = match n2 {
                 Subtract::Nothing => None,
                 Subtract::Signal(n2) => Some(&n2[r * co..(r + 1) * co]),
-                Subtract::InPlace => Some(&out[r * co..(r + 1) * co]),
+                Subtract::InPlace => Some(&*out_row),
             };
             if let Some(n2row) = n2row {
                 for (v, p) in acc[..co].iter_mut().zip(n2row) {
@@ -160,7 +164,7 @@ pub(super) fn scalar_upsampled_series(args: UpArgs<'_, '_>, co: usize) {
                     *v += p;
                 }
             }
-            for (o, v) in out[r * co..(r + 1) * co].iter_mut().zip(&acc[..co]) {
+            for (o, v) in out_row.iter_mut().zip(&acc[..co]) {
                 *o = if relu { v.max(0.0) } else { *v };
             }
         }
