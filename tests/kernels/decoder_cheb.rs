@@ -288,6 +288,114 @@ fn upsampled_kernel_matches_an_f64_evaluation_on_every_level() {
     }
 }
 
+/// A pass split into row positions (`upsampled_series_step_rows`, the parallel decoder's
+/// chunks) writes exactly the rows of its positions, with the bits of the whole pass, on every
+/// level: splits at every kind of boundary (inside a degree group, inside a block of rows, one
+/// row, empty), also in place.
+#[test]
+fn upsampled_kernel_split_into_row_positions_equals_the_whole_pass() {
+    let mut rng = Rng(29);
+    for kernels in levels() {
+        for v in [1usize, 17, 37, 100] {
+            let l = random_operator(&mut rng, v);
+            let op = ChebOperator::from_csr(&l).unwrap();
+            let u = random_upsampling(&mut rng, v, v / 3 + 1, 3);
+            let up = UpsampleOperator::new(&op, &u).unwrap();
+            for co in [16usize, 32] {
+                let (n1, n2, bias) = (rng.vec(v * co), rng.vec(v * co), rng.vec(co));
+                let z = rng.vec((v / 3 + 1) * co);
+                for in_place in [false, true] {
+                    let subtract = if in_place { Subtract::InPlace } else { Subtract::Signal(&n2) };
+                    let start = if in_place { n2.clone() } else { vec![f32::NAN; v * co] };
+                    let mut whole = start.clone();
+                    let b = Some(&bias[..]);
+                    cheb::upsampled_series_step(
+                        &kernels,
+                        &op,
+                        &up,
+                        co,
+                        2.0,
+                        Some(&n1),
+                        subtract,
+                        b,
+                        &z,
+                        co,
+                        &mut whole,
+                        true,
+                    );
+                    for cuts in [vec![0, v], vec![0, 0, 1, v], vec![0, v / 3, v / 2 + 1, v]] {
+                        let mut split = start.clone();
+                        for c in cuts.windows(2) {
+                            let shared = cheb::SharedRows::new(&mut split);
+                            // SAFETY: one call at a time on this thread.
+                            unsafe {
+                                cheb::upsampled_series_step_rows(
+                                    &kernels,
+                                    &op,
+                                    &up,
+                                    co,
+                                    2.0,
+                                    Some(&n1),
+                                    subtract,
+                                    b,
+                                    &z,
+                                    co,
+                                    shared,
+                                    c[0]..c[1],
+                                    true,
+                                )
+                            };
+                        }
+                        let same =
+                            split.iter().zip(&whole).all(|(a, b)| a.to_bits() == b.to_bits());
+                        assert!(
+                            same,
+                            "{} v={v} co={co} in_place={in_place} cuts {cuts:?}",
+                            kernels.isa()
+                        );
+                    }
+                    // One part alone writes only its rows (the others keep their contents).
+                    let mut part = start.clone();
+                    let shared = cheb::SharedRows::new(&mut part);
+                    let (lo, hi) = (v / 3, v / 2 + 1);
+                    // SAFETY: one call on this thread.
+                    unsafe {
+                        cheb::upsampled_series_step_rows(
+                            &kernels,
+                            &op,
+                            &up,
+                            co,
+                            2.0,
+                            Some(&n1),
+                            subtract,
+                            b,
+                            &z,
+                            co,
+                            shared,
+                            lo..hi,
+                            true,
+                        )
+                    };
+                    // Each row is either untouched (its start bits) or the whole pass's row, and
+                    // exactly `hi - lo` rows hold the whole pass's values where they differ
+                    // from the start (at most that many rows were written).
+                    let row_bits = |a: &[f32], r: usize| -> Vec<u32> {
+                        a[r * co..(r + 1) * co].iter().map(|x| x.to_bits()).collect()
+                    };
+                    let mut written = 0;
+                    for r in 0..v {
+                        let (p, s0, w) =
+                            (row_bits(&part, r), row_bits(&start, r), row_bits(&whole, r));
+                        assert!(p == s0 || p == w, "{} v={v}: row {r} is neither", kernels.isa());
+                        written += usize::from(p != s0);
+                    }
+                    assert!(written <= hi - lo, "{} v={v}: {written} rows written", kernels.isa());
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn upsampled_layer_matches_upsampling_first() {
     // Random layers (every fused channel shape, K = 1..6, relu and linear) and the demo's
