@@ -403,6 +403,41 @@ mod tests {
     }
 
     #[test]
+    fn a_team_runs_its_side_chunks_exactly_once() {
+        for threads in [1, 2, 3] {
+            let pool = Pool::new(threads).unwrap();
+            let hits: Vec<AtomicU64> = (0..9).map(|_| AtomicU64::new(0)).collect();
+            let side = |i: usize| {
+                hits[i].fetch_add(1, Ordering::Relaxed);
+            };
+            // Beside a first job, then again (no side work the second time), then finish (none).
+            let team = Team::new(&pool, hits.len(), &side);
+            let mut first = 0;
+            team.run_beside(|| first += 1);
+            team.run_beside(|| first += 10);
+            team.finish();
+            assert_eq!(first, 11);
+            assert!(hits.iter().all(|h| h.load(Ordering::Relaxed) == 1), "{threads} threads");
+            // Without a job beside: finish runs them.
+            let team = Team::new(&pool, hits.len(), &side);
+            team.finish();
+            team.finish();
+            assert!(hits.iter().all(|h| h.load(Ordering::Relaxed) == 2), "{threads} threads");
+        }
+    }
+
+    #[test]
+    fn parts_ranges_are_the_slices_they_name() {
+        let mut v: Vec<u32> = (0..10).collect();
+        let parts = Parts::new(&mut v, 4);
+        // SAFETY: the parts and ranges taken below do not overlap.
+        let (a, b, c) = unsafe { (parts.get(0), parts.range(4..7), parts.range(9..20)) };
+        assert_eq!((&a[..], &b[..], &c[..]), (&[0, 1, 2, 3][..], &[4, 5, 6][..], &[9][..]));
+        // SAFETY: nothing else is borrowed from `parts` any more.
+        assert!(unsafe { parts.range(12..15) }.is_empty());
+    }
+
+    #[test]
     fn concurrent_submitters_each_complete() {
         let pool = Pool::new(2).unwrap();
         std::thread::scope(|s| {
