@@ -74,8 +74,8 @@ struct Precision {
 const PBS_STAGES: &[&str] = &["body_with_offsets", "step", "smpl"];
 /// Stages that run the Chebyshev convolutions: the decoder and the full step.
 const DECODER_STAGES: &[&str] = &["decoder", "step"];
-/// Stages a parallel frame changes: the full step and SMPL alone.
-const PARALLEL_STAGES: &[&str] = &["step", "smpl"];
+/// Stages a parallel frame changes: the decoder alone, the full step and SMPL alone.
+const PARALLEL_STAGES: &[&str] = &["decoder", "step", "smpl"];
 /// Both (SMPL alone with 16-bit pose blend shapes is the `-f16pbs` row).
 const FAST_STAGES: &[&str] = &["decoder", "body_with_offsets", "step"];
 

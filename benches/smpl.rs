@@ -12,7 +12,8 @@
 //! - `smpl_stage/lbs/{level}`: `Kernels::lbs` (the scalar level is the reference).
 //! - `smpl_stage/normals/{level}`: `Kernels::vertex_normals` (13776 triangles).
 //! - `memory_read/{f32,16bit}`: a plain read (sum) of as many bytes as the pose blend shapes
-//!   hold (17.1 MB f32, 8.6 MB 16-bit): the bandwidth ceiling of that product on this machine.
+//!   hold (17.1 MB f32, 8.6 MB 16-bit, 4.3 MB 8-bit): the bandwidth ceiling of that product on
+//!   this machine; `memory_read_2t/*` the same split over two cores.
 //!
 //! Run: `cargo bench --bench smpl` (filter, e.g. `cargo bench --bench smpl -- smpl_stage/lbs`).
 
@@ -183,6 +184,51 @@ fn memory_read(c: &mut Criterion) {
     g.finish();
 }
 
+/// `memory_read_2t/{f32,16bit,8bit}`: the same reads split over two threads (the calling thread
+/// and one helper spinning on a job counter, so no thread start or wake-up is timed): the
+/// bandwidth ceiling of a single character's pose blend shapes on two cores
+/// (`ModelParams::parallel_step`).
+fn memory_read_2t(c: &mut Criterion) {
+    use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+    let body = dsnet::demo::body::demo_body();
+    let n = body.pose_dirs.len();
+    let mut g = c.benchmark_group("memory_read_2t");
+    for (label, bytes) in [("f32", 4 * n), ("16bit", 2 * n), ("8bit", n)] {
+        let words: Vec<u64> = (0..bytes / 8).map(|i| i as u64).collect();
+        let (first, second) = words.split_at(words.len() / 2);
+        let (jobs, done, stop, sink) =
+            (AtomicUsize::new(0), AtomicUsize::new(0), AtomicBool::new(false), AtomicU64::new(0));
+        g.throughput(Throughput::Bytes(bytes as u64));
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                let mut seen = 0;
+                while !stop.load(Ordering::Acquire) {
+                    if jobs.load(Ordering::Acquire) == seen {
+                        std::hint::spin_loop();
+                        continue;
+                    }
+                    seen += 1;
+                    sink.fetch_add(read_words(second), Ordering::Relaxed);
+                    done.store(seen, Ordering::Release);
+                }
+            });
+            g.bench_function(BenchmarkId::from_parameter(label), |b| {
+                b.iter(|| {
+                    let job = jobs.fetch_add(1, Ordering::AcqRel) + 1;
+                    let mine = read_words(black_box(first));
+                    while done.load(Ordering::Acquire) != job {
+                        std::hint::spin_loop();
+                    }
+                    black_box(mine)
+                })
+            });
+            stop.store(true, Ordering::Release);
+        });
+        black_box(sink.load(Ordering::Relaxed));
+    }
+    g.finish();
+}
+
 fn demo_body_load(c: &mut Criterion) {
     let mut g = c.benchmark_group("demo_body");
     g.sample_size(10);
@@ -199,6 +245,6 @@ fn demo_body_load(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = config();
-    targets = smpl_step, smpl_stages, memory_read, demo_body_load
+    targets = smpl_step, smpl_stages, memory_read, memory_read_2t, demo_body_load
 }
 criterion_main!(benches);

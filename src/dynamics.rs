@@ -434,24 +434,28 @@ impl DynamicsModel {
         latent: &[f32],
         out: &mut [f32],
     ) -> Result<()> {
-        self.decode_on(kernels, state, None, latent, out)
+        self.decode_on(kernels, state, DecodeOn::Own, latent, out)
     }
 
-    /// [`DynamicsModel::decode`] on `scratch` (made by this model's `Decoder::new_scratch`) when
-    /// given, else on the state's own decoder buffers (they hold nothing between frames).
-    fn decode_on(
+    /// [`DynamicsModel::decode`] with the decode where `on` says (the state's own decoder
+    /// buffers hold nothing between frames).
+    pub(crate) fn decode_on(
         &self,
         kernels: &Kernels,
         state: &mut DynamicsState,
-        scratch: Option<&mut DecoderScratch>,
+        on: DecodeOn<'_>,
         latent: &[f32],
         out: &mut [f32],
     ) -> Result<()> {
         check_input("latent", latent, self.latent_width())?;
         self.check_out(out)?;
         self.check_state(state)?;
-        match (&self.decoder, scratch.or(state.decoder.as_mut())) {
-            (Some(d), Some(scratch)) => d.forward(kernels, scratch, latent, out)?,
+        match (&self.decoder, state.decoder.as_mut(), on) {
+            (Some(d), _, DecodeOn::Scratch(scratch)) => d.forward(kernels, scratch, latent, out)?,
+            (Some(d), Some(own), DecodeOn::Own) => d.forward(kernels, own, latent, out)?,
+            (Some(d), Some(own), DecodeOn::Team(team)) => {
+                d.forward_on(kernels, own, latent, out, team)?
+            }
             _ => out.copy_from_slice(latent),
         }
         self.denormalize_output(out);

@@ -335,10 +335,15 @@ impl Character {
     }
 
     /// Stage call, no state change: the decoder alone on a given `latent`, denormalized into
-    /// `offsets_out` (`[V, 3]` dynamic offsets). Only scratch buffers are used.
+    /// `offsets_out` (`[V, 3]` dynamic offsets). Only scratch buffers are used. With
+    /// [`Model::parallel_step`], on the model's worker threads too (the same bits).
     pub fn decode(&mut self, latent: &[f32], offsets_out: &mut [f32]) -> Result<()> {
         let model = &self.model;
         let (d, state) = dynamics_parts_mut(model, &mut self.dynamics)?;
+        if model.parallel_step() {
+            let team = Team::new(model.workers(), 0, &|_| {});
+            return d.decode_on(model.kernels(), state, DecodeOn::Team(&team), latent, offsets_out);
+        }
         d.decode(model.kernels(), state, latent, offsets_out)
     }
 

@@ -125,6 +125,13 @@ fn a_parallel_frame_is_bit_identical_to_the_one_thread_frame() {
                     assert!(u == v, "{isa} {pbs:?}: call {call}: {what} differ");
                 }
             }
+            // The decoder stage call alone (on the threads for the parallel model).
+            let z: Vec<f32> = (0..a.latent().len()).map(|i| 0.3 * (i as f32).sin()).collect();
+            let (mut da, mut db) =
+                (vec![0.0; a.dynamic_offsets().len()], vec![1.0; a.dynamic_offsets().len()]);
+            a.decode(&z, &mut da).unwrap();
+            b.decode(&z, &mut db).unwrap();
+            assert!(bits(&da) == bits(&db), "{isa} {pbs:?}: decode stage calls differ");
             // The dynamics did something (a test of zeros would pass trivially).
             let moved = a.dynamic_offsets().iter().any(|&o| o != 0.0);
             let ran = sa.iter().any(|s| s[3].iter().any(|&o| o != 0));
