@@ -6,4 +6,5 @@
 mod body_demo;
 mod body_errors;
 mod body_parity;
+mod extreme_inputs;
 mod input_ranges;
