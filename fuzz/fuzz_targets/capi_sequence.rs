@@ -44,7 +44,14 @@ fn shared() -> &'static Shared {
     static SHARED: OnceLock<Shared> = OnceLock::new();
     SHARED.get_or_init(|| {
         let mut params = dsnet_model_default_params();
-        params.threads = 1; // the fuzzing machine is shared
+        // The fuzzing machine is shared: one thread, unless DSNET_FUZZ_PARALLEL=1 asks for the
+        // single character's parallel frame (2 threads, `parallel_step`: the decoder passes and
+        // the pose blend shapes on the pool, also the batch calls).
+        params.threads = 1;
+        if std::env::var("DSNET_FUZZ_PARALLEL").is_ok_and(|v| v == "1") {
+            params.threads = 2;
+            params.parallel_step = 1;
+        }
         let mut model: *mut dsnet_model = null_mut();
         // SAFETY: a NUL-terminated name, valid params and out pointer.
         let s = unsafe { dsnet_model_load_demo(c"demo".as_ptr(), &params, &mut model) };
