@@ -213,107 +213,74 @@ macro_rules! simd_kernels {
             assert!(x.len() == rows, "vecmat_acc: x length");
             assert!(c0.checked_add(y.len()).is_some_and(|e| e <= cols), "vecmat_acc: columns");
             match w {
-                Weights::F32(w) => vecmat_t(w, cols, c0, x, y),
-                Weights::F16(w) => vecmat_t(w, cols, c0, x, y),
-                Weights::Bf16(w) => vecmat_t(w, cols, c0, x, y),
+                Weights::F32(w) => vecmat_t(w, &[], cols, c0, x, y),
+                Weights::F16(w) => vecmat_t(w, &[], cols, c0, x, y),
+                Weights::Bf16(w) => vecmat_t(w, &[], cols, c0, x, y),
                 Weights::I8(q) => {
                     assert!(q.cols() == cols, "vecmat_acc: int8 scales for {} columns", q.cols());
-                    vecmat_i8(q.values(), &q.scales()[c0..], cols, c0, x, y)
+                    vecmat_t(q.values(), &q.scales()[c0..], cols, c0, x, y)
                 }
             }
         }
 
-        /// `vecmat_acc` for int8 weights with per-column scales: each weight is dequantized in
-        /// registers (`q * scale`, the f32 product `Int8Weights::get` gives) and accumulated
-        /// like the f32 kernel, rows in order, so the result has the bits of `vecmat_acc` over
-        /// the dequantized f32 matrix.
-        #[target_feature(enable = $feat)]
-        unsafe fn vecmat_i8(
-            q: &[i8],
-            scales: &[f32],
-            cols: usize,
-            c0: usize,
-            x: &[f32],
-            y: &mut [f32],
-        ) {
-            let mut idx = [0usize; VECMAT_ROWS];
-            let mut cnt = 0;
-            for (r, &xr) in x.iter().enumerate() {
-                if xr != 0.0 {
-                    idx[cnt] = r;
-                    cnt += 1;
-                    if cnt == VECMAT_ROWS {
-                        vecmat_rows_i8::<VECMAT_ROWS>(q, scales, cols, c0, x, &idx, y);
-                        cnt = 0;
-                    }
-                }
+        /// A weight element of `vecmat_acc`, widened to f32 lanes: f32, f16 and bf16 as they
+        /// are (`Elem`), int8 times its column's scale (`q * scale`, the f32 product
+        /// `Int8Weights::get` gives, so int8 has the bits of `vecmat_acc` over the dequantized
+        /// f32 matrix). `s` points at the scales of the loaded columns (unused but for int8).
+        trait RowElem: Copy {
+            unsafe fn row_load(p: *const Self, s: *const f32) -> V;
+            unsafe fn row_load_part(p: *const Self, s: *const f32, n: usize) -> V;
+        }
+
+        impl<T: Elem> RowElem for T {
+            #[target_feature(enable = $feat)]
+            #[inline]
+            unsafe fn row_load(p: *const T, _: *const f32) -> V {
+                T::loadw(p)
             }
-            let mut i = 0;
-            while i + 4 <= cnt {
-                let four = [idx[i], idx[i + 1], idx[i + 2], idx[i + 3]];
-                vecmat_rows_i8::<4>(q, scales, cols, c0, x, &four, y);
-                i += 4;
-            }
-            while i < cnt {
-                vecmat_rows_i8::<1>(q, scales, cols, c0, x, &[idx[i]], y);
-                i += 1;
+            #[target_feature(enable = $feat)]
+            #[inline]
+            unsafe fn row_load_part(p: *const T, _: *const f32, n: usize) -> V {
+                T::loadw_part(p, n)
             }
         }
 
-        /// One pass over `y` adding `R` int8 rows (in order), scales loaded once per vector.
-        #[target_feature(enable = $feat)]
-        #[inline]
-        unsafe fn vecmat_rows_i8<const R: usize>(
-            q: &[i8],
-            scales: &[f32],
-            cols: usize,
-            c0: usize,
-            x: &[f32],
-            idx: &[usize; R],
-            y: &mut [f32],
-        ) {
-            let mut rows = [q.as_ptr(); R];
-            let mut coefs = [zero(); R];
-            for i in 0..R {
-                rows[i] = q.as_ptr().add(idx[i] * cols + c0);
-                coefs[i] = splat(x[idx[i]]);
+        impl RowElem for i8 {
+            #[target_feature(enable = $feat)]
+            #[inline]
+            unsafe fn row_load(p: *const i8, s: *const f32) -> V {
+                mul(load_i8(p), load(s))
             }
-            let (yp, sp) = (y.as_mut_ptr(), scales.as_ptr());
-            let width = y.len();
-            let mut c = 0;
-            while c + L <= width {
-                let s = load(sp.add(c));
-                let mut acc = load(yp.add(c));
-                for i in 0..R {
-                    acc = fma(coefs[i], mul(load_i8(rows[i].add(c)), s), acc);
-                }
-                store(yp.add(c), acc);
-                c += L;
-            }
-            if c < width {
-                let n = width - c;
-                let s = load_part(sp.add(c), n);
-                let mut acc = load_part(yp.add(c), n);
-                for i in 0..R {
-                    acc = fma(coefs[i], mul(load_i8_part(rows[i].add(c), n), s), acc);
-                }
-                store_part(yp.add(c), n, acc);
+            #[target_feature(enable = $feat)]
+            #[inline]
+            unsafe fn row_load_part(p: *const i8, s: *const f32, n: usize) -> V {
+                mul(load_i8_part(p, n), load_part(s, n))
             }
         }
 
         /// Rows per pass over `y` in `vecmat_acc` (each pass streams that many weight rows).
         const VECMAT_ROWS: usize = 8;
 
+        /// `vecmat_acc`'s passes: the rows with a non-zero coefficient, [`VECMAT_ROWS`] (then 4,
+        /// then 1) at a time, in order. `scales`: int8's column scales from `c0` (else empty).
         #[target_feature(enable = $feat)]
-        unsafe fn vecmat_t<T: Elem>(w: &[T], cols: usize, c0: usize, x: &[f32], y: &mut [f32]) {
+        unsafe fn vecmat_t<T: RowElem>(
+            w: &[T],
+            scales: &[f32],
+            cols: usize,
+            c0: usize,
+            x: &[f32],
+            y: &mut [f32],
+        ) {
             let mut idx = [0usize; VECMAT_ROWS];
             let mut cnt = 0;
+            let sp = scales.as_ptr();
             for (r, &xr) in x.iter().enumerate() {
                 if xr != 0.0 {
                     idx[cnt] = r;
                     cnt += 1;
                     if cnt == VECMAT_ROWS {
-                        vecmat_rows::<T, VECMAT_ROWS>(w, cols, c0, x, &idx, y);
+                        vecmat_rows::<T, VECMAT_ROWS>(w, sp, cols, c0, x, &idx, y);
                         cnt = 0;
                     }
                 }
@@ -321,11 +288,11 @@ macro_rules! simd_kernels {
             let mut i = 0;
             while i + 4 <= cnt {
                 let four = [idx[i], idx[i + 1], idx[i + 2], idx[i + 3]];
-                vecmat_rows::<T, 4>(w, cols, c0, x, &four, y);
+                vecmat_rows::<T, 4>(w, sp, cols, c0, x, &four, y);
                 i += 4;
             }
             while i < cnt {
-                vecmat_rows::<T, 1>(w, cols, c0, x, &[idx[i]], y);
+                vecmat_rows::<T, 1>(w, sp, cols, c0, x, &[idx[i]], y);
                 i += 1;
             }
         }
@@ -333,8 +300,9 @@ macro_rules! simd_kernels {
         /// One pass over `y` adding `R` rows (in order, so the sum order matches the scalar one).
         #[target_feature(enable = $feat)]
         #[inline]
-        unsafe fn vecmat_rows<T: Elem, const R: usize>(
+        unsafe fn vecmat_rows<T: RowElem, const R: usize>(
             w: &[T],
+            sp: *const f32,
             cols: usize,
             c0: usize,
             x: &[f32],
@@ -353,7 +321,7 @@ macro_rules! simd_kernels {
             while c + L <= width {
                 let mut acc = load(yp.add(c));
                 for i in 0..R {
-                    acc = fma(coefs[i], T::loadw(rows[i].add(c)), acc);
+                    acc = fma(coefs[i], T::row_load(rows[i].add(c), sp.wrapping_add(c)), acc);
                 }
                 store(yp.add(c), acc);
                 c += L;
@@ -362,7 +330,8 @@ macro_rules! simd_kernels {
                 let n = width - c;
                 let mut acc = load_part(yp.add(c), n);
                 for i in 0..R {
-                    acc = fma(coefs[i], T::loadw_part(rows[i].add(c), n), acc);
+                    let wv = T::row_load_part(rows[i].add(c), sp.wrapping_add(c), n);
+                    acc = fma(coefs[i], wv, acc);
                 }
                 store_part(yp.add(c), n, acc);
             }

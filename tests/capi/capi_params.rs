@@ -29,13 +29,13 @@ struct ParamsV1 {
 
 /// Caller memory of any size: a params struct of an older or newer header, as bytes.
 #[repr(C, align(8))]
-struct Raw([u8; 128]);
+struct Raw([u8; 160]);
 
 impl Raw {
     /// `size` bytes holding this library's defaults (as far as they fit), `struct_size = size`,
     /// the rest zero; bytes past `size` are 0xAB (never read by the library).
     fn new(size: usize) -> Raw {
-        let mut raw = Raw([0xAB; 128]);
+        let mut raw = Raw([0xAB; 160]);
         let defaults = dsnet_model_default_params();
         // SAFETY: dsnet_model_params is a repr(C) struct of integers without implicit padding
         // (checked by `params_layout_has_no_implicit_padding`), so all its bytes are initialized.
@@ -182,6 +182,8 @@ fn every_whole_field_prefix_is_accepted_and_cut_fields_are_refused() {
         offset_of!(dsnet_model_params, teleport_distance) + 4,
         offset_of!(dsnet_model_params, transition_seconds) + 4,
         offset_of!(dsnet_model_params, vertex_weights) + size_of::<*const f32>(),
+        offset_of!(dsnet_model_params, vertex_weights_len) + size_of::<usize>(),
+        offset_of!(dsnet_model_params, parallel_step) + 4,
         ours,
     ];
     for size in PARAMS_MIN_SIZE..=ours {
