@@ -19,6 +19,12 @@ with reduction add). The ONNX model is the same torch module exported with torch
 Before timing, the torch model is checked against libdsnet (posed vertices over the first frames of
 the walk, research start-up policy included) so that the comparison is of the same computation.
 
+Also timed beside them, at the best kernel level (PEER_MODES): libdsnet with int8 pose blend shapes
+on one thread, and one character's frame on two cores (`threads=2, parallel_step=True`) in f32 and
+int8. Before timing, over a whole cycle of the walk, the int8 vertices are checked to be within the
+error docs/KERNELS.md states (1e-4 m) of f32 and the two-core vertices to equal the one-thread ones
+bit for bit; the script stops otherwise.
+
 Also timed: SMPL alone (smplx-style in torch, the ONNX export of it, libdsnet body-only) and the
 slides' network (Dense 64 -> LSTM 128 -> batch norm -> Dense 60 -> Dense 100, from
 tests/fixtures/keras_small.dsnet.safetensors).
@@ -57,6 +63,22 @@ PEAK_GFLOPS = 113.0  # one core of this machine, f32 FMA (issue 4); see --peak
 MEASURED_PEAK_GFLOPS = 192.0
 BETAS = [0.5, -0.2, 0.1, 0.3]
 CYCLE = 60
+# libdsnet modes timed beside the one-thread f32 rows, at the best level only (issue 14): the
+# variant suffix of the criterion ids (benches/pipeline.rs PRECISIONS) and the dsnet.Model keywords
+# that load the mode. `-2t`: one character's frame on two cores (`ModelParams::parallel_step`).
+PEER_MODES = {
+    "int8pbs": {"pose_blend_shapes": "int8"},
+    "2t": {"threads": 2, "parallel_step": True},
+    "int8pbs-2t": {"pose_blend_shapes": "int8", "threads": 2, "parallel_step": True},
+}
+# Largest vertex difference of int8 pose blend shapes to f32 the cross-check accepts: the bound
+# docs/KERNELS.md (*int8 pose blend shapes*) states and tests/kernels/kernels_int8.rs asserts for
+# the demo walk (100 µm, the goal of issue 14; 81.3 µm measured). The dynamics do not read the
+# pose blend shapes, so the full pipeline's dynamic offsets are the f32 ones and the difference is
+# SMPL's alone.
+INT8_TOLERANCE_M = 1e-4
+# Frames of the walk the modes are checked over before timing: one whole cycle (start-up included).
+MODE_CHECK_FRAMES = CYCLE
 
 
 # ----------------------------------------------------------------------------------------------
@@ -599,7 +621,7 @@ def main():
     betas[: len(BETAS)] = BETAS
     pipe, smpl_alone, TorchNetwork = build_torch(torch, body_meta, body_t, dyn_meta, dyn_t, betas.size)
     n_frames = args.frames + args.warmup + 2
-    poses, transls = walk(nj, n_frames + 2)
+    poses, transls = walk(nj, max(n_frames, MODE_CHECK_FRAMES) + 2)
     tp = [torch.from_numpy(p) for p in poses]
     tt = [torch.from_numpy(t) for t in transls]
     tb = torch.from_numpy(betas)[None]
@@ -641,6 +663,17 @@ def main():
     best = levels[-1]
     m, ch = models[best]
     plan.add(results["libdsnet"], f"pipeline/{best} (dsnet.Character.step)", lambda i: ch.step(poses[i % n_frames], transls[i % n_frames]), args.frames)
+    # int8 pose blend shapes and one character on two cores, at the best level, in the same
+    # interleaved groups as the f32 rows (so their ratios to the peers are of the same moments).
+    for sfx, kw in PEER_MODES.items():
+        for key, dyn in (("pipeline", dyn_path), ("smpl", None)):
+            mm = dsnet.Model(body=body_path, dynamics=dyn, isa=best, **kw)
+            check_mode_applied(mm, kw)
+            chm = mm.character(betas)
+            for i in range(2):
+                lib_step(chm)(i)
+            plan.add(results["libdsnet"], f"{key}/{best}-{sfx}", lib_step(chm), args.frames)
+            plan.keep += [mm, chm]
 
     # ---- check: torch vertices == libdsnet vertices over the first frames of the walk ----
     check = dsnet.Model(body=body_path, dynamics=dyn_path, isa=best).character(betas)
@@ -661,6 +694,7 @@ def main():
     print(f"check torch vs libdsnet: max |vertex diff| {worst:.3g} m over frames 2..11 (offsets up to {np.abs(off).max():.3g} m), start-up frames {worst_smpl:.3g} m")
     if worst > 1e-4 or worst_smpl > 1e-4:
         raise SystemExit("torch model does not compute what libdsnet computes (tolerance 1e-4 m)")
+    results["check"]["modes"] = check_modes(dsnet, body_path, dyn_path, best, betas, poses, transls, MODE_CHECK_FRAMES)
 
     # ---- torch eager ----
     def torch_step(i):
@@ -799,6 +833,60 @@ def main():
         print(f"wrote {args.write_doc}")
 
 
+def check_mode_applied(model, kw):
+    """Stops unless `model` was loaded in the mode `kw` asks for (PEER_MODES): int8 pose blend
+    shapes held as int8, two threads with the parallel frame on, so no row times f32 or one
+    thread under another name."""
+    p = model.params
+    want_pbs = kw.get("pose_blend_shapes")
+    if want_pbs is not None and model.pose_blend_shapes_storage != want_pbs:
+        raise SystemExit(f"asked for {want_pbs} pose blend shapes, the model holds {model.pose_blend_shapes_storage}")
+    if kw.get("parallel_step") and not (model.threads == kw["threads"] and p["parallel_step"]):
+        raise SystemExit(f"asked for a parallel frame on {kw['threads']} threads, the model has {model.threads} threads, parallel_step {p['parallel_step']}")
+
+
+def mode_reference(sfx):
+    """The one-thread mode a two-core mode must equal bit for bit ('int8pbs-2t' -> 'int8pbs',
+    '2t' -> '' = f32); None for a one-thread mode."""
+    if sfx == "2t":
+        return ""
+    return sfx[: -len("-2t")] if sfx.endswith("-2t") else None
+
+
+def check_modes(dsnet, body_path, dyn_path, best, betas, poses, transls, frames):
+    """Posed vertices of every PEER_MODES model (full pipeline and SMPL alone, level `best`) over
+    the first `frames` frames of the walk against the one-thread models: int8 pose blend shapes
+    within INT8_TOLERANCE_M of f32, two cores bit for bit equal to one thread of the same storage.
+    Stops the script otherwise; returns the measured differences."""
+    out = {"frames": frames, "int8_tolerance_m": INT8_TOLERANCE_M}
+    for key, dyn in (("pipeline", dyn_path), ("smpl", None)):
+        got = {}
+        for sfx, kw in (("", {}), *PEER_MODES.items()):
+            with dsnet.Model(body=body_path, dynamics=dyn, isa=best, **kw) as m:
+                check_mode_applied(m, kw)
+                with m.character(betas) as ch:
+                    got[sfx] = np.stack([ch.step(poses[n], transls[n]) for n in range(frames)])
+        res = {}
+        for sfx in PEER_MODES:
+            ref = mode_reference(sfx)
+            if ref is None:
+                diff = float(np.abs(got[sfx] - got[""]).max())
+                res[f"{sfx}_max_diff_to_f32_m"] = diff
+                print(f"check libdsnet {key} {best}-{sfx} vs f32: max |vertex diff| {diff:.3g} m over {frames} frames (tolerance {INT8_TOLERANCE_M:g} m)")
+                if "int8" in sfx and not diff <= INT8_TOLERANCE_M:
+                    raise SystemExit(f"{key} with {sfx}: vertices differ from f32 by {diff:.3g} m, more than the {INT8_TOLERANCE_M:g} m of docs/KERNELS.md")
+            else:
+                a, b = got[sfx], got[ref]
+                same = a.shape == b.shape and bool(np.array_equal(a.view(np.uint32), b.view(np.uint32)))
+                res[f"{sfx}_bit_identical"] = same
+                n_diff = int(np.count_nonzero(a.view(np.uint32) != b.view(np.uint32))) if a.shape == b.shape else a.size
+                print(f"check libdsnet {key} {best}-{sfx} vs {best}{'-' + ref if ref else ''}: {'bit-identical' if same else f'{n_diff} values differ'} over {frames} frames")
+                if not same:
+                    raise SystemExit(f"{key} with {sfx}: the two-core frame is not bit-identical to one thread ({n_diff} of {a.size} vertex coordinates differ, largest {float(np.abs(a - b).max()):.3g} m)")
+        out[key] = res
+    return out
+
+
 def _isa_available(dsnet, lv, body_path, dyn_path):
     try:
         dsnet.Model(body=body_path, isa=lv).close()
@@ -858,6 +946,9 @@ PRECISION_NAMES = {
     "bf16pbs-bf16dec": "bf16 pose blend shapes + bf16 decoder compute",
     "f16dense": "f16 dense weights",
     "bf16dense": "bf16 dense weights",
+    "2t": "two cores (parallel_step)",
+    "f16pbs-2t": "f16 pose blend shapes, two cores",
+    "int8pbs-2t": "int8 pose blend shapes, two cores",
 }
 
 
@@ -886,12 +977,15 @@ def render_precision(add, crit, labels):
         return
     level = max((lv for lv, _ in modes), key=lambda lv: LEVEL_ORDER.get(lv, -1))
     modes = [(lv, sfx) for lv, sfx in modes if lv == level]
-    add(f"One character, one thread, {level}. Each mode is benchmarked only for the stages whose work it")
-    add("changes (— elsewhere: those stages are the f32 ones); the ratio is f32 time / mode time. The")
-    add("modes are chosen at load (`ModelParams::pose_blend_shapes`, `dense_weights`, `decoder_compute`;")
-    add("the C params and Python keywords of the same names), and each bench checks at load that the")
-    add("mode was applied. Their vertex error against f32 is measured and bounded by `tests/dynamics/precision.rs`;")
-    add("the bounds are listed in docs/KERNELS.md, *Reduced precision*.")
+    add(f"One character, {level}, one thread except the *two cores* modes. Each mode is benchmarked only for")
+    add("the stages whose work it changes (— elsewhere: those stages are the f32 ones); the ratio is the")
+    add("one-thread f32 time / mode time. The modes are chosen at load (`ModelParams::pose_blend_shapes`,")
+    add("`dense_weights`, `decoder_compute`; the C params and Python keywords of the same names), and each")
+    add("bench checks at load that the mode was applied. Their vertex error against f32 is measured and")
+    add("bounded by `tests/dynamics/precision.rs` and `tests/kernels/kernels_int8.rs`; the bounds are listed")
+    add("in docs/KERNELS.md, *Reduced precision* and *int8 pose blend shapes*. The *two cores* modes")
+    add("(`threads = 2`, `parallel_step`: one character's frame split over the calling thread and one")
+    add("worker) are bit-identical to one thread of the same storage (`tests/dynamics/parallel_step.rs`).")
     add("")
     add(f"| benchmark | f32 | " + " | ".join(PRECISION_NAMES.get(sfx, sfx) for _, sfx in modes) + " |")
     add("|---|---|" + "---|" * len(modes))
@@ -995,6 +1089,80 @@ def batch_goal(crit):
     return ("batch on 2 cores, f32", ">= 50 characters at 60 fps", f"{fps:.1f} (batch of {n}: {ns / 1e6:.1f} ms per step)", f"criterion batch_demo_z8/b{n}_t{t}/{label}")
 
 
+def mode_name(sfx):
+    """Display name of a PEER_MODES suffix ('' = the f32 one-thread row)."""
+    return "f32" if not sfx else PRECISION_NAMES.get(sfx, sfx)
+
+
+def render_modes(add, r, best):
+    """The peers table of libdsnet's int8 and two-core modes (PEER_MODES), timed in the same
+    interleaved groups as the f32 rows; nothing for a saved run without them."""
+    lib, tor, onx = r["libdsnet"], r["torch"], r["onnxruntime"]
+    if not any(isinstance(lib.get(f"{key}/{best}-{sfx}"), dict) for key in ("pipeline", "smpl") for sfx in PEER_MODES):
+        return
+    add(f"### libdsnet's int8 and two-core modes against the same peers ({best}, same run)")
+    add("")
+    add("int8 pose blend shapes (`pose_blend_shapes=\"int8\"`, C `DSNET_WEIGHT_STORAGE_INT8`) and one")
+    add("character's frame on the machine's two cores (`threads=2, parallel_step=True`: the calling")
+    add("thread and one worker), timed in the same interleaved turns as the rows above. The peers run on")
+    add("one thread in every row, so the two-core ratios compare two cores with one.")
+    cm = r["check"].get("modes")
+    if cm:
+        tol = cm.get("int8_tolerance_m", INT8_TOLERANCE_M)
+        pi = cm.get("pipeline", {}).get("int8pbs_max_diff_to_f32_m")
+        si = cm.get("smpl", {}).get("int8pbs_max_diff_to_f32_m")
+        same = all(v for d in (cm.get("pipeline", {}), cm.get("smpl", {})) for k, v in d.items() if k.endswith("_bit_identical"))
+        add(f"Checked before timing over the first {cm['frames']} frames of the walk (start-up included): with int8 pose")
+        add(f"blend shapes the vertices differ from f32 by at most {pi:.2g} m (full pipeline) and {si:.2g} m (SMPL alone),")
+        add(f"within the {tol * 1e6:.0f} µm of docs/KERNELS.md; the two-core frames are "
+            + ("bit-identical to one thread (f32 and int8, asserted)." if same else "NOT bit-identical to one thread."))
+    add("")
+    add(f"| one frame | libdsnet threads | libdsnet {best} | p10 | one-thread f32 / this | PyTorch / libdsnet | ORT / libdsnet |")
+    add("|---|---|---|---|---|---|---|")
+    for key, what in (("pipeline", "full pipeline"), ("smpl", "SMPL alone")):
+        base = lib.get(f"{key}/{best}")
+        for sfx in ("", *PEER_MODES):
+            v = lib.get(f"{key}/{best}" + (f"-{sfx}" if sfx else ""))
+            if not isinstance(v, dict):
+                continue
+            med = v["median_us"]
+            vs_f32 = f"{base['median_us'] / med:.2f}x" if isinstance(base, dict) else "—"
+            pt = f"{tor[key]['median_us'] / med:.1f}x" if isinstance(tor.get(key), dict) else "—"
+            po = f"{onx[key]['median_us'] / med:.1f}x" if isinstance(onx.get(key), dict) else "—"
+            threads = "2" if mode_reference(sfx) is not None else "1"
+            add(f"| {what}, {mode_name(sfx)} | {threads} | {fmt_us(med)} | {fmt_us(v['p10_us'])} | {vs_f32} | {pt} | {po} |")
+    add("")
+
+
+def issue14_goals(r, crit, best):
+    """Rows (goal, target, measured, met, source) of issue 14's goals: criterion medians for the
+    times, this run's peers for the ratios (one thread on both sides)."""
+    lib, tor, onx = r["libdsnet"], r["torch"], r["onnxruntime"]
+    rows = []
+    for name, limit_ms, key in (
+        ("SMPL alone, int8 pose blend shapes", 0.2, f"smpl/step/{best}-int8pbs"),
+        ("full step, int8 pose blend shapes + f32 decoder", 0.65, f"demo_z8/step/{best}-int8pbs"),
+        ("decoder alone (f32)", 0.25, f"demo_z8/decoder/{best}"),
+        ("one character on 2 cores, f32", 0.5, f"demo_z8/step/{best}-2t"),
+        ("one character on 2 cores, int8 pose blend shapes", 0.35, f"demo_z8/step/{best}-int8pbs-2t"),
+    ):
+        ns = crit.get(key)
+        met = "—" if ns is None else ("yes" if ns / 1e6 <= limit_ms else "no")
+        rows.append((name, f"<= {limit_ms:g} ms", "— (run `cargo bench --bench pipeline`)" if ns is None else fmt_us(ns / 1e3), met, f"criterion {key}"))
+    for mode, floor in (("", 20), ("int8pbs", 25)):
+        k = f"pipeline/{best}" + (f"-{mode}" if mode else "")
+        v = lib.get(k)
+        for peer, d in (("PyTorch eager", tor), ("ONNX Runtime", onx)):
+            name = f"vs {peer}, {'f32' if not mode else 'int8 pose blend shapes'}, one thread"
+            p = d.get("pipeline")
+            if not (isinstance(v, dict) and isinstance(p, dict)):
+                rows.append((name, f">= {floor}x faster", "—", "—", f"peers {k}"))
+                continue
+            x = p["median_us"] / v["median_us"]
+            rows.append((name, f">= {floor}x faster", f"{x:.1f}x ({fmt_us(p['median_us'])} / {fmt_us(v['median_us'])})", "yes" if x >= floor else "no", f"peers {k}"))
+    return rows
+
+
 def render(r, crit, peak):
     total_macs = sum(m for _, m, _ in r["macs"]) + sum(s for _, _, s in r["macs"])
     dense_macs = sum(m for _, m, _ in r["macs"])
@@ -1036,16 +1204,19 @@ def render(r, crit, peak):
         v = d.get(k)
         return f"{v['median_us'] / ref:.1f}x" if isinstance(v, dict) else "—"
 
-    add(f"| one frame, one thread | libdsnet {best} | libdsnet avx2 | libdsnet scalar | PyTorch {tor.get('version', '')} eager | ONNX Runtime {onx.get('version', '')} | PyTorch / libdsnet | ORT / libdsnet |")
-    add("|---|---|---|---|---|---|---|---|")
+    # Columns: the best level, then the other levels this run timed, best first (a level appears once).
+    lib_cols = [best] + [lv for lv in reversed(levels) if lv != best]
+    add("| one frame, one thread | " + " | ".join(f"libdsnet {lv}" for lv in lib_cols) + f" | PyTorch {tor.get('version', '')} eager | ONNX Runtime {onx.get('version', '')} | PyTorch / libdsnet | ORT / libdsnet |")
+    add("|---|" + "---|" * (len(lib_cols) + 4))
     for key, name in (("pipeline", "full pipeline (features + network + decoder + SMPL)"), ("smpl", "SMPL alone (no dynamics)"), ("slides_network", "slides' network step (82 -> 100)")):
         ref = lib.get(f"{key}/{best}", {}).get("median_us")
-        add(f"| {name} | {cell(lib, f'{key}/{best}')} | {cell(lib, f'{key}/avx2') if best != 'avx2' else '(same)'} | {cell(lib, f'{key}/scalar')} | {cell(tor, key)} | {cell(onx, key)} | {ratio(tor, key, ref) if ref else '—'} | {ratio(onx, key, ref) if ref else '—'} |")
+        add(f"| {name} | " + " | ".join(cell(lib, f"{key}/{lv}") for lv in lib_cols) + f" | {cell(tor, key)} | {cell(onx, key)} | {ratio(tor, key, ref) if ref else '—'} | {ratio(onx, key, ref) if ref else '—'} |")
     add("")
     k = f"pipeline/{best} (dsnet.Character.step)"
     if k in lib:
         add(f"Through the public Python binding (`dsnet.Character.step`, which allocates its output array): {cell(lib, k)} per frame.")
         add("")
+    render_modes(add, r, best)
     add("p10 / median / p90 (µs) of each peers measurement:")
     add("")
     add("| measurement | frames | p10 | median | p90 |")
@@ -1166,12 +1337,23 @@ def render(r, crit, peak):
     add("is written for speed (one matmul per Chebyshev convolution over the stacked T_k, all four LSTM gates in one matmul),")
     add("so it is a stronger baseline than a line-by-line port.")
     add("")
+    add("## Against the goals of issue 14 (one character on one core unless stated)")
+    add("")
+    add("Times from criterion (the whole-step bench is the judge: the decoder runs right after the pose")
+    add("blend shapes there), ratios from the peers run above (libdsnet and the peers on one thread).")
+    add("")
+    add("| goal | target | measured now | met | source |")
+    add("|---|---|---|---|---|")
+    for g in issue14_goals(r, crit, best):
+        add("| " + " | ".join(g) + " |")
+    add("")
 
     # ---- how ----
     add("## How it was measured")
     add("")
     add("- criterion (`benches/pipeline.rs`, `benches/network.rs`): warm-up 1 s, 3 s measurement, 30")
-    add("  samples per benchmark, release profile; one character, the calling thread only. The motion is")
+    add("  samples per benchmark, release profile; one character, the calling thread only (the `-2t`")
+    add("  modes: the calling thread and one worker, `threads = 2`, `parallel_step`). The motion is")
     add("  a walk with every joint moving (all 207 pose-feature entries non-zero, so every pose blend")
     add("  shape row is used) and the root moving forward 1.2 m/s. Reduced-precision modes run at the best")
     add("  level only, for the stages they change.")
@@ -1180,9 +1362,10 @@ def render(r, crit, peak):
     add("  started at load (`ModelParams::threads`), so the 2-thread rows use both cores of the box.")
     add(f"- peers (`benches/peers/run_peers.py`): {r['frames']} timed frames after a warm-up per measurement")
     add("  (5x as many for the slides' network), `time.perf_counter_ns` around each frame, median.")
-    add("  The contenders of one row (every libdsnet level, PyTorch, ONNX Runtime) are timed")
+    add("  The contenders of one row (every libdsnet level and mode, PyTorch, ONNX Runtime) are timed")
     add("  interleaved, in turns of 10 frames, so load from other jobs hits them alike and the ratios")
-    add("  stay fair even when the absolute numbers move.")
+    add("  stay fair even when the absolute numbers move. The two-core libdsnet rows use both cores during")
+    add("  their turns; every other contender uses one.")
     add("  `torch.set_num_threads(1)`, `torch.set_num_interop_threads(1)`, `torch.inference_mode()`;")
     add("  ONNX Runtime `intra_op_num_threads=1`, `inter_op_num_threads=1`, sequential, all graph")
     add(f"  optimizations, CPU provider (exporter: {onx.get('exporter', '—')}). Recurrent state is carried")
