@@ -101,6 +101,13 @@ fn load_warnings(model: &Model, params: &ModelParams, env_isa: Option<&str>) -> 
             "kernel level `{used}` forced {why}: this CPU's best is `{best}`, steps run slower"
         ));
     }
+    if params.parallel_step && !model.parallel_step() {
+        warnings.push(format!(
+            "parallel_step is set but the model has {} thread(s): a single character's frame runs \
+             on its calling thread alone (set threads to 2 or more)",
+            model.threads()
+        ));
+    }
     if let Some(InputSpec::Features(features)) = model.dynamics().map(|d| d.input()) {
         for block in features.blocks() {
             if let FeatureBlock::Betas { count } = block {
@@ -158,7 +165,7 @@ mod tests {
 
     #[cfg(feature = "demo")]
     #[test]
-    fn forced_level_is_a_warning_naming_its_source() {
+    fn forced_level_and_a_lone_parallel_step_are_warnings_naming_their_source() {
         let scalar = ModelParams { isa: Some(Isa::Scalar), ..Default::default() };
         let model = Model::load_body(None, &scalar).unwrap();
         let warnings = load_warnings(&model, &scalar, None);
@@ -171,6 +178,13 @@ mod tests {
                 "{warnings:?}"
             );
         }
+        let alone = ModelParams { parallel_step: true, threads: 1, ..Default::default() };
+        let model = Model::load_body(None, &alone).unwrap();
+        let warnings = load_warnings(&model, &alone, None);
+        assert!(warnings.iter().any(|w| w.contains("parallel_step is set")), "{warnings:?}");
+        let two = ModelParams { parallel_step: true, threads: 2, ..Default::default() };
+        let model = Model::load_body(None, &two).unwrap();
+        assert!(!load_warnings(&model, &two, None).iter().any(|w| w.contains("parallel_step")));
         if std::env::var_os(ISA_ENV).is_none() {
             let auto = ModelParams::default();
             let model = Model::load_body(None, &auto).unwrap();
