@@ -323,20 +323,7 @@ impl ChebConv {
                 }
             }
             Some(split) => {
-                let a = split.active.len();
-                let (xs, rest) = scratch.split_at_mut(a * cin);
-                let (ys, rest) = rest.split_at_mut(a * cout);
-                for (dst, &src) in xs.chunks_exact_mut(cin).zip(&split.active) {
-                    let s = src as usize * cin;
-                    dst.copy_from_slice(&x[s..s + cin]);
-                }
-                if !self.series(kernels, xs, rest, ys) {
-                    self.activation.apply(ys);
-                }
-                for (src, &dst) in ys.chunks_exact(cout).zip(&split.active) {
-                    let d = dst as usize * cout;
-                    y[d..d + cout].copy_from_slice(src);
-                }
+                self.forward_sub_graph(kernels, split, x, scratch, y);
                 for &(s, e) in &split.isolated {
                     let (xr, yr) = (&x[s * cin..e * cin], &mut y[s * cout..e * cout]);
                     let bias = self.bias.as_deref();
@@ -344,6 +331,33 @@ impl ChebConv {
                     self.activation.apply(yr);
                 }
             }
+        }
+    }
+
+    /// The series on the connected sub-graph of a layer with isolated vertices: gathers its
+    /// vertices' inputs into `scratch`, runs the recurrence there and scatters the outputs into
+    /// their rows of `y` (the isolated rows are left to the per-vertex map).
+    fn forward_sub_graph(
+        &self,
+        kernels: &Kernels,
+        split: &Split,
+        x: &[f32],
+        scratch: &mut [f32],
+        y: &mut [f32],
+    ) {
+        let (cin, cout, a) = (self.inputs, self.outputs, split.active.len());
+        let (xs, rest) = scratch.split_at_mut(a * cin);
+        let (ys, rest) = rest.split_at_mut(a * cout);
+        for (dst, &src) in xs.chunks_exact_mut(cin).zip(&split.active) {
+            let s = src as usize * cin;
+            dst.copy_from_slice(&x[s..s + cin]);
+        }
+        if !self.series(kernels, xs, rest, ys) {
+            self.activation.apply(ys);
+        }
+        for (src, &dst) in ys.chunks_exact(cout).zip(&split.active) {
+            let d = dst as usize * cout;
+            y[d..d + cout].copy_from_slice(src);
         }
     }
 
@@ -368,20 +382,7 @@ impl ChebConv {
         };
         let (v, cin, cout) = (self.vertices, self.inputs, self.outputs);
         assert!(x.len() == v * cin && y.len() == v * cout && scratch.len() >= self.scratch_len());
-        let a = split.active.len();
-        let (xs, rest) = scratch.split_at_mut(a * cin);
-        let (ys, rest) = rest.split_at_mut(a * cout);
-        for (dst, &src) in xs.chunks_exact_mut(cin).zip(&split.active) {
-            let s = src as usize * cin;
-            dst.copy_from_slice(&x[s..s + cin]);
-        }
-        if !self.series(kernels, xs, rest, ys) {
-            self.activation.apply(ys);
-        }
-        for (src, &dst) in ys.chunks_exact(cout).zip(&split.active) {
-            let d = dst as usize * cout;
-            y[d..d + cout].copy_from_slice(src);
-        }
+        self.forward_sub_graph(kernels, split, x, scratch, y);
         let parts = Parts::new(y, cout);
         let bias = self.bias.as_deref();
         pool.run(split.pieces.len(), &|_, i| {

@@ -323,59 +323,42 @@ fn upsampled_kernel_split_into_row_positions_equals_the_whole_pass() {
                         &mut whole,
                         true,
                     );
+                    // Rows at positions `rows` of the pass into `out`.
+                    let part_into = |out: &mut Vec<f32>, rows: std::ops::Range<usize>| {
+                        let shared = cheb::SharedRows::new(out);
+                        // SAFETY: one call at a time on this thread.
+                        unsafe {
+                            cheb::upsampled_series_step_rows(
+                                &kernels,
+                                &op,
+                                &up,
+                                co,
+                                2.0,
+                                Some(&n1),
+                                subtract,
+                                b,
+                                &z,
+                                co,
+                                shared,
+                                rows,
+                                true,
+                            )
+                        }
+                    };
                     for cuts in [vec![0, v], vec![0, 0, 1, v], vec![0, v / 3, v / 2 + 1, v]] {
                         let mut split = start.clone();
                         for c in cuts.windows(2) {
-                            let shared = cheb::SharedRows::new(&mut split);
-                            // SAFETY: one call at a time on this thread.
-                            unsafe {
-                                cheb::upsampled_series_step_rows(
-                                    &kernels,
-                                    &op,
-                                    &up,
-                                    co,
-                                    2.0,
-                                    Some(&n1),
-                                    subtract,
-                                    b,
-                                    &z,
-                                    co,
-                                    shared,
-                                    c[0]..c[1],
-                                    true,
-                                )
-                            };
+                            part_into(&mut split, c[0]..c[1]);
                         }
                         let same =
                             split.iter().zip(&whole).all(|(a, b)| a.to_bits() == b.to_bits());
-                        assert!(
-                            same,
-                            "{} v={v} co={co} in_place={in_place} cuts {cuts:?}",
-                            kernels.isa()
-                        );
+                        let what = format!("{} v={v} co={co} in_place={in_place}", kernels.isa());
+                        assert!(same, "{what} cuts {cuts:?}");
                     }
                     // One part alone writes only its rows (the others keep their contents).
                     let mut part = start.clone();
-                    let shared = cheb::SharedRows::new(&mut part);
                     let (lo, hi) = (v / 3, v / 2 + 1);
-                    // SAFETY: one call on this thread.
-                    unsafe {
-                        cheb::upsampled_series_step_rows(
-                            &kernels,
-                            &op,
-                            &up,
-                            co,
-                            2.0,
-                            Some(&n1),
-                            subtract,
-                            b,
-                            &z,
-                            co,
-                            shared,
-                            lo..hi,
-                            true,
-                        )
-                    };
+                    part_into(&mut part, lo..hi);
                     // Each row is either untouched (its start bits) or the whole pass's row, and
                     // exactly `hi - lo` rows hold the whole pass's values where they differ
                     // from the start (at most that many rows were written).

@@ -457,23 +457,27 @@ pub fn upsampled_series_step<'a>(
     out: &mut [f32],
     relu: bool,
 ) {
-    let (op, up) = (op.into(), up.into());
-    let v = op.rows;
-    assert!(matches!(outputs, 16 | 32), "fused cheb: no up-sampled kernel for {outputs} outputs");
-    assert!(up.rows == v, "fused cheb: up-sampling rows");
-    assert!(z_stride >= outputs && out.len() == v * outputs, "fused cheb: z stride or out");
-    assert!(
-        up.coarse == 0 || z.len() >= (up.coarse - 1) * z_stride + outputs,
-        "fused cheb: z length"
-    );
-    assert!(n1.is_none_or(|p| p.len() == v * outputs), "fused cheb: n1 length");
-    if let Subtract::Signal(p) = n2 {
-        assert!(p.len() == v * outputs, "fused cheb: n2 length");
+    let v = out.len() / outputs.max(1);
+    let shared = SharedRows::new(out);
+    // SAFETY: `out` is borrowed mutably for the call, so no other thread touches it; `n1`, `n2`
+    // and `z` are shared borrows, so nobody writes them. (A wrong length panics inside.)
+    unsafe {
+        upsampled_series_step_rows(
+            kernels,
+            op,
+            up,
+            outputs,
+            a,
+            n1,
+            n2,
+            bias,
+            z,
+            z_stride,
+            shared,
+            0..v,
+            relu,
+        )
     }
-    assert!(bias.is_none_or(|b| b.len() == outputs), "fused cheb: bias length");
-    let (rows, out) = (0..v, out.as_mut_ptr());
-    let args = UpArgs { op, up, a, n1, n2, bias, z, z_stride, out, rows, relu, _out: PhantomData };
-    upsampled_series_dispatch(kernels, outputs, args)
 }
 
 /// Runs checked [`UpArgs`] on the kernels' level.
