@@ -409,60 +409,7 @@ impl ChebConv {
         y: &mut [f32],
         pool: &Pool,
     ) {
-        let op = self.plan.fused.as_ref().expect("forward_upsampled_on: layer has no fused kernel");
-        let (v, vc, ci, co, kk) =
-            (self.vertices, up.coarse(), self.inputs, self.outputs, self.order);
-        assert!(up.rows() == v, "forward_upsampled_on: up-sampling to {} vertices", up.rows());
-        assert!(coarse.len() == vc * ci && y.len() == v * co, "forward_upsampled_on: lengths");
-        assert!(scratch.len() >= self.upsampled_scratch_len(up), "forward_upsampled_on: scratch");
-        let (z, rest) = scratch.split_at_mut(vc * co);
-        let coarse_product = |k: usize, z: &mut [f32]| {
-            let parts = Parts::new(z, PART_ROWS * co);
-            let w = self.dense_weights(k);
-            pool.run(vc.div_ceil(PART_ROWS), &|_, c| {
-                // SAFETY: the pool runs each index once, so each part is taken once.
-                let zc = unsafe { parts.get(c) };
-                let (r0, n) = (c * PART_ROWS, zc.len() / co);
-                let xc = &coarse[r0 * ci..(r0 + n) * ci];
-                cheb::dense_product(kernels, xc, n, ci, w, co, zc);
-            });
-        };
-        let pass = |a: f32, n1: Option<&[f32]>, n2, bias, z: &[f32], out: &mut [f32], relu| {
-            let shared = SharedRows::new(out);
-            pool.run(v.div_ceil(PART_ROWS), &|_, c| {
-                let rows = c * PART_ROWS..((c + 1) * PART_ROWS).min(v);
-                // SAFETY: the pool runs each index once and the chunks' positions are
-                // disjoint, so no two calls touch the same row of `out`; `n1`, `n2` and `z`
-                // are other buffers, only read during the run (`n2` may be `out` itself in
-                // place: each call reads its own rows only).
-                unsafe {
-                    cheb::upsampled_series_step_rows(
-                        kernels, op, up, co, a, n1, n2, bias, z, co, shared, rows, relu,
-                    )
-                };
-            });
-        };
-        let n = v * co;
-        let (s0, s1) = rest[..2 * n].split_at_mut(n);
-        // b_k lives in slot k % 2 and overwrites b_{k+2} there.
-        let mut slots: [&mut [f32]; 2] = [s0, s1];
-        for k in (1..kk).rev() {
-            coarse_product(k, z);
-            let [e, o] = &mut slots;
-            let (cur, next): (&mut [f32], &[f32]) = if k % 2 == 0 { (e, o) } else { (o, e) };
-            let n1 = (k + 1 < kk).then_some(next);
-            let n2 = if k + 2 < kk { Subtract::InPlace } else { Subtract::Nothing };
-            pass(2.0, n1, n2, None, z, cur, false);
-        }
-        coarse_product(0, z);
-        let [b2, b1] = &slots;
-        let n1 = (kk > 1).then_some(&b1[..]);
-        let n2 = if kk > 2 { Subtract::Signal(b2) } else { Subtract::Nothing };
-        let relu = self.activation == Activation::Relu;
-        pass(1.0, n1, n2, self.bias.as_deref(), z, y, relu);
-        if !relu {
-            self.activation.apply(y);
-        }
+        self.upsampled_series(kernels, up, coarse, scratch, y, Some(pool));
     }
 
     /// The up-sampling `up` laid out for [`ChebConv::forward_upsampled`], when this layer can
@@ -511,6 +458,19 @@ impl ChebConv {
         scratch: &mut [f32],
         y: &mut [f32],
     ) {
+        self.upsampled_series(kernels, up, coarse, scratch, y, None);
+    }
+
+    /// [`ChebConv::forward_upsampled`], each pass on the calling thread or split over `pool`.
+    fn upsampled_series(
+        &self,
+        kernels: &Kernels,
+        up: &UpsampleOperator,
+        coarse: &[f32],
+        scratch: &mut [f32],
+        y: &mut [f32],
+        pool: Option<&Pool>,
+    ) {
         let op = self.plan.fused.as_ref().expect("forward_upsampled: layer has no fused kernel");
         let (v, vc, ci, co, kk) =
             (self.vertices, up.coarse(), self.inputs, self.outputs, self.order);
@@ -523,7 +483,37 @@ impl ChebConv {
         assert!(scratch.len() >= self.upsampled_scratch_len(up), "forward_upsampled: scratch");
         let (z, rest) = scratch.split_at_mut(vc * co);
         let coarse_product = |k: usize, z: &mut [f32]| {
-            cheb::dense_product(kernels, coarse, vc, ci, self.dense_weights(k), co, z);
+            let w = self.dense_weights(k);
+            let Some(pool) = pool else {
+                return cheb::dense_product(kernels, coarse, vc, ci, w, co, z);
+            };
+            let parts = Parts::new(z, PART_ROWS * co);
+            pool.run(vc.div_ceil(PART_ROWS), &|_, c| {
+                // SAFETY: the pool runs each index once, so each part is taken once.
+                let zc = unsafe { parts.get(c) };
+                let (r0, n) = (c * PART_ROWS, zc.len() / co);
+                cheb::dense_product(kernels, &coarse[r0 * ci..(r0 + n) * ci], n, ci, w, co, zc);
+            });
+        };
+        let pass = |a: f32, n1: Option<&[f32]>, n2, bias, z: &[f32], out: &mut [f32], relu| {
+            let Some(pool) = pool else {
+                return cheb::upsampled_series_step(
+                    kernels, op, up, co, a, n1, n2, bias, z, co, out, relu,
+                );
+            };
+            let shared = SharedRows::new(out);
+            pool.run(v.div_ceil(PART_ROWS), &|_, c| {
+                let rows = c * PART_ROWS..((c + 1) * PART_ROWS).min(v);
+                // SAFETY: the pool runs each index once and the chunks' positions are
+                // disjoint, so no two calls touch the same row of `out`; `n1`, `n2` and `z`
+                // are other buffers, only read during the run (`n2` may be `out` itself in
+                // place: each call reads its own rows only).
+                unsafe {
+                    cheb::upsampled_series_step_rows(
+                        kernels, op, up, co, a, n1, n2, bias, z, co, shared, rows, relu,
+                    )
+                };
+            });
         };
         let n = v * co;
         let (s0, s1) = rest[..2 * n].split_at_mut(n);
@@ -535,15 +525,14 @@ impl ChebConv {
             let (cur, next): (&mut [f32], &[f32]) = if k % 2 == 0 { (e, o) } else { (o, e) };
             let n1 = (k + 1 < kk).then_some(next);
             let n2 = if k + 2 < kk { Subtract::InPlace } else { Subtract::Nothing };
-            cheb::upsampled_series_step(kernels, op, up, co, 2.0, n1, n2, None, z, co, cur, false);
+            pass(2.0, n1, n2, None, z, cur, false);
         }
         coarse_product(0, z);
         let [b2, b1] = &slots;
         let n1 = (kk > 1).then_some(&b1[..]);
         let n2 = if kk > 2 { Subtract::Signal(b2) } else { Subtract::Nothing };
         let relu = self.activation == Activation::Relu;
-        let bias = self.bias.as_deref();
-        cheb::upsampled_series_step(kernels, op, up, co, 1.0, n1, n2, bias, z, co, y, relu);
+        pass(1.0, n1, n2, self.bias.as_deref(), z, y, relu);
         if !relu {
             self.activation.apply(y);
         }
