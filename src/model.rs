@@ -317,7 +317,11 @@ impl Model {
         let dynamics = dynamics.map(|d| d.with_dense_weights(params.dense_weights)).transpose()?;
         let dynamics = dynamics.map(|d| d.with_decoder_compute(params.decoder_compute));
         let body = with_pose_blend_shape_storage(body, params.pose_blend_shapes)?;
-        let workers = crate::pool::Pool::new(params.threads).map_err(|e| {
+        let spin = match params.parallel_step {
+            true => crate::pool::SPIN_PARALLEL_STEP,
+            false => crate::pool::SPIN,
+        };
+        let workers = crate::pool::Pool::with_spin(params.threads, spin).map_err(|e| {
             Error::Unsupported(format!(
                 "cannot start {} batch worker threads: {e}",
                 params.threads.saturating_sub(1)

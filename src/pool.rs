@@ -7,10 +7,11 @@
 //! callers that cut their work into fixed chunks get bit-identical results on any thread count.
 //! Nothing is allocated per job.
 //!
-//! Workers and the submitter spin for up to [`SPIN`] before they sleep (a worker waiting for the
-//! next job, the submitter waiting for the workers to finish), so that a caller running many
-//! short jobs back to back (the passes of a single character's parallel decoder, tens of
-//! microseconds each) does not pay a sleep and wake-up per job.
+//! Workers and the submitter spin for a while before they sleep (a worker waiting for the next
+//! job, the submitter waiting for the workers to finish), so that a caller running many short
+//! jobs back to back (the passes of a single character's parallel decoder, tens of microseconds
+//! each) does not pay a sleep and wake-up per job: [`SPIN`], or [`SPIN_PARALLEL_STEP`] for the
+//! pool of a model whose single characters run their frames on it.
 
 use std::marker::PhantomData;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -20,13 +21,21 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 /// How long a worker spins for the next job, and the submitter for the workers, before sleeping
-/// on a condition variable. Longer than the gaps between the passes of one parallel frame,
+/// on a condition variable: longer than the gaps between the passes of one parallel frame,
 /// short against a 60 fps frame (a worker spins at most this long after each job: under 1 % of
 /// a core at 60 jobs per second).
 pub(crate) const SPIN: Duration = Duration::from_micros(100);
 
-/// Spins until `done()` or [`SPIN`] has passed; returns whether `done()` held.
-fn spin_until(done: impl Fn() -> bool) -> bool {
+/// [`SPIN`] for a model with [`crate::model::ModelParams::parallel_step`]: also longer than the
+/// serial parts between two parallel frames at engine rates (features, skinning, the caller's
+/// own work between calls), because waking a sleeping worker on this kind of VM costs tens to
+/// hundreds of microseconds (measured: a 2 ms spin made the two-core frame 13 % faster than a
+/// 100 µs one, docs/KERNELS.md). A worker then spins up to 2 ms after each frame: about 12 % of
+/// a core at 60 frames per second, the price of the opt-in latency mode.
+pub(crate) const SPIN_PARALLEL_STEP: Duration = Duration::from_millis(2);
+
+/// Spins until `done()` or `spin` has passed; returns whether `done()` held.
+fn spin_until(spin: Duration, done: impl Fn() -> bool) -> bool {
     let start = Instant::now();
     let mut n = 0u32;
     loop {
@@ -35,7 +44,7 @@ fn spin_until(done: impl Fn() -> bool) -> bool {
         }
         std::hint::spin_loop();
         n = n.wrapping_add(1);
-        if n.is_multiple_of(64) && start.elapsed() > SPIN {
+        if n.is_multiple_of(64) && start.elapsed() > spin {
             return done();
         }
     }
@@ -83,6 +92,8 @@ struct Shared {
     /// `State::running`, readable without the lock (written under it, `Release` after the
     /// worker's part of the job): what a spinning submitter watches.
     running: AtomicUsize,
+    /// How long to spin before sleeping ([`SPIN`] or [`SPIN_PARALLEL_STEP`]).
+    spin: Duration,
 }
 
 impl Shared {
@@ -124,8 +135,13 @@ impl std::fmt::Debug for Pool {
 
 impl Pool {
     /// A pool for `threads` threads in all: the submitting thread plus `threads - 1` workers
-    /// (none for 0 or 1).
+    /// (none for 0 or 1), spinning [`SPIN`] before they sleep.
     pub(crate) fn new(threads: usize) -> std::io::Result<Pool> {
+        Pool::with_spin(threads, SPIN)
+    }
+
+    /// [`Pool::new`] spinning `spin` before sleeping.
+    pub(crate) fn with_spin(threads: usize, spin: Duration) -> std::io::Result<Pool> {
         let shared = Arc::new(Shared {
             state: Mutex::new(State {
                 generation: 0,
@@ -140,6 +156,7 @@ impl Pool {
             panicked: AtomicBool::new(false),
             generation: AtomicU64::new(0),
             running: AtomicUsize::new(0),
+            spin,
         });
         let mut pool = Pool { shared, workers: Vec::new(), busy: Mutex::new(()) };
         for id in 1..threads.max(1) {
@@ -204,7 +221,7 @@ impl Pool {
             fn drop(&mut self) {
                 // `Acquire` pairs with the workers' `Release` store of `running`: their writes
                 // are visible once it reads zero (the lock below orders them too).
-                spin_until(|| self.0.running.load(Ordering::Acquire) == 0);
+                spin_until(self.0.spin, || self.0.running.load(Ordering::Acquire) == 0);
                 let mut st = self.0.lock();
                 while st.running > 0 {
                     st = self.0.done.wait(st).unwrap_or_else(PoisonError::into_inner);
@@ -237,7 +254,7 @@ fn worker(shared: &Shared, id: usize) {
     shared.done.notify_all();
     let mut seen = 0u64;
     loop {
-        spin_until(|| shared.generation.load(Ordering::Acquire) != seen);
+        spin_until(shared.spin, || shared.generation.load(Ordering::Acquire) != seen);
         let job = {
             let mut st = shared.lock();
             while st.generation == seen && !st.shutdown {
