@@ -13,10 +13,13 @@ for ``.smpl`` and SMPL's own frame).
 
 from __future__ import annotations
 
+import lzma
 import math
 import os
+import struct
 import warnings
 import zipfile
+import zlib
 from dataclasses import dataclass, field, replace
 from typing import Dict, Optional
 
@@ -55,9 +58,20 @@ HAND_MODES = ("index", "zero")
 #: The largest |value| the runtime takes for a pose component (radians) and a translation (metres).
 MAX_POSE_ANGLE = 1e4
 MAX_TRANSLATION = 1e6
-#: Largest uncompressed size of one array in a motion file (bytes): a 10-minute 120 Hz SMPL-X
-#: motion in f64 is ~95 MB; a file declaring more is refused before it is read.
+#: The frame rates a motion may have (frames per second): below 1 Hz or above 10 kHz a file's
+#: rate is taken as broken (resampling such a motion would make absurd frame counts).
+MIN_FRAME_RATE = 1.0
+MAX_FRAME_RATE = 1e4
+#: Largest uncompressed size of one array in a motion file, and of all its members together
+#: (bytes): a 10-minute 120 Hz SMPL-X motion in f64 is ~95 MB. A member whose zip entry declares
+#: more, or whose ``.npy`` header declares a shape and dtype of more bytes than its entry holds, is
+#: refused before anything is allocated (the reader then holds at most the declared size).
 MAX_ARRAY_BYTES = 1 << 31
+MAX_FILE_BYTES = 1 << 31
+#: Most members a motion file may have (AMASS and ``.smpl`` files have about ten).
+MAX_MEMBERS = 256
+#: Largest ``.npy`` header (bytes; numpy's own default limit).
+MAX_NPY_HEADER = 10000
 
 
 class MotionError(ValueError):
@@ -84,10 +98,15 @@ class Motion:
     source: str = ""
 
     def __post_init__(self):
+        where = f" in {self.source}" if self.source else ""
+        self.poses = _real_array("poses", self.poses, where)
+        self.trans = _real_array("trans", self.trans, where)
+        self.betas = _real_array("betas", self.betas, where).reshape(-1)
+        _check_motion(self)
+        # the values are checked to lie within float32's range: the cast is exact or rounds
         self.poses = np.ascontiguousarray(self.poses, np.float32)
         self.trans = np.ascontiguousarray(self.trans, np.float32)
-        self.betas = np.ascontiguousarray(self.betas, np.float32).reshape(-1)
-        _check_motion(self)
+        self.betas = np.ascontiguousarray(self.betas, np.float32)
 
     @property
     def num_frames(self) -> int:
@@ -110,6 +129,17 @@ class Motion:
         return replace(self, poses=self.poses[start:stop], trans=self.trans[start:stop])
 
 
+def _real_array(name: str, a, where: str) -> np.ndarray:
+    """``a`` as an array of real numbers (bool, integer or float; not yet cast to float32)."""
+    try:
+        a = np.asarray(a)
+    except (ValueError, TypeError) as e:
+        raise MotionError(f"{name}{where} is not an array of numbers: {e}") from None
+    if a.dtype.kind not in "biuf":
+        raise MotionError(f"{name}{where} has dtype {a.dtype}; expected real numbers")
+    return a
+
+
 def _check_motion(m: Motion) -> None:
     where = f" in {m.source}" if m.source else ""
     p, t = m.poses, m.trans
@@ -121,11 +151,16 @@ def _check_motion(m: Motion) -> None:
         raise MotionError(f"trans{where} has shape {t.shape}; expected ({p.shape[0]}, 3) for {p.shape[0]} frames")
     if m.layout not in LAYOUTS:
         raise MotionError(f"layout {m.layout!r}{where}: expected one of {sorted(LAYOUTS)}")
+    if p.shape[1] != LAYOUTS[m.layout]:
+        raise MotionError(f"poses{where} has {p.shape[1]} joints; layout {m.layout!r} has {LAYOUTS[m.layout]}")
     if m.up not in ("y", "z"):
         raise MotionError(f"up axis {m.up!r}{where}: expected 'y' or 'z'")
-    if not (isinstance(m.fps, (int, float, np.floating, np.integer)) and math.isfinite(m.fps) and m.fps > 0):
-        raise MotionError(f"frame rate {m.fps!r}{where}: must be a finite number > 0")
+    if not (isinstance(m.fps, (int, float, np.floating, np.integer)) and MIN_FRAME_RATE <= m.fps <= MAX_FRAME_RATE):
+        raise MotionError(f"frame rate {m.fps!r}{where}: must be a number in [{MIN_FRAME_RATE:g}, {MAX_FRAME_RATE:g}]")
     for name, a, limit in (("poses", p, MAX_POSE_ANGLE), ("trans", t, MAX_TRANSLATION), ("betas", m.betas, 1e3)):
+        # checked in f64 (exact for every float32/float64; longdouble beyond f64 becomes inf)
+        with np.errstate(over="ignore", invalid="ignore"):
+            a = a.astype(np.float64, copy=False)
         bad = ~np.isfinite(a)
         if bad.any():
             idx = tuple(int(i) for i in np.argwhere(bad)[0])
@@ -138,31 +173,61 @@ def _check_motion(m: Motion) -> None:
 # reading
 
 
+#: What reading a zip's bytes can raise on a broken file (a bad local header, a broken deflate,
+#: bzip2 or lzma stream, a wrong CRC, a member shorter than declared).
+_ZIP_ERRORS = (zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, lzma.LZMAError, EOFError, OSError)
+#: ... and what opening a zip or one of its members can raise besides (an unknown compression
+#: method, a password, a broken header field).
+_READ_ERRORS = _ZIP_ERRORS + (ValueError, TypeError, OverflowError, NotImplementedError, RuntimeError, struct.error)
+
+
 class _Npz:
-    """An ``.npz`` opened without pickle, each key read with errors that name it."""
+    """An ``.npz`` read without numpy's loader: members are listed and their declared sizes bounded
+    (:data:`MAX_MEMBERS`, :data:`MAX_ARRAY_BYTES`, :data:`MAX_FILE_BYTES`) before any is read;
+    each ``.npy`` header is parsed and its shape and dtype checked against the member's size
+    before the array is allocated; object (pickled) arrays are refused; every error names the
+    key."""
 
     def __init__(self, path):
         self.path = os.fspath(path)
         try:
-            with zipfile.ZipFile(self.path) as z:
-                for info in z.infolist():
-                    if info.file_size > MAX_ARRAY_BYTES:
-                        raise MotionError(
-                            f"{self.path}: member {info.filename!r} declares {info.file_size} bytes "
-                            f"(more than {MAX_ARRAY_BYTES})"
-                        )
+            self._zip = zipfile.ZipFile(self.path)
+        except FileNotFoundError as e:
+            raise MotionError(f"{self.path}: cannot read: {e}") from None
         except zipfile.BadZipFile as e:
             raise MotionError(f"{self.path}: not an .npz (zip) file: {e}") from None
-        except OSError as e:
-            raise MotionError(f"{self.path}: cannot read: {e}") from None
+        except _READ_ERRORS as e:
+            raise MotionError(f"{self.path}: not an .npz (zip) file or cannot read: {type(e).__name__}: {e}") from None
         try:
-            self._f = np.load(self.path, allow_pickle=False)
-        except Exception as e:  # noqa: BLE001 - any numpy failure becomes a MotionError
-            raise MotionError(f"{self.path}: cannot open as .npz: {e}") from None
-        self.keys = set(self._f.files)
+            self._members = self._list()
+        except MotionError:
+            self._zip.close()
+            raise
+        self.keys = set(self._members)
+
+    def _list(self) -> Dict[str, zipfile.ZipInfo]:
+        infos = self._zip.infolist()
+        if len(infos) > MAX_MEMBERS:
+            raise MotionError(f"{self.path}: {len(infos)} members (more than {MAX_MEMBERS})")
+        members, total = {}, 0
+        for info in infos:
+            if info.file_size > MAX_ARRAY_BYTES:
+                raise MotionError(
+                    f"{self.path}: member {info.filename!r} declares {info.file_size} bytes "
+                    f"(more than {MAX_ARRAY_BYTES})"
+                )
+            total += info.file_size
+            key = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+            if key in members:
+                raise MotionError(f"{self.path}: key {key!r} appears twice (members {members[key].filename!r} "
+                                  f"and {info.filename!r})")
+            members[key] = info
+        if total > MAX_FILE_BYTES:
+            raise MotionError(f"{self.path}: the members declare {total} bytes in all (more than {MAX_FILE_BYTES})")
+        return members
 
     def close(self):
-        self._f.close()
+        self._zip.close()
 
     def __contains__(self, key):
         return key in self.keys
@@ -172,16 +237,61 @@ class _Npz:
             if required:
                 raise MotionError(f"{self.path}: missing key {key!r} (has {sorted(self.keys)})")
             return None
+        info = self._members[key]
         try:
-            a = self._f[key]
-        except ValueError as e:
-            if "pickle" in str(e):
-                raise MotionError(
-                    f"{self.path}: key {key!r} is a pickled object array; refused (files are read with allow_pickle=False)"
-                ) from None
-            raise MotionError(f"{self.path}: key {key!r} cannot be read: {e}") from None
-        except Exception as e:  # noqa: BLE001
-            raise MotionError(f"{self.path}: key {key!r} cannot be read: {e}") from None
+            with self._zip.open(info) as fp:
+                return self._array(key, info, fp)
+        except MotionError:
+            raise
+        except _READ_ERRORS as e:
+            raise MotionError(f"{self.path}: key {key!r} cannot be read: {type(e).__name__}: {e}") from None
+
+    def _array(self, key, info, fp) -> np.ndarray:
+        fmt = np.lib.format
+        magic = fp.read(len(fmt.MAGIC_PREFIX) + 2)
+        if len(magic) < len(fmt.MAGIC_PREFIX) + 2 or not magic.startswith(fmt.MAGIC_PREFIX):
+            raise MotionError(f"{self.path}: key {key!r} is not a .npy array (starts {magic[:8]!r})")
+        version = (magic[-2], magic[-1])
+        if version not in ((1, 0), (2, 0)):
+            raise MotionError(f"{self.path}: key {key!r} has .npy format version {version}; expected (1, 0) or (2, 0)")
+        read_header = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+        try:
+            shape, fortran, dtype = read_header(fp, max_header_size=MAX_NPY_HEADER)
+        except _ZIP_ERRORS:
+            raise
+        except Exception as e:  # noqa: BLE001 - numpy's parser of a <= 10 kB header raises what its tokenizer,
+            # ast and dtype constructors raise (tokenize.TokenError, SyntaxError, ...): all name a broken header
+            raise MotionError(f"{self.path}: key {key!r} has a broken .npy header: {type(e).__name__}: {e}") from None
+        if dtype.hasobject:
+            raise MotionError(
+                f"{self.path}: key {key!r} is a pickled object array; refused (files are read without pickle)"
+            )
+        if any(d < 0 for d in shape):
+            raise MotionError(f"{self.path}: key {key!r} declares shape {shape} (a negative dimension)")
+        count = math.prod(shape)
+        if count > MAX_ARRAY_BYTES:  # (zero-size dtypes: no bytes, but a huge array object)
+            raise MotionError(f"{self.path}: key {key!r} declares shape {shape}: {count} elements "
+                              f"(more than {MAX_ARRAY_BYTES})")
+        nbytes = count * dtype.itemsize
+        held = info.file_size - fp.tell()
+        if nbytes > held:
+            raise MotionError(
+                f"{self.path}: key {key!r} declares shape {shape} of {dtype} ({nbytes} bytes) but its member "
+                f"holds {held} bytes of data"
+            )
+        if nbytes == 0:
+            a = np.empty(shape, dtype, order="F" if fortran else "C")
+        else:
+            buf = bytearray(nbytes)
+            view, got = memoryview(buf), 0
+            while got < nbytes:
+                n = fp.readinto(view[got:])
+                if not n:
+                    raise MotionError(f"{self.path}: key {key!r} is cut short ({got} of {nbytes} bytes)")
+                got += n
+            a = np.frombuffer(buf, dtype, count).reshape(shape, order="F" if fortran else "C")
+        while fp.read(1 << 16):  # the rest of the member (bounded by its declared size): checks the CRC
+            pass
         return a
 
     def number(self, key: str, required: bool = True):
@@ -198,15 +308,25 @@ class _Npz:
             return None
         if a.dtype.kind not in "iuf":
             raise MotionError(f"{self.path}: key {key!r} has dtype {a.dtype}; expected real numbers ({shape_desc})")
-        return a.astype(np.float64, copy=False)
+        with np.errstate(over="ignore", invalid="ignore"):  # longdouble beyond f64 becomes inf: refused below
+            a = a.astype(np.float64, copy=False)
+        bad = ~np.isfinite(a)
+        if bad.any():
+            idx = tuple(int(i) for i in np.argwhere(bad)[0])
+            raise MotionError(f"{self.path}: key {key!r} holds a non-finite value ({a[idx]}) at index {idx}")
+        return a
 
     def text(self, key: str, default: str) -> str:
         a = self.get(key, required=False)
         if a is None:
             return default
         if a.dtype.kind in "US" and a.size == 1:
-            v = a.reshape(()).item()
-            return v.decode("utf-8", "replace") if isinstance(v, bytes) else str(v)
+            # decoded from the raw bytes: numpy's own conversion of a UCS-4 value beyond U+10FFFF
+            # raises SystemError; such code points become U+FFFD
+            raw = np.ascontiguousarray(a).tobytes()
+            if a.dtype.kind == "S":
+                return raw.rstrip(b"\0").decode("utf-8", "replace")
+            return raw.decode("utf-32-be" if a.dtype.byteorder == ">" else "utf-32-le", "replace").rstrip("\0")
         if a.dtype.kind in "iu" and a.size == 1:
             return {0: "neutral", 1: "male", 2: "female"}.get(int(a.reshape(())), "neutral")
         raise MotionError(f"{self.path}: key {key!r} must be a string, got dtype {a.dtype} shape {a.shape}")
@@ -221,8 +341,10 @@ def _fps(f: _Npz, *keys) -> float:
     for k in keys:
         if k in f:
             v = f.number(k)
-            if not (math.isfinite(v) and v > 0):
-                raise MotionError(f"{f.path}: key {k!r} is {v}; a frame rate must be finite and > 0")
+            if not (MIN_FRAME_RATE <= v <= MAX_FRAME_RATE):
+                raise MotionError(
+                    f"{f.path}: key {k!r} is {v}; a frame rate must lie in [{MIN_FRAME_RATE:g}, {MAX_FRAME_RATE:g}]"
+                )
             return float(v)
     raise MotionError(f"{f.path}: missing key {keys[0]!r} (the frame rate; has {sorted(f.keys)})")
 
@@ -623,8 +745,8 @@ def resample(motion: Motion, fps: float) -> Motion:
     translations between the two nearest source frames (:func:`interpolate_pose`). Output frame k
     is at k / fps seconds, up to the last source frame; 120 -> 60 Hz keeps every second frame
     exactly."""
-    if not (math.isfinite(fps) and fps > 0):
-        raise MotionError(f"frame rate {fps}: must be finite and > 0")
+    if not (MIN_FRAME_RATE <= fps <= MAX_FRAME_RATE):
+        raise MotionError(f"frame rate {fps}: must lie in [{MIN_FRAME_RATE:g}, {MAX_FRAME_RATE:g}]")
     if fps == motion.fps:
         return motion
     i, t = _sample_positions(motion.num_frames, motion.fps, fps)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import ctypes
 import json
 import math
+import re
 import subprocess
 import sys
 import warnings
@@ -250,29 +251,99 @@ def test_up_axis_conversion_rotates_the_posed_mesh():
 
 
 def test_broken_file_corpus_gives_errors_naming_the_problem(tmp_path):
-    """Every broken file gives a MotionError naming the key or shape; run in a child process with
-    a timeout, so a hang fails the test instead of stalling the suite."""
+    """Every broken file of motion_corpus.py (a hand-written case or more for each validation rule
+    of the readers, and the inputs the motion fuzzer crashed on) gives a MotionError naming the key
+    or shape; every deterministic mutation of a valid file (bit flips, truncations, zip header
+    edits) loads into a valid motion or gives a MotionError naming the file, through each of the
+    three readers. Run in a child process with a timeout, so a hang fails the test instead of
+    stalling the suite."""
     code = f"""
 import json, sys
 sys.path[:0] = [{str(PYTHON_DIR)!r}, {str(PYTHON_DIR / 'tests')!r}]
 import motion_corpus, dsnet.motion as M
 out = []
-for path, expected in motion_corpus.write_corpus({str(tmp_path)!r}):
+def run(reader, path):
     try:
-        M.load(path)
-        out.append([path.name, expected, "no error"])
+        return "loaded: " + str(motion_corpus.motion_problem(reader(path)))
     except M.MotionError as e:
-        out.append([path.name, expected, "MotionError: " + str(e)])
+        return "MotionError: " + str(e)
     except BaseException as e:
-        out.append([path.name, expected, "CRASH " + type(e).__name__ + ": " + str(e)])
+        return "CRASH " + type(e).__name__ + ": " + str(e)
+for path, expected in motion_corpus.write_corpus({str(tmp_path / 'broken')!r}):
+    out.append([path.name, expected, run(M.load, path)])
+for path in motion_corpus.write_mutations({str(tmp_path / 'mutated')!r}):
+    for reader in (M.load, M.load_amass, M.load_smpl):
+        out.append([path.name, None, run(reader, path)])
 print(json.dumps(out))
 """
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     results = json.loads(r.stdout)
-    assert len(results) >= 20
-    for name, expected, got in results:
+    broken = [x for x in results if x[1] is not None]
+    mutated = [x for x in results if x[1] is None]
+    assert len(broken) >= 120 and len(mutated) >= 3 * 400
+    for name, expected, got in broken:
         assert got.startswith("MotionError: ") and expected in got, (name, expected, got)
+    loaded = 0
+    for name, _, got in mutated:
+        # a mutation that still loads (a flipped timestamp, a changed member count) must be valid
+        assert got == "loaded: None" or (got.startswith("MotionError: ") and name in got), (name, got)
+        loaded += got == "loaded: None"
+    assert loaded < len(mutated) / 2  # most mutations break the file: the corpus reaches the checks
+
+
+def test_bombs_are_refused_before_allocating(tmp_path):
+    """Files (all under 30 kB) whose .npy header claims 100 GB or 1 GB, an 800 MB string or 10^12
+    zero-size elements, whose zip entry declares 4 GB, whose members declare 3 GB in all, or
+    that hold 300 members: MotionError, and the reader's peak traced allocation (tracemalloc,
+    which numpy reports its buffers to) stays under 1 MB. numpy's own loader allocates the claimed
+    1 GB array before finding the data missing (the control: the measurement sees allocations)."""
+    import tracemalloc
+
+    import motion_corpus
+
+    cases = {p.name: (p, e) for p, e in motion_corpus.write_corpus(tmp_path)}
+    bombs = [n for n in cases if n.startswith("bomb_")]
+    assert len(bombs) == 7
+    for name in bombs:
+        path, expected = cases[name]
+        assert path.stat().st_size < 30000
+        tracemalloc.start()
+        try:
+            with pytest.raises(M.MotionError, match=re.escape(expected)):
+                M.load(path)
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        assert peak < 1 << 20, (name, peak)
+    tracemalloc.start()
+    try:
+        with np.load(cases["bomb_npy_1gb.npz"][0]) as f, pytest.raises(ValueError, match="EOF"):
+            f["poses"]
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak >= 1 << 30
+
+
+def test_reader_takes_any_npy_layout_and_decodes_text(tmp_path):
+    """Fortran-order and big-endian arrays read as numpy reads them; a gender stored as bytes or
+    as UCS-4 beyond U+10FFFF (numpy's .item() raises SystemError on it) decodes, the latter to
+    U+FFFD."""
+    import motion_corpus
+
+    poses = RNG.standard_normal((6, 156))
+    d = {"poses": np.asfortranarray(poses).astype(">f8"), "trans": np.asfortranarray(RNG.standard_normal((6, 3))),
+         "mocap_framerate": np.array(60, ">i2"), "gender": np.array(b"male")}
+    np.savez(tmp_path / "a.npz", **d)
+    m = M.load(tmp_path / "a.npz")
+    np.testing.assert_array_equal(m.poses, poses.astype(np.float32).reshape(6, 52, 3))
+    np.testing.assert_array_equal(m.trans, d["trans"].astype(np.float32))
+    assert m.fps == 60.0 and m.gender == "male"
+    raw = motion_corpus._with_member(motion_corpus._amass(), "gender.npy",
+                                     motion_corpus.npy(">U2", (), b"\x00\x00\x00m\xff\xff\xff\xff"))
+    (tmp_path / "g.npz").write_bytes(raw)
+    assert M.load(tmp_path / "g.npz").gender == "m\ufffd"
 
 
 def test_procedural_motions():
