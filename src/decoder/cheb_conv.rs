@@ -361,8 +361,8 @@ impl ChebConv {
         }
     }
 
-    /// True when [`ChebConv::forward_on`] splits work over a team: the layer has isolated
-    /// vertices (their per-vertex map splits by vertices).
+    /// True when the layer has isolated vertices (a decode on a team of threads, a single
+    /// character's parallel frame, splits their per-vertex map by vertices).
     pub fn has_isolated_vertices(&self) -> bool {
         self.plan.split.is_some()
     }

@@ -389,8 +389,9 @@ impl Decoder {
     }
 }
 
-/// Vertices from which a Chebyshev convolution of a parallel decode runs split over the team
-/// ([`Decoder::forward_on`]): below it, a pass is too short for the split to pay.
+/// Vertices from which a Chebyshev convolution of a parallel decode (a single character's frame
+/// with `ModelParams::parallel_step`) runs split over the threads: below it, a pass is too
+/// short for the split to pay.
 pub const PARALLEL_ROWS: usize = 1024;
 
 /// Where a decode stands: the signal `a` of the last stage, the buffer `b` the next writes, and
