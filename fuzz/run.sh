@@ -53,7 +53,11 @@ run_one() {
     local t=$1 log=logs/$1.log
     mkdir -p "corpus/$t" "artifacts/$t" logs
     local before
-    before=$(find "artifacts/$t" -type f | wc -l)
+    # Failures only: crash-, leak-, timeout- and oom- files (libFuzzer also writes slow-unit-
+    # files for inputs over -report_slow_units seconds, which on a loaded machine are not bugs).
+    failures() { find "artifacts/$t" -type f \( -name 'crash-*' -o -name 'leak-*' \
+        -o -name 'timeout-*' -o -name 'oom-*' \) | wc -l; }
+    before=$(failures)
     local start=$SECONDS
     # -max_len: the dynamics seeds include keras_small (475 KB); call sequences are short.
     local max_len=()
@@ -70,7 +74,7 @@ run_one() {
     execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
     cov=$(grep -o 'cov: [0-9]*' "$log" | tail -1 | cut -d' ' -f2)
     ft=$(grep -o 'ft: [0-9]*' "$log" | tail -1 | cut -d' ' -f2)
-    local crashes=$(($(find "artifacts/$t" -type f | wc -l) - before))
+    local crashes=$(($(failures) - before))
     printf '%-16s %6ss %12s execs %8s exec/s  cov %6s  ft %6s  corpus %6s  new crashes %s\n' \
         "$t" "$secs" "${execs:-?}" "$(( ${execs:-0} / (secs > 0 ? secs : 1) ))" "${cov:-?}" \
         "${ft:-?}" "$(find "corpus/$t" -type f | wc -l)" "$crashes" | tee -a logs/summary.txt
