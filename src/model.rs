@@ -368,7 +368,8 @@ impl Model {
         let (lease, (body, _)) = DemoLease::take(None).expect("the demo body is always valid");
         let identity = model_identity(&body, DynamicsOrigin::None);
         let kernels = Kernels::select(None).unwrap_or_else(|_| Kernels::detect());
-        let workers = crate::pool::Pool::new(1).expect("a pool of one thread starts none");
+        let workers = crate::pool::Pool::with_spin(1, crate::pool::SPIN)
+            .expect("a pool of one thread starts none");
         let playback = PlaybackParams::default();
         let parallel_step = false;
         let _demo = Some(lease);

@@ -136,6 +136,7 @@ impl std::fmt::Debug for Pool {
 impl Pool {
     /// A pool for `threads` threads in all: the submitting thread plus `threads - 1` workers
     /// (none for 0 or 1), spinning [`SPIN`] before they sleep.
+    #[cfg(test)]
     pub(crate) fn new(threads: usize) -> std::io::Result<Pool> {
         Pool::with_spin(threads, SPIN)
     }
