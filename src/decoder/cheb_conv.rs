@@ -67,18 +67,17 @@ struct Plan {
 struct Split {
     /// Sub-graph vertices (non-empty row or referenced as a column), ascending.
     active: Vec<u32>,
-    /// Runs `[start, end)` of isolated vertices, ascending.
-    isolated: Vec<(usize, usize)>,
     /// `W_eff = W_0 - W_2 + W_4 - ...` `[in, out]`.
     w_eff: Vec<f32>,
-    /// `isolated` cut into pieces of at most [`PART_ROWS`] vertices, each from its run's start
-    /// on (so a piece's vertices go through the kernel as in the whole run): the chunks of a
-    /// parallel per-vertex map ([`ChebConv::forward_on`]).
+    /// The runs `[start, end)` of isolated vertices, ascending, cut into pieces of at most
+    /// [`PART_ROWS`] vertices, each from its run's start on (so a piece's vertices take the
+    /// kernel path they take in the whole run): the per-vertex map's chunks, one after the
+    /// other or split over a team ([`ChebConv::forward_with`]).
     pieces: Vec<(usize, usize)>,
 }
 
-/// Rows per chunk of a pass split over a team ([`ChebConv::forward_on`],
-/// [`ChebConv::forward_upsampled_on`]): a multiple of 16 (the kernels' vertex blocks), about 14
+/// Rows per chunk of a pass split over a team ([`ChebConv::forward_with`],
+/// [`ChebConv::forward_upsampled_with`]): a multiple of 16 (the kernels' vertex blocks), about 14
 /// chunks on the finest SMPL level.
 const PART_ROWS: usize = 512;
 
@@ -153,7 +152,7 @@ impl Plan {
             .flat_map(|&(s, e)| (s..e).step_by(PART_ROWS).map(move |a| (a, (a + PART_ROWS).min(e))))
             .collect();
         Plan {
-            split: Some(Split { active, isolated, w_eff, pieces }),
+            split: Some(Split { active, w_eff, pieces }),
             operator,
             clenshaw,
             fused: f,
@@ -314,24 +313,56 @@ impl ChebConv {
     /// # Panics
     /// If a slice has the wrong length.
     pub fn forward(&self, kernels: &Kernels, x: &[f32], scratch: &mut [f32], y: &mut [f32]) {
+        self.forward_with(kernels, x, scratch, y, None);
+    }
+
+    /// [`ChebConv::forward`], the per-vertex map of the isolated vertices on the calling thread
+    /// or split over `pool` (the recurrence on the sub-graph runs on the calling thread first);
+    /// the same bits either way.
+    pub(crate) fn forward_with(
+        &self,
+        kernels: &Kernels,
+        x: &[f32],
+        scratch: &mut [f32],
+        y: &mut [f32],
+        pool: Option<&Pool>,
+    ) {
         let (v, cin, cout) = (self.vertices, self.inputs, self.outputs);
         assert!(x.len() == v * cin && y.len() == v * cout && scratch.len() >= self.scratch_len());
-        match &self.plan.split {
-            None => {
-                if !self.series(kernels, x, &mut scratch[..self.scratch_len()], y) {
-                    self.activation.apply(y);
-                }
+        let Some(split) = &self.plan.split else {
+            if !self.series(kernels, x, &mut scratch[..self.scratch_len()], y) {
+                self.activation.apply(y);
             }
-            Some(split) => {
-                self.forward_sub_graph(kernels, split, x, scratch, y);
-                for &(s, e) in &split.isolated {
-                    let (xr, yr) = (&x[s * cin..e * cin], &mut y[s * cout..e * cout]);
-                    let bias = self.bias.as_deref();
-                    cheb::vertex_map(kernels, xr, e - s, cin, &split.w_eff, cout, bias, yr);
-                    self.activation.apply(yr);
-                }
+            return;
+        };
+        self.forward_sub_graph(kernels, split, x, scratch, y);
+        let bias = self.bias.as_deref();
+        let piece = |(s, e): (usize, usize), yr: &mut [f32]| {
+            cheb::vertex_map(
+                kernels,
+                &x[s * cin..e * cin],
+                e - s,
+                cin,
+                &split.w_eff,
+                cout,
+                bias,
+                yr,
+            );
+            self.activation.apply(yr);
+        };
+        let Some(pool) = pool else {
+            for &(s, e) in &split.pieces {
+                piece((s, e), &mut y[s * cout..e * cout]);
             }
-        }
+            return;
+        };
+        let parts = Parts::new(y, cout);
+        pool.run(split.pieces.len(), &|_, i| {
+            let (s, e) = split.pieces[i];
+            // SAFETY: the pool runs each index once and the pieces are disjoint vertex ranges
+            // of isolated vertices (the sub-graph's rows were written above, before the run).
+            piece((s, e), unsafe { parts.range(s * cout..e * cout) });
+        });
     }
 
     /// The series on the connected sub-graph of a layer with isolated vertices: gathers its
@@ -365,51 +396,6 @@ impl ChebConv {
     /// character's parallel frame, splits their per-vertex map by vertices).
     pub fn has_isolated_vertices(&self) -> bool {
         self.plan.split.is_some()
-    }
-
-    /// [`ChebConv::forward`] with the per-vertex map of the isolated vertices split over `pool`
-    /// (the recurrence on the sub-graph runs on the calling thread first); the same bits.
-    pub(crate) fn forward_on(
-        &self,
-        kernels: &Kernels,
-        x: &[f32],
-        scratch: &mut [f32],
-        y: &mut [f32],
-        pool: &Pool,
-    ) {
-        let Some(split) = &self.plan.split else {
-            return self.forward(kernels, x, scratch, y);
-        };
-        let (v, cin, cout) = (self.vertices, self.inputs, self.outputs);
-        assert!(x.len() == v * cin && y.len() == v * cout && scratch.len() >= self.scratch_len());
-        self.forward_sub_graph(kernels, split, x, scratch, y);
-        let parts = Parts::new(y, cout);
-        let bias = self.bias.as_deref();
-        pool.run(split.pieces.len(), &|_, i| {
-            let (s, e) = split.pieces[i];
-            // SAFETY: the pool runs each index once and the pieces are disjoint vertex ranges
-            // of isolated vertices (the sub-graph's rows were written above, before the run).
-            let yr = unsafe { parts.range(s * cout..e * cout) };
-            let xr = &x[s * cin..e * cin];
-            cheb::vertex_map(kernels, xr, e - s, cin, &split.w_eff, cout, bias, yr);
-            self.activation.apply(yr);
-        });
-    }
-
-    /// [`ChebConv::forward_upsampled`] with each pass split over `pool`: the coarse products by
-    /// coarse rows, the fine passes by positions of the operator's row order
-    /// ([`cheb::upsampled_series_step_rows`]), [`PART_ROWS`] rows per chunk. Each row is
-    /// computed as in the one-thread pass: the same bits.
-    pub(crate) fn forward_upsampled_on(
-        &self,
-        kernels: &Kernels,
-        up: &UpsampleOperator,
-        coarse: &[f32],
-        scratch: &mut [f32],
-        y: &mut [f32],
-        pool: &Pool,
-    ) {
-        self.upsampled_series(kernels, up, coarse, scratch, y, Some(pool));
     }
 
     /// The up-sampling `up` laid out for [`ChebConv::forward_upsampled`], when this layer can
@@ -458,11 +444,14 @@ impl ChebConv {
         scratch: &mut [f32],
         y: &mut [f32],
     ) {
-        self.upsampled_series(kernels, up, coarse, scratch, y, None);
+        self.forward_upsampled_with(kernels, up, coarse, scratch, y, None);
     }
 
-    /// [`ChebConv::forward_upsampled`], each pass on the calling thread or split over `pool`.
-    fn upsampled_series(
+    /// [`ChebConv::forward_upsampled`], each pass on the calling thread or split over `pool`:
+    /// the coarse products by coarse rows, the fine passes by positions of the operator's row
+    /// order ([`cheb::upsampled_series_step_rows`]), [`PART_ROWS`] rows per chunk. Each row is
+    /// computed as in the one-thread pass: the same bits.
+    pub(crate) fn forward_upsampled_with(
         &self,
         kernels: &Kernels,
         up: &UpsampleOperator,

@@ -82,6 +82,9 @@ pub struct Decoder {
     /// Per stage: for a Chebyshev convolution fused with the up-sampling stage before it, that
     /// up-sampling laid out for the convolution (the up-sampling stage is then skipped).
     upsampled: Vec<Option<UpsampleOperator>>,
+    /// Per stage: true when a decode on a team splits it over the threads (decided with the
+    /// fusion, [`Decoder::parallel_stages`]).
+    large: Vec<bool>,
 }
 
 impl Decoder {
@@ -168,6 +171,7 @@ impl Decoder {
             max_width,
             scratch_len: 0,
             upsampled: Vec::new(),
+            large: Vec::new(),
         };
         decoder.plan_fusion();
         Ok(decoder)
@@ -197,6 +201,7 @@ impl Decoder {
             })
             .max()
             .unwrap_or(0);
+        self.large = (0..n).map(|i| self.is_large(i)).collect();
     }
 
     /// Number of Chebyshev convolutions that run fused with the up-sampling before them.
@@ -265,7 +270,7 @@ impl Decoder {
     /// [`Decoder::forward`] on a team of threads (a single character's parallel frame): the
     /// stages before the first large one ([`PARALLEL_ROWS`] or more vertices) run on one thread
     /// beside the team's side work, the large ones in passes split over the team
-    /// ([`ChebConv::forward_upsampled_on`], [`ChebConv::forward_on`]). Every value is computed
+    /// (`ChebConv::forward_upsampled_with`, `ChebConv::forward_with`). Every value is computed
     /// as in [`Decoder::forward`], so the output has the same bits.
     pub(crate) fn forward_on(
         &self,
@@ -277,7 +282,7 @@ impl Decoder {
     ) -> Result<()> {
         self.check_forward(scratch, z, out)?;
         let n = self.stages.len();
-        let first_large = (0..n).find(|&i| self.is_large(i)).unwrap_or(n);
+        let first_large = self.large.iter().position(|&l| l).unwrap_or(n);
         let mut cursor = Cursor::new(scratch, z);
         {
             let (cursor, out) = (&mut cursor, &mut *out);
@@ -300,7 +305,7 @@ impl Decoder {
     /// thread): Chebyshev convolutions of at least [`PARALLEL_ROWS`] vertices, fused with their
     /// up-sampling or with isolated vertices.
     pub fn parallel_stages(&self) -> usize {
-        (0..self.stages.len()).filter(|&i| self.is_large(i)).count()
+        self.large.iter().filter(|&&l| l).count()
     }
 
     /// True when stage `i` is a Chebyshev convolution with a parallel form (fused with its
@@ -355,22 +360,17 @@ impl Decoder {
         if i + 1 < n && self.upsampled[i + 1].is_some() {
             return;
         }
-        let pool = pool.filter(|_| self.is_large(i));
+        let pool = pool.filter(|_| self.large[i]);
         let (stage, plan) = (&self.stages[i], &self.plans[i]);
         let Cursor { a, b, cheb } = cursor;
         // The last stage writes the caller's buffer directly (no copy of the output).
         let y: &mut [f32] = if i + 1 == n { out } else { &mut b[..plan.output] };
-        match (stage, &self.upsampled[i], pool) {
-            (Stage::ChebConv(c), Some(up), None) => {
-                c.forward_upsampled(kernels, up, &a[..self.plans[i - 1].input], cheb, y)
+        match (stage, &self.upsampled[i]) {
+            (Stage::ChebConv(c), Some(up)) => {
+                c.forward_upsampled_with(kernels, up, &a[..self.plans[i - 1].input], cheb, y, pool)
             }
-            (Stage::ChebConv(c), Some(up), Some(pool)) => {
-                c.forward_upsampled_on(kernels, up, &a[..self.plans[i - 1].input], cheb, y, pool)
-            }
-            (Stage::ChebConv(c), None, Some(pool)) => {
-                c.forward_on(kernels, &a[..plan.input], cheb, y, pool)
-            }
-            (stage, _, _) => {
+            (Stage::ChebConv(c), None) => c.forward_with(kernels, &a[..plan.input], cheb, y, pool),
+            (stage, _) => {
                 let x = &a[..plan.input];
                 match stage {
                     Stage::Dense(d) => d.forward(kernels, x, y),
@@ -381,7 +381,7 @@ impl Decoder {
                     Stage::BatchNorm(bn) => bn.forward(x, y),
                     Stage::Reshape { .. } => y.copy_from_slice(x),
                     Stage::Upsample(u) => u.forward(kernels, x, plan.channels, y),
-                    Stage::ChebConv(c) => c.forward(kernels, x, cheb, y),
+                    Stage::ChebConv(_) => unreachable!("Chebyshev convolutions matched above"),
                 }
             }
         }

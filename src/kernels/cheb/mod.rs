@@ -480,19 +480,6 @@ pub fn upsampled_series_step<'a>(
     }
 }
 
-/// Runs checked [`UpArgs`] on the kernels' level.
-fn upsampled_series_dispatch(kernels: &Kernels, outputs: usize, args: UpArgs<'_, '_>) {
-    macro_rules! go {
-        ($m:ident) => {
-            match outputs {
-                16 => $m::upsampled_series::<16>(args),
-                _ => $m::upsampled_series::<32>(args),
-            }
-        };
-    }
-    by_level!(kernels, false, go, scalar_upsampled_series(args, outputs))
-}
-
 /// A `[V, out]` output signal whose rows several threads write at once, each its own rows (the
 /// passes of [`upsampled_series_step_rows`]); made from the mutable borrow it holds.
 #[derive(Clone, Copy, Debug)]
@@ -558,7 +545,15 @@ pub unsafe fn upsampled_series_step_rows<'a>(
     assert!(rows.start <= rows.end && rows.end <= v, "fused cheb: row positions");
     let out = out.ptr;
     let args = UpArgs { op, up, a, n1, n2, bias, z, z_stride, out, rows, relu, _out: PhantomData };
-    upsampled_series_dispatch(kernels, outputs, args)
+    macro_rules! go {
+        ($m:ident) => {
+            match outputs {
+                16 => $m::upsampled_series::<16>(args),
+                _ => $m::upsampled_series::<32>(args),
+            }
+        };
+    }
+    by_level!(kernels, false, go, scalar_upsampled_series(args, outputs))
 }
 
 /// Arguments of [`upsampled_series_step`] after the checks: `out` holds `[V, out]` values that
