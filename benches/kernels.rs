@@ -218,15 +218,19 @@ fn bench_gemm(c: &mut Criterion) {
     g.finish();
 }
 
-/// Independent FMA chains of `N` accumulators, `iters` rounds: the core's f32 FMA throughput
-/// (`fma_peak/avx2`: 8 lanes x 2 FLOP x N x iters per iteration; the roofline of the decoder).
+/// Accumulators of the FMA-peak loops: enough independent chains to cover the FMA latency
+/// times the FMA ports of the cores seen here (4 cycles x 2 ports, with margin).
+const FMA_CHAINS: usize = 12;
+
+/// Independent FMA chains of [`FMA_CHAINS`] accumulators, `iters` rounds: the core's f32 FMA
+/// throughput (`fma_peak/avx2_flop`: 8 lanes x 2 FLOP x chains x iters per iteration; the roofline
+/// of the decoder). benches/peers/run_peers.py reads it for its fraction-of-peak tables.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn fma_chains_avx2(iters: usize, seed: f32) -> f32 {
     use std::arch::x86_64::*;
-    const N: usize = 12;
     let (a, b) = (_mm256_set1_ps(0.999_9), _mm256_set1_ps(1e-4));
-    let mut acc = [_mm256_set1_ps(seed); N];
+    let mut acc = [_mm256_set1_ps(seed); FMA_CHAINS];
     for _ in 0..iters {
         for v in acc.iter_mut() {
             *v = _mm256_fmadd_ps(*v, a, b);
@@ -241,16 +245,45 @@ unsafe fn fma_chains_avx2(iters: usize, seed: f32) -> f32 {
     out.iter().sum()
 }
 
+/// [`fma_chains_avx2`] on zmm registers (`fma_peak/avx512_flop`: 16 lanes): the AVX-512 peak,
+/// which on cores that run 512-bit FMAs as two halves (Zen 4) or on one port is no higher
+/// than the AVX2 one.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn fma_chains_avx512(iters: usize, seed: f32) -> f32 {
+    use std::arch::x86_64::*;
+    let (a, b) = (_mm512_set1_ps(0.999_9), _mm512_set1_ps(1e-4));
+    let mut acc = [_mm512_set1_ps(seed); FMA_CHAINS];
+    for _ in 0..iters {
+        for v in acc.iter_mut() {
+            *v = _mm512_fmadd_ps(*v, a, b);
+        }
+    }
+    let mut sum = _mm512_setzero_ps();
+    for v in acc {
+        sum = _mm512_add_ps(sum, v);
+    }
+    _mm512_reduce_add_ps(sum)
+}
+
 fn bench_fma_peak(c: &mut Criterion) {
     let mut g = c.benchmark_group("fma_peak");
+    let iters = 100_000;
     #[cfg(target_arch = "x86_64")]
     if Isa::Avx2.is_available() {
-        let iters = 100_000;
-        // 12 chains x 8 lanes x 2 FLOP per round.
-        g.throughput(Throughput::Elements((iters * 12 * 8 * 2) as u64));
+        // Chains x 8 lanes x 2 FLOP per round.
+        g.throughput(Throughput::Elements((iters * FMA_CHAINS * 8 * 2) as u64));
         g.bench_function("avx2_flop", |b| {
             // SAFETY: AVX2 and FMA were detected just above.
             b.iter(|| unsafe { fma_chains_avx2(black_box(iters), 0.5) })
+        });
+    }
+    #[cfg(target_arch = "x86_64")]
+    if Isa::Avx512.is_available() {
+        g.throughput(Throughput::Elements((iters * FMA_CHAINS * 16 * 2) as u64));
+        g.bench_function("avx512_flop", |b| {
+            // SAFETY: AVX-512F was detected just above.
+            b.iter(|| unsafe { fma_chains_avx512(black_box(iters), 0.5) })
         });
     }
     g.finish();

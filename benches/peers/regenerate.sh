@@ -12,10 +12,12 @@ cd "$repo"
 cargo build --release --lib
 # Drop earlier results of the benches the doc reads, so that it shows this run only (an id a
 # bench no longer produces would otherwise linger).
-for group in demo_z8 demo_z100 smpl slides_network batch_demo_z8; do
+for group in demo_z8 demo_z100 smpl slides_network batch_demo_z8 fma_peak; do
     rm -rf "target/criterion/$group"
 done
 cargo bench --bench pipeline --bench network --bench batch
+# The FMA peak the fraction-of-peak tables divide by (a few seconds).
+cargo bench --bench kernels -- fma_peak
 if [ -n "${PYTHON:-}" ]; then
     "$PYTHON" "$here/run_peers.py" --write-doc docs/PERFORMANCE.md "$@"
 else

@@ -57,10 +57,6 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
-PEAK_GFLOPS = 113.0  # one core of this machine, f32 FMA (issue 4); see --peak
-# Measured on this machine (docs/KERNELS.md): ~6.0 G zmm FMA instructions/s on one core with 12
-# independent chains = 6.0e9 x 16 lanes x 2 FLOP.
-MEASURED_PEAK_GFLOPS = 192.0
 BETAS = [0.5, -0.2, 0.1, 0.3]
 CYCLE = 60
 # libdsnet modes timed beside the one-thread f32 rows, at the best level only (issue 14): the
@@ -581,7 +577,7 @@ def main():
     ap.add_argument("--latent", default="demo", choices=["demo", "demo-z100"])
     ap.add_argument("--demo-dir", default=None, help="directory for the demo files written by examples/write_demo (default: a temp dir)")
     ap.add_argument("--skip-onnx", action="store_true")
-    ap.add_argument("--peak", type=float, default=PEAK_GFLOPS, help="one core's peak f32 GFLOP/s for the fraction-of-peak column")
+    ap.add_argument("--peak", type=float, default=None, help="one core's peak f32 GFLOP/s for the fraction-of-peak columns (default: the criterion fma_peak median of the best level, `cargo bench --bench kernels -- fma_peak`)")
     ap.add_argument("--write-doc", default=None, help="write docs/PERFORMANCE.md here (tables of this run + criterion medians)")
     ap.add_argument("--criterion-dir", default=str(REPO / "target" / "criterion"))
     ap.add_argument("--json", default=None, help="also dump the raw results as JSON here")
@@ -590,8 +586,10 @@ def main():
 
     if args.from_json:
         saved = json.loads(Path(args.from_json).read_text())
-        crit = read_criterion(Path(args.criterion_dir)) or saved.get("criterion", {})
-        text = render(saved["peers"], crit, args.peak)
+        root = Path(args.criterion_dir)
+        crit = read_criterion(root) or saved.get("criterion", {})
+        peaks = read_fma_peaks(root) or saved.get("fma_peaks", {})
+        text = render(saved["peers"], crit, peak_of(args.peak, peaks, saved["peers"]["levels"]))
         print(text)
         if args.write_doc:
             Path(args.write_doc).write_text(text)
@@ -824,10 +822,11 @@ def main():
     results["git"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True).stdout.strip()
     results["levels"] = levels
     crit = read_criterion(Path(args.criterion_dir))
-    text = render(results, crit, args.peak)
+    peaks = read_fma_peaks(Path(args.criterion_dir))
+    text = render(results, crit, peak_of(args.peak, peaks, levels))
     print(text)
     if args.json:
-        Path(args.json).write_text(json.dumps({"peers": results, "criterion": crit}, indent=1))
+        Path(args.json).write_text(json.dumps({"peers": results, "criterion": crit, "fma_peaks": peaks}, indent=1))
     if args.write_doc:
         Path(args.write_doc).write_text(text)
         print(f"wrote {args.write_doc}")
@@ -921,6 +920,31 @@ def read_criterion(root: Path):
         except (KeyError, ValueError):
             continue
     return out
+
+
+def read_fma_peaks(root: Path):
+    """{level: GFLOP/s} of the criterion FMA-peak loops (benches/kernels.rs `fma_peak/<level>_flop`:
+    the FLOP per iteration is the benchmark's declared throughput)."""
+    out = {}
+    for bench in sorted(root.glob("fma_peak/*_flop/new/benchmark.json")):
+        try:
+            flop = json.loads(bench.read_text())["throughput"]["Elements"]
+            ns = json.loads((bench.parent / "estimates.json").read_text())["median"]["point_estimate"]
+        except (KeyError, ValueError, TypeError, OSError):
+            continue
+        out[bench.parent.parent.name.removesuffix("_flop")] = flop / ns
+    return out
+
+
+def peak_of(given, peaks, levels):
+    """(GFLOP/s, where it comes from) for the fraction-of-peak tables, or None: `--peak` if given,
+    else the measured FMA peak of the widest level that has one."""
+    if given:
+        return given, "given with `--peak`"
+    for lv in reversed(levels):
+        if lv in peaks:
+            return peaks[lv], f"measured here (criterion `fma_peak/{lv}_flop`: independent FMA chains, benches/kernels.rs)"
+    return None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1280,18 +1304,22 @@ def render(r, crit, peak):
     add("")
     add("### Fraction of peak")
     add("")
-    mp = MEASURED_PEAK_GFLOPS
-    add(f"Peak: one core ~{peak:.0f} GFLOP/s f32 FMA (the figure of issue 4 for this machine), and ~{mp:.0f} GFLOP/s")
-    add("measured here (6.0 G zmm FMA instructions/s on one core, docs/KERNELS.md). Achieved = 2 x MACs /")
-    add("median time, MACs as counted above (the model's work).")
-    add("")
-    add(f"| libdsnet level | full pipeline median | GFLOP/s | of {peak:.0f} | of {mp:.0f} |")
-    add("|---|---|---|---|---|")
+    if peak is None:
+        add("No FMA peak: run `cargo bench --bench kernels -- fma_peak` before this script (or give `--peak`).")
+        add("")
+        peak = (float("nan"), "")
+    else:
+        add(f"Peak: one core {peak[0]:.1f} GFLOP/s f32 FMA, {peak[1]}. Achieved = 2 x MACs / median time,")
+        add("MACs as counted above (the model's work).")
+        add("")
+    peak = peak[0]
+    add("| libdsnet level | full pipeline median | GFLOP/s | of peak |")
+    add("|---|---|---|---|")
     for lv in levels:
         v = lib.get(f"pipeline/{lv}")
         if v:
             gf = 2 * total_macs / (v["median_us"] * 1e-6) / 1e9
-            add(f"| {lv} | {fmt_us(v['median_us'])} | {gf:.1f} | {100 * gf / peak:.1f} % | {100 * gf / mp:.1f} % |")
+            add(f"| {lv} | {fmt_us(v['median_us'])} | {gf:.1f} | {100 * gf / peak:.1f} % |")
     add("")
     dec_macs = sum(d + sp for name, d, sp in r["macs"] if name.startswith("decoder") or name.startswith("denormalize"))
     dec_rows = [(lv, crit.get(f"demo_z8/decoder/{lv}")) for lv in levels if crit.get(f"demo_z8/decoder/{lv}")]
@@ -1302,11 +1330,11 @@ def render(r, crit, peak):
         add("with the up-sampled pairs on the coarse side and the 16 -> 3 layer still counted at full size;")
         add("criterion `demo_z8/decoder`):")
         add("")
-        add(f"| libdsnet level | decoder median | GFLOP/s counted | of {peak:.0f} | of {mp:.0f} | GFLOP/s executed | of {mp:.0f} |")
-        add("|---|---|---|---|---|---|---|")
+        add("| libdsnet level | decoder median | GFLOP/s counted | of peak | GFLOP/s executed | of peak |")
+        add("|---|---|---|---|---|---|")
         for lv, ns in dec_rows:
             gf, ge = 2 * dec_macs / ns, 2 * ex_macs / ns
-            add(f"| {lv} | {fmt_us(ns / 1e3)} | {gf:.1f} | {100 * gf / peak:.1f} % | {100 * gf / mp:.1f} % | {ge:.1f} | {100 * ge / mp:.1f} % |")
+            add(f"| {lv} | {fmt_us(ns / 1e3)} | {gf:.1f} | {100 * gf / peak:.1f} % | {ge:.1f} | {100 * ge / peak:.1f} % |")
         add("")
     add("The pose blend shapes are memory bound (17 MB of f32 weights per frame), so they cannot reach")
     add("the FMA peak; the fractions above are over the whole frame and the whole decoder.")
