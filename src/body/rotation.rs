@@ -67,6 +67,15 @@ pub fn pose_feature(rotations: &[Mat3], out: &mut [f32]) {
 /// rotation is a quaternion slerp on the shortest arc (a normalized lerp when the two rotations are
 /// within about 1.8 degrees), in f64, rounded to f32. `t == 0` gives `a` and `t == 1` gives `b`
 /// exactly. Lengths: `a`, `b` and `out` equal, a multiple of 3 (checked by the callers).
+///
+/// **Which axis-angle.** A rotation by `theta` about unit axis `k` is also `(theta + 2 pi n) k`
+/// for every integer `n`, and the research features read the numbers, not the rotation (a jump
+/// between two of them is a velocity spike). The inputs' convention carries through: when both
+/// inputs are principal (`|r| <= pi`, within [`PRINCIPAL_SLACK`]) so is the result, and
+/// otherwise (a sequence written continuously past pi, such as an accumulated root yaw) the
+/// result is the one nearest the componentwise lerp `(1 - t) a + t b`, so it stays on the
+/// inputs' branch instead of jumping by 2 pi. Ties (within 1e-9 of a turn) go to the principal
+/// vector.
 pub fn interpolate_pose(a: &[f32], b: &[f32], t: f64, out: &mut [f32]) {
     debug_assert!(a.len() == b.len() && a.len() == out.len() && a.len().is_multiple_of(3));
     if t == 0.0 {
@@ -104,11 +113,58 @@ pub fn interpolate_pose(a: &[f32], b: &[f32], t: f64, out: &mut [f32]) {
             q = q.map(|v| -v);
         }
         let s = (q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-        let f = if s == 0.0 { 0.0 } else { 2.0 * s.atan2(q[0]) / s };
+        let near = (!(is_principal(ra) && is_principal(rb)))
+            .then(|| std::array::from_fn(|i| (1.0 - t) * f64::from(ra[i]) + t * f64::from(rb[i])));
+        let r = nearest_axis_angle([q[1], q[2], q[3]], s, 2.0 * s.atan2(q[0]), near);
         for i in 0..3 {
-            o[i] = (f * q[i + 1]) as f32;
+            o[i] = r[i] as f32;
         }
     }
+}
+
+/// How far past pi an input's angle may lie and still count as principal: 1e-6 rad, above the
+/// f32 rounding of pi (8.7e-8 rad beyond it).
+pub const PRINCIPAL_SLACK: f64 = 1e-6;
+
+/// How close to half a turn between two branches counts as a tie (1e-9 turns, 6e-9 rad).
+const TIE_TURNS: f64 = 1e-9;
+
+/// Whether axis-angle `r` is principal: `|r| <= pi` (within [`PRINCIPAL_SLACK`]).
+fn is_principal(r: &[f32]) -> bool {
+    let n2: f64 = r.iter().map(|&x| f64::from(x) * f64::from(x)).sum();
+    n2.sqrt() <= std::f64::consts::PI + PRINCIPAL_SLACK
+}
+
+/// The axis-angle vector of the rotation with quaternion vector part `v` (`|v| == s`, `w >= 0`,
+/// principal angle `theta` in `[0, pi]`): the principal one without `near`, else the one nearest
+/// `near`, `(theta + 2 pi n) v / s` for the integer `n` that brings it closest (0 on a tie,
+/// within [`TIE_TURNS`]). The identity (`s == 0`) has no axis: it is `0`, or `2 pi n` times the
+/// direction of `near` when that is nearer.
+fn nearest_axis_angle(v: [f64; 3], s: f64, theta: f64, near: Option<[f64; 3]>) -> [f64; 3] {
+    use std::f64::consts::TAU;
+    // The principal vector, computed as before the branch rule existed (the same bits, also the
+    // sign of a zero).
+    let principal = || if s == 0.0 { v.map(|x| 0.0 * x) } else { v.map(|x| (theta / s) * x) };
+    let Some(near) = near else { return principal() };
+    let (axis, theta) = if s == 0.0 {
+        let n = near.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if n == 0.0 {
+            return principal();
+        }
+        (near.map(|x| x / n), 0.0)
+    } else {
+        (v.map(|x| x / s), theta)
+    };
+    // Along the axis, the candidates are theta + 2 pi n; `near` projects onto it at `along`.
+    let along: f64 = (0..3).map(|i| near[i] * axis[i]).sum();
+    let turns = (along - theta) / TAU;
+    // Ties (and near ties: different libms, or f64 rounding, must not pick different branches for
+    // the same inputs) keep the principal vector.
+    if turns.abs() <= 0.5 + TIE_TURNS {
+        return principal();
+    }
+    let angle = theta + TAU * turns.round();
+    axis.map(|x| x * angle)
 }
 
 /// Linear interpolation of two translations (or any values) at `t` in `[0, 1]`, in f64, rounded

@@ -174,8 +174,10 @@ pub unsafe extern "C" fn dsnet_character_time_since_model_frame(
 /// Interpolates two poses `a` and `b` (`len` values each, J axis-angle triples) at `t` in 0..=1
 /// into `out` (`out_len` >= `len`): per joint, a quaternion slerp on the shortest arc in double
 /// precision (a normalized lerp within about 1.8 degrees), rounded to float; `t` 0 gives `a`
-/// and 1 gives `b` exactly. The resampling `dsnet_character_advance()` uses, for resampling
-/// motions the same way. `len` must be a multiple of 3 and the values finite; `out` must not
+/// and 1 gives `b` exactly. The axis-angle written keeps the inputs' convention: principal
+/// (`|r| <= pi`) when both inputs are, else of `(theta + 2 pi n) axis` the vector nearest the
+/// lerp of `a` and `b`, so a sequence written continuously past pi stays continuous. The
+/// resampling `dsnet_character_advance()` uses, for resampling motions the same way. `len` must be a multiple of 3 and the values finite; `out` must not
 /// overlap the inputs. Any thread; allocates nothing.
 #[no_mangle]
 pub unsafe extern "C" fn dsnet_pose_interpolate(

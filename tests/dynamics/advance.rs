@@ -517,6 +517,132 @@ fn interpolate_pose_is_the_shortest_arc_slerp() {
     }
 }
 
+/// `r` rounded through f32, as a vector of f64.
+fn v64(r: &[f32]) -> [f64; 3] {
+    [f64::from(r[0]), f64::from(r[1]), f64::from(r[2])]
+}
+
+#[test]
+fn interpolate_pose_keeps_the_inputs_axis_angle_convention() {
+    // One axis, angles that wind past pi (or start beyond it): the slerp is the angle's lerp, and
+    // the vector stays on the inputs' branch instead of jumping by 2 pi to the principal one.
+    // Tolerance: 4 f32 ulps of angles up to 8.3 rad (the f64 result is rounded to f32 once).
+    let axes: [[f64; 3]; 3] = [[0.0, 1.0, 0.0], [0.6, 0.0, -0.8], [0.36, -0.48, 0.8]];
+    let winding = [(3.0, 3.4), (2.9, 3.3), (-3.0, -3.4), (8.0, 8.3), (6.2, 6.35), (3.3, 3.0)];
+    for axis in axes {
+        for (ta, tb) in winding {
+            let a = axis.map(|k| (k * ta) as f32);
+            let b = axis.map(|k| (k * tb) as f32);
+            for t in [0.25, 0.5, 0.9] {
+                let mut out = [0.0f32; 3];
+                interpolate_pose(&a, &b, t, &mut out);
+                let want: [f64; 3] =
+                    std::array::from_fn(|i| (1.0 - t) * v64(&a)[i] + t * v64(&b)[i]);
+                for i in 0..3 {
+                    assert!(
+                        (f64::from(out[i]) - want[i]).abs() <= 4.0 * 8.3 * f64::from(f32::EPSILON),
+                        "{axis:?} {ta} -> {tb} at {t}: {out:?}, want {want:?}"
+                    );
+                }
+            }
+        }
+    }
+    // Inputs within [0, pi] keep giving the principal vector, also across the wrap (3 rad about
+    // +y and about -y are 0.28 rad apart the short way, through pi).
+    let principal: [([f32; 3], [f32; 3]); 4] = [
+        ([0.0, 3.0, 0.0], [0.0, -3.0, 0.0]),
+        ([3.1, 0.0, 0.0], [-3.1, 0.0, 0.0]),
+        ([0.3, -0.2, 0.1], [1.2, 0.4, -0.7]),
+        ([0.0, 0.0, 0.0], [0.0, 0.0, 3.1]),
+    ];
+    // And 2,000 random pairs, half of them within 0.2 rad of pi (the slerp of far-apart
+    // rotations crosses pi often; the lerp of such inputs is no guide to a branch).
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut uniform = || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut random_principal = || {
+        let v: [f64; 3] = std::array::from_fn(|_| uniform() - 0.5);
+        let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let u = uniform();
+        let angle = if u < 0.5 {
+            2.0 * u * std::f64::consts::PI
+        } else {
+            std::f64::consts::PI - 0.4 * (u - 0.5)
+        };
+        v.map(|x| (x / n * angle) as f32)
+    };
+    let random: Vec<([f32; 3], [f32; 3])> =
+        (0..2000).map(|_| (random_principal(), random_principal())).collect();
+    for (a, b) in principal.into_iter().chain(random) {
+        for t in [0.1, 0.25, 0.5, 0.75, 0.9] {
+            let mut out = [0.0f32; 3];
+            interpolate_pose(&a, &b, t, &mut out);
+            let n = v64(&out).iter().map(|x| x * x).sum::<f64>().sqrt();
+            assert!(n <= std::f64::consts::PI + 1e-6, "{a:?} {b:?} at {t}: |{out:?}| = {n}");
+        }
+    }
+}
+
+#[test]
+fn advance_keeps_a_winding_root_continuous() {
+    // A turning character whose root yaw is written continuously (2.6 -> 4.2 rad about y, past
+    // pi), advanced at 30 Hz: the mid-call model frames must be fed the mid angle on the same
+    // branch. Reference: `step` fed the mean of the two calls' poses, computed here (every joint
+    // of this motion turns about one fixed axis, so the slerp is the lerp of the angles). The
+    // reference's pose can differ from the slerp's f32 rounding by an ulp, so outputs agree within
+    // 1e-5 m, not bit for bit; a model frame fed the principal vector instead (the jump of 2 pi
+    // that the research features read as a spin) moves the offsets by millimetres.
+    let m = model();
+    let j = m.num_joints();
+    let pose_at = |t: f64| {
+        let (mut p, tr) = walk_at(t, j);
+        p[1] = (2.6 + 1.6 * t) as f32;
+        (p, tr)
+    };
+    let mut advanced = Character::new(Arc::clone(&m), &[]).unwrap();
+    let mut stepped = Character::new(Arc::clone(&m), &[]).unwrap();
+    let mut wrapped = Character::new(Arc::clone(&m), &[]).unwrap();
+    let (mut last_p, mut last_t) = pose_at(0.0);
+    advanced.advance(&last_p, &last_t, 1.0 / 30.0).unwrap();
+    stepped.step(&last_p, &last_t).unwrap();
+    wrapped.step(&last_p, &last_t).unwrap();
+    let (mut worst, mut wrap_effect) = (0.0f32, 0.0f32);
+    for call in 1..30usize {
+        let (p, t) = pose_at(call as f64 / 30.0);
+        advanced.advance(&p, &t, 1.0 / 30.0).unwrap();
+        let mid: Vec<f32> = last_p
+            .iter()
+            .zip(&p)
+            .map(|(&x, &y)| (0.5 * (f64::from(x) + f64::from(y))) as f32)
+            .collect();
+        let mut mid_t = [0.0f32; 3];
+        interpolate_translation(&last_t, &t, 0.5, &mut mid_t);
+        stepped.step(&mid, &mid_t).unwrap();
+        stepped.step(&p, &t).unwrap();
+        let mut principal = mid.clone();
+        if principal[1] > std::f32::consts::PI {
+            principal[1] -= std::f32::consts::TAU;
+        }
+        wrapped.step(&principal, &mid_t).unwrap();
+        wrapped.step(&p, &t).unwrap();
+        let diff = |a: &Character, b: &Character| {
+            a.vertices().iter().zip(b.vertices()).fold(0.0f32, |w, (x, y)| w.max((x - y).abs()))
+        };
+        worst = worst.max(diff(&advanced, &stepped));
+        wrap_effect = wrap_effect.max(diff(&wrapped, &stepped));
+        (last_p, last_t) = (p, t);
+    }
+    assert!(worst <= 1e-5, "advance fed another branch: {worst} m");
+    assert!(
+        wrap_effect > 1e-3,
+        "the test's motion must be sensitive to the branch: {wrap_effect} m"
+    );
+}
+
 #[test]
 fn batch_advance_agrees_with_single_advances() {
     use dsnet::batch::Batch;

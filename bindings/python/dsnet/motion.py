@@ -686,12 +686,35 @@ def interpolate_pose(a, b, t) -> np.ndarray:
     sw = np.sin(w0)[..., None]
     sl = (np.sin((1 - T) * w0)[..., None] * qa + np.sin(T * w0)[..., None] * qb) / sw
     q = np.where(near[..., None], lin, sl)
-    out = _quat_to_aa(q).astype(np.float32).reshape(shape)
+    principal = (np.sqrt(np.sum(A * A, -1)) <= math.pi + 1e-6) & (np.sqrt(np.sum(B * B, -1)) <= math.pi + 1e-6)
+    out = _nearest_branch(q, (1 - Tq) * A + Tq * B, principal).astype(np.float32).reshape(shape)
     # t == 0 / 1: exact copies
     Tf = np.broadcast_to(t.reshape(t.shape + (1,) * (a.ndim - t.ndim)), shape)
     out = np.where(Tf == 0, a, out)
     out = np.where(Tf == 1, b, out)
     return out
+
+
+def _nearest_branch(q: np.ndarray, near: np.ndarray, principal: np.ndarray) -> np.ndarray:
+    """The axis-angle vectors ``[..., 3]`` of quaternions ``q``: the principal ones where
+    ``principal`` (both inputs were within pi, 1e-6 of slack), elsewhere the ones nearest ``near``:
+    of ``(theta + 2 pi n) k`` (principal angle theta, unit axis k) the integer n bringing it
+    closest, 0 on a tie (within 1e-9 of a turn); the identity is 0 or ``2 pi n`` along ``near``.
+    The runtime's rule (src/body/rotation.rs ``interpolate_pose``): a sequence written past pi
+    stays on its branch."""
+    q = np.where((q[..., 0] < 0)[..., None], -q, q)
+    v = q[..., 1:]
+    s = np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2])
+    theta = 2 * np.arctan2(s, q[..., 0])
+    nn = np.sqrt(np.sum(near * near, -1))
+    safe_s = np.where(s == 0, 1.0, s)
+    axis = np.where((s == 0)[..., None], near / np.where(nn == 0, 1.0, nn)[..., None], v / safe_s[..., None])
+    theta = np.where(s == 0, 0.0, theta)
+    turns = (np.sum(near * axis, -1) - theta) / (2 * math.pi)
+    n = np.where(principal | (np.abs(turns) <= 0.5 + 1e-9), 0.0, np.sign(turns) * np.floor(np.abs(turns) + 0.5))
+    principal = np.where((s == 0)[..., None], 0.0 * v, (theta / safe_s)[..., None] * v)
+    wound = axis * (theta + 2 * math.pi * n)[..., None]
+    return np.where((n == 0)[..., None], principal, wound)
 
 
 def _library_interpolate(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> Optional[np.ndarray]:

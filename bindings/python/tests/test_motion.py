@@ -23,7 +23,11 @@ RNG = np.random.default_rng(7)
 
 
 def _ref_interp_joint(a, b, t):
-    """INTERPOLATION.md transcribed with Python floats and the math module (independent of numpy)."""
+    """The runtime's interpolation rule (docs/C_API.md "The game loop", src/body/rotation.rs
+    `interpolate_pose`) transcribed with Python floats and the math module (independent of numpy):
+    the shortest-arc slerp, then the principal axis-angle vector if both inputs are within pi
+    (1e-6 of slack), else of the rotation's vectors (theta + 2 pi n) k the one nearest the lerp of
+    the inputs (0 on a tie, within 1e-9 of a turn)."""
     if t == 0.0:
         return list(a)
     if t == 1.0:
@@ -51,10 +55,21 @@ def _ref_interp_joint(a, b, t):
     if q[0] < 0:
         q = [-x for x in q]
     s = math.sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    near = [(1 - t) * float(x) + t * float(y) for x, y in zip(a, b)]
     if s == 0:
-        return [0.0, 0.0, 0.0]
-    f = 2 * math.atan2(s, q[0]) / s
-    return [f * x for x in q[1:]]
+        n = math.sqrt(sum(x * x for x in near))
+        axis, theta = ([x / n for x in near], 0.0) if n else ([0.0, 0.0, 0.0], 0.0)
+    else:
+        axis, theta = [x / s for x in q[1:]], 2 * math.atan2(s, q[0])
+    turns = (sum(x * k for x, k in zip(near, axis)) - theta) / (2 * math.pi)
+    principal = all(math.sqrt(sum(float(x) ** 2 for x in r)) <= math.pi + 1e-6 for r in (a, b))
+    if principal or abs(turns) <= 0.5 + 1e-9:
+        if s == 0:
+            return [0.0, 0.0, 0.0]
+        f = 2 * math.atan2(s, q[0]) / s
+        return [f * x for x in q[1:]]
+    angle = theta + 2 * math.pi * math.copysign(math.floor(abs(turns) + 0.5), turns)
+    return [k * angle for k in axis]
 
 
 def _poses(n_joints=24, frames=2, scale=1.5):
@@ -361,3 +376,23 @@ def test_procedural_motions():
     assert procedural.generate("walk", 1.0, 30, layout="smplx").poses.shape == (30, 55, 3)
     with pytest.raises(M.MotionError, match="kind"):
         procedural.generate("dance")
+
+
+def test_resampling_keeps_a_winding_root_on_its_branch():
+    # A root yaw written continuously past pi (2.6 -> 4.2 rad about y) resampled 120 -> 50 Hz: the
+    # interpolated frames stay on the file's branch (the runtime's rule), not the principal vector
+    # (a 2 pi jump the research features read as a spin). One axis: the slerp is the angle's lerp;
+    # tolerance 4 f32 ulps of 4.2 rad.
+    n = 121
+    poses = np.zeros((n, M.LAYOUTS["smpl"], 3), np.float32)
+    poses[:, 0, 1] = np.linspace(2.6, 4.2, n, dtype=np.float32)
+    m = M.Motion(poses=poses, trans=np.zeros((n, 3), np.float32), fps=120.0, betas=np.zeros(10, np.float32),
+                 layout="smpl", up="y")
+    out = M.resample(m, 50.0)
+    yaw = out.poses[:, 0, 1].astype(np.float64)
+    i, t = M._sample_positions(n, 120.0, 50.0)
+    src = poses[:, 0, 1].astype(np.float64)
+    want = src[i] + t * (src[np.minimum(i + 1, n - 1)] - src[i])
+    np.testing.assert_allclose(yaw, want, atol=4 * 4.2 * np.finfo(np.float32).eps)
+    assert np.all(np.diff(yaw) > 0)
+    np.testing.assert_array_equal(out.poses[:, 0, [0, 2]], 0.0)
