@@ -191,7 +191,9 @@ class _Closing:
 
 def interpolate_pose(a, b, t):
     """Per-joint shortest-arc slerp of two poses (axis-angle, ``3 J`` values) at ``t`` in 0..1,
-    the resampling :meth:`Character.advance` uses (``dsnet_pose_interpolate``); float32."""
+    the resampling :meth:`Character.advance` uses (``dsnet_pose_interpolate``); float32. The
+    result keeps the inputs' axis-angle convention (principal when both are within pi, else
+    the branch nearest their lerp)."""
     from . import _library
 
     lib = _library.load()

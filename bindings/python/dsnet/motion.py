@@ -592,7 +592,7 @@ def fit_betas(betas, num_betas: int, what: str = "betas") -> np.ndarray:
 
 
 def _aa_to_quat(r: np.ndarray) -> np.ndarray:
-    """Axis-angle ``[..., 3]`` (f64) to quaternions ``[..., 4]`` (w, x, y, z), as INTERPOLATION.md."""
+    """Axis-angle ``[..., 3]`` (f64) to quaternions ``[..., 4]`` (w, x, y, z), as the runtime does (src/body/rotation.rs)."""
     x, y, z = r[..., 0], r[..., 1], r[..., 2]
     theta = np.sqrt(x * x + y * y + z * z)
     q = np.zeros(r.shape[:-1] + (4,))
@@ -647,7 +647,7 @@ def to_up(motion: Motion, up: str, pelvis=(0.0, 0.0, 0.0)) -> Motion:
 
 
 # ---------------------------------------------------------------------------------------------
-# interpolation and resampling (exactly docs: notes/INTERPOLATION.md, the runtime's rule)
+# interpolation and resampling (exactly the runtime's rule: docs/C_API.md "The game loop", src/body/rotation.rs)
 
 
 def _check_t(t: float) -> float:
@@ -661,7 +661,8 @@ def interpolate_pose(a, b, t) -> np.ndarray:
     """Per-joint slerp of axis-angle poses ``a`` and ``b`` (float32, ``[..., 3 J]`` or ``[..., J, 3]``)
     at ``t`` in [0, 1] (a scalar, or one value per leading row), in f64, rounded to float32: the
     rule of the runtime's ``dsnet_pose_interpolate`` (shortest arc; nlerp above a dot of 0.9995;
-    t = 0 / 1 give ``a`` / ``b`` exactly)."""
+    t = 0 / 1 give ``a`` / ``b`` exactly; principal axis-angles when both inputs are within pi,
+    else the branch nearest the inputs' lerp, so a pose written continuously past pi stays so)."""
     a = np.asarray(a, np.float32)
     b = np.asarray(b, np.float32)
     if a.shape != b.shape or a.shape[-1] % 3 and a.shape[-1] != 3:
