@@ -1307,19 +1307,22 @@ def render(r, crit, peak):
     if peak is None:
         add("No FMA peak: run `cargo bench --bench kernels -- fma_peak` before this script (or give `--peak`).")
         add("")
-        peak = (float("nan"), "")
     else:
         add(f"Peak: one core {peak[0]:.1f} GFLOP/s f32 FMA, {peak[1]}. Achieved = 2 x MACs / median time,")
         add("MACs as counted above (the model's work).")
         add("")
-    peak = peak[0]
+    peak = peak[0] if peak else None
+
+    def of_peak(gf):
+        return f"{100 * gf / peak:.1f} %" if peak else "—"
+
     add("| libdsnet level | full pipeline median | GFLOP/s | of peak |")
     add("|---|---|---|---|")
     for lv in levels:
         v = lib.get(f"pipeline/{lv}")
         if v:
             gf = 2 * total_macs / (v["median_us"] * 1e-6) / 1e9
-            add(f"| {lv} | {fmt_us(v['median_us'])} | {gf:.1f} | {100 * gf / peak:.1f} % |")
+            add(f"| {lv} | {fmt_us(v['median_us'])} | {gf:.1f} | {of_peak(gf)} |")
     add("")
     dec_macs = sum(d + sp for name, d, sp in r["macs"] if name.startswith("decoder") or name.startswith("denormalize"))
     dec_rows = [(lv, crit.get(f"demo_z8/decoder/{lv}")) for lv in levels if crit.get(f"demo_z8/decoder/{lv}")]
@@ -1334,7 +1337,7 @@ def render(r, crit, peak):
         add("|---|---|---|---|---|---|")
         for lv, ns in dec_rows:
             gf, ge = 2 * dec_macs / ns, 2 * ex_macs / ns
-            add(f"| {lv} | {fmt_us(ns / 1e3)} | {gf:.1f} | {100 * gf / peak:.1f} % | {ge:.1f} | {100 * ge / peak:.1f} % |")
+            add(f"| {lv} | {fmt_us(ns / 1e3)} | {gf:.1f} | {of_peak(gf)} | {ge:.1f} | {of_peak(ge)} |")
         add("")
     add("The pose blend shapes are memory bound (17 MB of f32 weights per frame), so they cannot reach")
     add("the FMA peak; the fractions above are over the whole frame and the whole decoder.")
