@@ -5,8 +5,11 @@
 //! threads at once, is refused with an error by the handle's busy flag (an atomic claim), not
 //! a data race.
 //!
-//! `DSNET_THREADS_FRAMES` sets the frames per character (default 24, CI-sized);
-//! `.ci/sanitize thread` runs 10,000 under ThreadSanitizer.
+//! `DSNET_THREADS_FRAMES` sets the frames per character (default 24, CI-sized).
+//! `DSNET_THREADS_MODEL=research_small` runs the 8 + 1 threads test on the small research fixture
+//! (572 vertices against the demo's 6,890; the same C API, handles, busy flags, batch and
+//! worker pool as the demo model): `.ci/sanitize rust-thread` runs it for 10,000 frames
+//! under ThreadSanitizer, where the demo model's frames would take hours on a 2-core machine.
 
 use crate::capi_support;
 
@@ -70,6 +73,31 @@ fn hash(h: &mut u64, values: &[f32]) {
         for b in v.to_bits().to_le_bytes() {
             *h = (*h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3);
         }
+    }
+}
+
+/// The model of the 8 + 1 threads test: the demo (default) or, with
+/// `DSNET_THREADS_MODEL=research_small`, the small research fixture.
+fn threads_model(threads: u32) -> ModelHandle {
+    match std::env::var("DSNET_THREADS_MODEL").as_deref() {
+        Err(_) | Ok("demo") => demo_model(threads),
+        Ok("research_small") => {
+            let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures");
+            let body = std::ffi::CString::new(format!("{dir}/research_small.body.safetensors"));
+            let dynamics =
+                std::ffi::CString::new(format!("{dir}/research_small.dsnet.safetensors"));
+            let (body, dynamics) = (body.unwrap(), dynamics.unwrap());
+            let mut params = dsnet_model_default_params();
+            params.threads = threads;
+            let mut m = null_mut();
+            // SAFETY: NUL-terminated paths, valid params and out pointer.
+            let s = unsafe {
+                dsnet_model_load_with_dynamics(body.as_ptr(), dynamics.as_ptr(), &params, &mut m)
+            };
+            assert_eq!(s, dsnet_status::Ok, "{}", last_error());
+            ModelHandle(m)
+        }
+        Ok(other) => panic!("DSNET_THREADS_MODEL={other:?}: expected demo or research_small"),
     }
 }
 
@@ -173,7 +201,7 @@ fn batch_work(model: *const dsnet_model, frames: usize) -> u64 {
 #[test]
 fn eight_threads_on_one_model_match_the_serial_run() {
     let frames = frames();
-    let model = demo_model(2);
+    let model = threads_model(2);
     let m = Shared(model.0);
     let streams: Vec<u64> = (0..(THREADS * CHARS_PER_THREAD) as u64).collect();
 
