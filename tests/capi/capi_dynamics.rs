@@ -27,7 +27,7 @@ fn fixture(name: &str) -> String {
 }
 
 fn c_path(name: &str) -> CString {
-    CString::new(fixture(name)).unwrap()
+    capi_support::fixture_c_path(name)
 }
 
 #[track_caller]

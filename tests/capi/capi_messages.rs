@@ -9,7 +9,6 @@ use crate::capi_support;
 
 use capi_support::{last_error, BatchHandle, CharacterHandle, ModelHandle, NetworkHandle};
 use std::ffi::CString;
-use std::path::PathBuf;
 use std::ptr::{null, null_mut};
 
 use dsnet::capi::batch::*;
@@ -19,8 +18,7 @@ use dsnet::capi::model::*;
 use dsnet::capi::network::*;
 
 fn fixture(name: &str) -> CString {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name);
-    CString::new(path.to_str().unwrap()).unwrap()
+    capi_support::fixture_c_path(name)
 }
 
 /// The failures seen so far, with their messages, for one report at the end.

@@ -82,11 +82,8 @@ fn threads_model(threads: u32) -> ModelHandle {
     match std::env::var("DSNET_THREADS_MODEL").as_deref() {
         Err(_) | Ok("demo") => demo_model(threads),
         Ok("research_small") => {
-            let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures");
-            let body = std::ffi::CString::new(format!("{dir}/research_small.body.safetensors"));
-            let dynamics =
-                std::ffi::CString::new(format!("{dir}/research_small.dsnet.safetensors"));
-            let (body, dynamics) = (body.unwrap(), dynamics.unwrap());
+            let body = capi_support::fixture_c_path("research_small.body.safetensors");
+            let dynamics = capi_support::fixture_c_path("research_small.dsnet.safetensors");
             let mut params = dsnet_model_default_params();
             params.threads = threads;
             let mut m = null_mut();

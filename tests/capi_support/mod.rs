@@ -7,8 +7,13 @@ use dsnet::capi::character::{dsnet_character, dsnet_character_free};
 use dsnet::capi::model::{dsnet_model, dsnet_model_free};
 use dsnet::capi::network::{dsnet_network, dsnet_network_free};
 use dsnet::capi::{dsnet_last_error, dsnet_status};
-use std::ffi::CStr;
+use std::ffi::{CStr, CString};
 use std::ptr::null_mut;
+
+/// The path of `tests/fixtures/<name>` as a C string, for the C API's loaders.
+pub fn fixture_c_path(name: &str) -> CString {
+    CString::new(format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap()
+}
 
 /// The calling thread's last error message.
 pub fn last_error() -> String {
